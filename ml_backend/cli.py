@@ -1,0 +1,66 @@
+"""The ``facepersona`` command line: one verb per arrow of the data flow.
+
+Each verb lives in its own module exposing ``register(subparsers)``, which adds
+a sub-parser whose ``func(args) -> int`` runs it.  Verb modules are imported
+only to build the parser; heavy libraries (onnxruntime, torch, bpy) are
+imported inside the verbs themselves, so ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from . import __version__
+from .errors import FacePersonaError
+
+VERB_MODULES: tuple[str, ...] = (
+    "ml_backend.template.cli",
+)
+"""Modules that register verbs, in the order ``--help`` lists them."""
+
+EXIT_OK = 0
+EXIT_USER_ERROR = 2
+EXIT_CANCELLED = 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every available verb."""
+    parser = argparse.ArgumentParser(
+        prog="facepersona",
+        description="Personalized face rigs from video (Chaudhuri et al., ECCV 2020).",
+    )
+    parser.add_argument("--version", action="version", version=f"facepersona {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    subparsers = parser.add_subparsers(dest="verb", metavar="VERB")
+    for module_name in VERB_MODULES:
+        importlib.import_module(module_name).register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``facepersona`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USER_ERROR
+    try:
+        return int(args.func(args) or EXIT_OK)
+    except KeyboardInterrupt:
+        print("facepersona: cancelled", file=sys.stderr)
+        return EXIT_CANCELLED
+    except FacePersonaError as error:
+        print(f"facepersona {args.verb}: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
