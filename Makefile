@@ -1,0 +1,57 @@
+# FacePersona: every target sets itself up (tools/setup_venv.sh is idempotent and fast when nothing changed).
+SHELL := /bin/bash
+PY := .venv/bin/python
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
+EXTENSION_ZIP := dist/facepersona-$(VERSION)-linux_x64.zip
+PYTEST_ARGS ?=
+
+.PHONY: help setup test test-fast test-slow lint format extension demo template bench lock clean
+
+help:
+	@echo "make demo       run the main job on the embedded sample (writes out/demo/)"
+	@echo "make test       set up, lint, build the extension, run the default tests (CI runs this)"
+	@echo "make test-slow  the slow tests only"
+	@echo "make lint       ruff"
+	@echo "make extension  build $(EXTENSION_ZIP)"
+	@echo "make template   rebuild the template asset from MediaPipe's npm package (needs npm)"
+	@echo "make bench      run the benchmarks (each prints a table)"
+
+setup:
+	@bash tools/setup_venv.sh
+
+lint: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+format: setup
+	$(PY) -m ruff format .
+	$(PY) -m ruff check --fix .
+
+extension: setup
+	$(PY) tools/build_extension.py --out dist
+
+test: lint extension
+	$(PY) -m pytest -m "not slow" $(PYTEST_ARGS)
+
+test-fast: setup
+	$(PY) -m pytest -m "not slow and not blender" $(PYTEST_ARGS)
+
+test-slow: setup extension
+	$(PY) -m pytest -m slow $(PYTEST_ARGS)
+
+demo: setup
+	$(PY) -m ml_backend.cli demo --out out/demo
+
+template: setup
+	$(PY) tools/fetch_mediapipe.py
+	$(PY) tools/build_template.py
+
+bench: setup
+	@for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+
+lock: setup
+	{ head -2 requirements.lock; $(PY) -m pip freeze --exclude-editable | grep -v -i '^facepersona'; } > requirements.lock.new
+	mv requirements.lock.new requirements.lock
+
+clean:
+	rm -rf build/extension dist out .pytest_cache .ruff_cache

@@ -1,0 +1,45 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Engine face data -> a Blender object with shape keys and a UV map."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import bpy
+import numpy as np
+
+from ..blender_io import mesh as mesh_io
+from ..blender_io import shape_keys
+
+
+def unique_name(collection: bpy.types.bpy_prop_collection, base: str) -> str:
+    """``base``, or ``base.001``... : the first name not used in ``collection``."""
+    if collection.get(base) is None:
+        return base
+    index = 1
+    while collection.get(f"{base}.{index:03d}") is not None:
+        index += 1
+    return f"{base}.{index:03d}"
+
+
+def build_face_object(
+    context: bpy.types.Context,
+    name: str,
+    neutral: np.ndarray,
+    faces: np.ndarray,
+    uv: np.ndarray,
+    names: Sequence[str],
+    blendshapes: np.ndarray,
+) -> bpy.types.Object:
+    """A new object (never an existing one) linked to the active collection.
+
+    Args:
+        neutral: (V, 3) meters. faces: (F, 3). uv: (V, 2).
+        names: K shape-key names. blendshapes: (K, V, 3) absolute positions.
+    """
+    object_name = unique_name(bpy.data.objects, name)
+    mesh = mesh_io.create_mesh(unique_name(bpy.data.meshes, name), neutral, faces, uv)
+    obj = bpy.data.objects.new(object_name, mesh)
+    context.collection.objects.link(obj)
+    shape_keys.add_shape_keys(obj, names, blendshapes)
+    return obj
