@@ -65,6 +65,8 @@ class FacePersonaPreferences(bpy.types.AddonPreferences):
         layout.prop(self, "backend_python")
         if not self.backend_python:
             guess = find_backend_python()
-            layout.label(text=f"Detected: {guess}" if guess else "No backend found: run `make setup`", icon="INFO")
+            layout.label(
+                text=f"Detected: {guess}" if guess else "No backend found: run `make setup`", icon="INFO"
+            )
         layout.prop(self, "threads")
         layout.prop(self, "cache_folder")

@@ -9,7 +9,6 @@ import zipfile
 
 import bpy
 import pytest
-
 from conftest import REPO, extension_zip
 
 BLOCK_IMPORT = textwrap.dedent(
@@ -92,9 +91,16 @@ def test_zip_bundles_inference_wheels_and_never_torch() -> None:
 
 
 def test_validator_accepts_the_built_manifest() -> None:
-    script = next((REPO / ".venv").glob("lib/python3.13/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+    script = next(
+        (REPO / ".venv").glob(
+            "lib/python3.13/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py"
+        )
+    )
     result = subprocess.run(
-        [sys.executable, str(script), "validate", str(extension_zip())], capture_output=True, text=True, timeout=120
+        [sys.executable, str(script), "validate", str(extension_zip())],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0, result.stdout + result.stderr
 

@@ -24,7 +24,9 @@ def add_shape_keys(obj: bpy.types.Object, names: Sequence[str], positions: np.nd
     if clash:
         raise ValueError(f"shape keys already exist on {obj.name!r}: {sorted(clash)}")
     if positions.shape[0] != len(names) or positions.shape[1] != len(mesh.vertices):
-        raise ValueError(f"positions {positions.shape} do not match {len(names)} keys x {len(mesh.vertices)} vertices")
+        raise ValueError(
+            f"positions {positions.shape} do not match {len(names)} keys x {len(mesh.vertices)} vertices"
+        )
     if mesh.shape_keys is None:
         obj.shape_key_add(name=BASIS_NAME, from_mix=False)
     flat = np.ascontiguousarray(positions, dtype=np.float32).reshape(len(names), -1)

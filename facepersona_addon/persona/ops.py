@@ -28,7 +28,9 @@ class FACEPERSONA_OT_add_template_face(bpy.types.Operator):
                 other.select_set(False)
             obj.select_set(True)
             context.view_layer.objects.active = obj
-            self.report({"INFO"}, f"Added {obj.name}: {len(face.neutral)} vertices, {len(face.names)} shape keys")
+            self.report(
+                {"INFO"}, f"Added {obj.name}: {len(face.neutral)} vertices, {len(face.names)} shape keys"
+            )
 
         return run_operator(self, body)
 
