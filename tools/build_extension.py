@@ -33,7 +33,12 @@ BUNDLED = ("onnxruntime", "flatbuffers", "packaging", "protobuf", "opencv-contri
 """Third-party distributions bundled as wheels (numpy ships with Blender and is left out)."""
 
 NEVER_BUNDLED = ("torch", "bpy", "numpy")
-PLATFORM_TAGS = ("manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64")
+PLATFORM_TAGS = (
+    "manylinux_2_28_x86_64",
+    "manylinux_2_27_x86_64",
+    "manylinux_2_17_x86_64",
+    "manylinux2014_x86_64",
+)
 PYTHON_VERSION = "3.13"
 BLENDER_PLATFORM_SUFFIX = "linux_x64"
 
@@ -98,7 +103,18 @@ def build_engine_wheel() -> Path:
     out = REPO / "build" / "engine_wheel"
     shutil.rmtree(out, ignore_errors=True)
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "-w", str(out), str(REPO)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(out),
+            str(REPO),
+        ],
         check=True,
     )
     shutil.rmtree(REPO / "build" / "lib", ignore_errors=True)
@@ -110,7 +126,9 @@ def inputs_key(wheels: list[Path]) -> str:
     digest = hashlib.sha256()
     paths = [MANIFEST, LOCK, REPO / "pyproject.toml", Path(__file__)]
     paths += sorted(p for p in ADDON.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
-    paths += sorted(p for p in (REPO / "ml_backend").rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+    paths += sorted(
+        p for p in (REPO / "ml_backend").rglob("*") if p.is_file() and "__pycache__" not in p.parts
+    )
     for path in paths:
         digest.update(str(path.relative_to(REPO)).encode())
         digest.update(path.read_bytes())
@@ -167,7 +185,16 @@ def main(argv: list[str] | None = None) -> int:
     for old in args.out.glob(f"{manifest['id']}-*.zip"):
         old.unlink()
     subprocess.run(
-        [sys.executable, str(script), "build", "--source-dir", str(STAGE), "--output-dir", str(args.out), "--split-platforms"],
+        [
+            sys.executable,
+            str(script),
+            "build",
+            "--source-dir",
+            str(STAGE),
+            "--output-dir",
+            str(args.out),
+            "--split-platforms",
+        ],
         check=True,
     )
     if not target.exists():
