@@ -9,6 +9,7 @@ import zipfile
 
 import bpy
 import pytest
+
 from conftest import REPO, extension_zip
 
 BLOCK_IMPORT = textwrap.dedent(

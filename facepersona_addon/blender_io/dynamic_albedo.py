@@ -28,6 +28,11 @@ ROW_SPACING = 260.0
 SKIN_ROUGHNESS = 0.55
 
 
+def socket(sockets: bpy.types.bpy_prop_collection, identifier: str) -> bpy.types.NodeSocket:
+    """A node socket by its identifier (names repeat across a Mix node's data types)."""
+    return next(s for s in sockets if s.identifier == identifier)
+
+
 def mix_node_name(shape_name: str) -> str:
     return MIX_PREFIX + shape_name
 
@@ -87,10 +92,10 @@ def build_material(
         mix.clamp_factor = True
         mix.clamp_result = False
         mix.location = (row * COLUMN_SPACING * 0.5 - COLUMN_SPACING, -row * ROW_SPACING * 0.5)
-        links.new(accumulated, mix.inputs["A_Color"])
-        links.new(texture.outputs["Color"], mix.inputs["B_Color"])
-        drivers.drive_from_shape_key(mix.inputs["Factor_Float"], "default_value", key, shape_name)
-        accumulated = mix.outputs["Result_Color"]
+        links.new(accumulated, socket(mix.inputs, "A_Color"))
+        links.new(texture.outputs["Color"], socket(mix.inputs, "B_Color"))
+        drivers.drive_from_shape_key(socket(mix.inputs, "Factor_Float"), "default_value", key, shape_name)
+        accumulated = socket(mix.outputs, "Result_Color")
 
     links.new(accumulated, bsdf.inputs["Base Color"])
     bsdf.location = ((len(dynamic) + 2) * COLUMN_SPACING * 0.5, 0)
