@@ -1,0 +1,356 @@
+"""Import and export of Live Link Face CSV takes (Epic's iPhone app) as :class:`~ml_backend.motion.Motion`.
+
+Layout of a take, as written by the app (header row of real captures, reproduced by
+several open importers, e.g. the PyLiveLinkFace-based Blender add-ons)::
+
+    Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut,HeadYaw,HeadPitch,HeadRoll,
+    LeftEyeYaw,LeftEyePitch,LeftEyeRoll,RightEyeYaw,RightEyePitch,RightEyeRoll
+    14:03:52:28.207,61,0.0123,...
+
+* 52 PascalCase ARKit columns in the app's order, which differs from Apple's list
+  in two places (``JawRight`` before ``JawLeft``, ``MouthRight`` before
+  ``MouthLeft``); then the 9 head/eye channels (61 channels, the count in column 2).
+* ``Timecode`` is ``HH:MM:SS:FF.fff``: FF counts frames within the second at the
+  timecode rate (the capture rate, 60 by default), ``.fff`` is the sub-frame fraction.
+* Head and eye angles are in radians (values seen in captures stay within +-pi/2; the
+  open Maya importer keys them as angular curves, whose internal unit is radians).
+  Epic documents neither unit nor sign; see :func:`rotation_from_livelink`.
+
+Reading is tolerant: columns in any order and any letter case, the fractional
+timecode part optional, unknown columns ignored (reported), missing ARKit columns
+reported and left out of the motion, missing head columns read as zero.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+from .arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
+from .errors import FacePersonaError, FormatError, InputError
+from .motion import SH_COEFFS, Motion
+from .npzio import atomic_write
+
+logger = logging.getLogger(__name__)
+
+_APP_SWAPS = {
+    "jawLeft": "jawRight",
+    "jawRight": "jawLeft",
+    "mouthLeft": "mouthRight",
+    "mouthRight": "mouthLeft",
+}
+LIVE_LINK_BLENDSHAPES: tuple[str, ...] = tuple(_APP_SWAPS.get(n, n) for n in ARKIT_52)
+"""The 52 ARKit names (camelCase) in the column order Live Link Face writes."""
+
+TIMECODE_COLUMN = "Timecode"
+COUNT_COLUMN = "BlendShapeCount"
+HEADER: tuple[str, ...] = (
+    TIMECODE_COLUMN,
+    COUNT_COLUMN,
+    *(pascal_case(n) for n in LIVE_LINK_BLENDSHAPES),
+    *LIVE_LINK_HEAD_EYE_CHANNELS,
+)
+"""The header :func:`write_csv` writes (63 columns; 61 channels)."""
+
+CHANNEL_COUNT = len(LIVE_LINK_BLENDSHAPES) + len(LIVE_LINK_HEAD_EYE_CHANNELS)
+DEFAULT_FPS = 60.0
+"""Live Link Face's default capture rate, assumed when a take is too short to infer it."""
+
+STANDARD_RATES = (24, 25, 30, 48, 50, 60, 72, 90, 100, 120)
+"""Timecode rates considered when inferring the fps of a take."""
+
+_TIMECODE = re.compile(r"^\s*(\d{1,3}):(\d{1,2}):(\d{1,2})[:;](\d{1,3})(?:\.(\d+))?\s*$")
+_FRAME_NUMBER = re.compile(r"^\s*\d+\s*$")
+
+
+def rotation_from_livelink(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """Live Link head (or eye) angles -> ``(T, 3)`` Blender 'XYZ' Euler radians (Motion convention).
+
+    ARKit's face frame has +X toward the subject's left, +Y up and +Z out of the face;
+    the template/Blender frame has the same X, Z up and the face looking down -Y, so
+    ARKit (x, y, z) = Blender (x, -z, y).  With Live Link's pitch about ARKit X, yaw
+    about ARKit Y and roll about ARKit Z (right-handed), this gives
+    ``rx = pitch``, ``ry = -roll``, ``rz = yaw``.  The map is per component (exact
+    for single-axis motion, first-order for combined rotations) and exactly invertible
+    by :func:`livelink_from_rotation`.
+    """
+    return np.stack([np.asarray(pitch), -np.asarray(roll), np.asarray(yaw)], axis=-1).astype(np.float32)
+
+
+def livelink_from_rotation(rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`rotation_from_livelink`: ``(..., 3)`` -> ``(yaw, pitch, roll)`` radians."""
+    r = np.asarray(rotation, dtype=np.float32)
+    return r[..., 2], r[..., 0], -r[..., 1]
+
+
+def _format_value(value: float) -> str:
+    """Shortest decimal that reads back to the same float32 (no exponent)."""
+    text = np.format_float_positional(np.float32(value), unique=True, trim="-")
+    return "0" if text == "-0" else text
+
+
+def format_timecode(frame: int, rate: int) -> str:
+    """``frame`` (count since 00:00:00:00) at an integer timecode ``rate`` -> ``HH:MM:SS:FF.000``."""
+    seconds, ff = divmod(int(frame), rate)
+    minutes, ss = divmod(seconds, 60)
+    hh, mm = divmod(minutes, 60)
+    return f"{hh:02d}:{mm:02d}:{ss:02d}:{ff:02d}.000"
+
+
+def _parse_timecodes(cells: Sequence[str], label: str) -> tuple[np.ndarray, np.ndarray, bool]:
+    """-> (whole seconds (T,), frames-in-second + sub-frame (T,), is_plain_frame_number)."""
+    if all(_FRAME_NUMBER.match(c) for c in cells):
+        return np.zeros(len(cells)), np.array([float(c) for c in cells]), True
+    seconds = np.empty(len(cells))
+    frames = np.empty(len(cells))
+    for row, cell in enumerate(cells):
+        match = _TIMECODE.match(cell)
+        if not match:
+            raise FormatError(
+                f"{label}: row {row + 2}: timecode {cell!r} is not HH:MM:SS:FF[.fff]; fix the Timecode column"
+            )
+        hh, mm, ss, ff, frac = match.groups()
+        if int(mm) > 59 or int(ss) > 59:
+            raise FormatError(f"{label}: row {row + 2}: timecode {cell!r} has minutes/seconds above 59")
+        seconds[row] = (int(hh) * 60 + int(mm)) * 60 + int(ss)
+        frames[row] = int(ff) + (float("0." + frac) if frac else 0.0)
+    return seconds, frames, False
+
+
+def _infer_rate(seconds: np.ndarray, frames: np.ndarray, warnings: list[str]) -> float:
+    top = int(np.floor(frames.max())) if frames.size else 0
+    if len(np.unique(seconds)) < 2:
+        rate = (
+            DEFAULT_FPS if top < DEFAULT_FPS else float(next((r for r in STANDARD_RATES if r > top), top + 1))
+        )
+        warnings.append(
+            f"take spans less than one timecode second; assuming {rate:g} fps (pass fps= to override)"
+        )
+        return rate
+    candidates = [r for r in STANDARD_RATES if r > top]
+    return float(candidates[0]) if candidates else float(top + 1)
+
+
+def _read_rows(path: Path) -> list[list[str]]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise FormatError(f"{path}: not a UTF-8 text CSV ({error}); export the take again") from None
+    except OSError as error:
+        raise InputError(f"cannot read {path}: {error}") from None
+    try:
+        rows = [row for row in csv.reader(io.StringIO(text)) if any(cell.strip() for cell in row)]
+    except csv.Error as error:
+        raise FormatError(f"{path}: malformed CSV ({error})") from None
+    if not rows:
+        raise FormatError(f"{path}: the file is empty; expected a Live Link Face CSV with a header row")
+    return rows
+
+
+def read_csv(
+    path: str | os.PathLike[str], fps: float | None = None, warnings_out: list[str] | None = None
+) -> Motion:
+    """Read a Live Link Face CSV take as a Motion (radians, Motion's Euler convention).
+
+    ``fps``: capture rate; when None it is inferred from the timecodes (the smallest
+    standard rate above the largest FF seen; 60 for takes under a second).  Warnings
+    (ignored/missing columns, assumptions) are logged and appended to ``warnings_out``.
+    The motion holds only the ARKit channels present, in ARKit order; ``frames`` count
+    from the first row's timecode; translation and SH are zero; ``eye_rotation`` is
+    filled when any eye column is present.
+    """
+    target = Path(path)
+    label = str(target)
+    if not target.is_file():
+        raise InputError(f"Live Link CSV {label} does not exist; check the path")
+    warnings: list[str] = []
+    rows = _read_rows(target)
+    header = [cell.strip() for cell in rows[0]]
+    body = rows[1:]
+    if not body:
+        raise FormatError(f"{label}: header only, no frames; record a take with at least one frame")
+    columns: dict[str, int] = {}
+    for index, name in enumerate(header):
+        key = name.lower()
+        if key in columns:
+            raise FormatError(f"{label}: column {name!r} appears twice; remove the duplicate")
+        columns[key] = index
+    if TIMECODE_COLUMN.lower() not in columns:
+        raise FormatError(f"{label}: no 'Timecode' column; this is not a Live Link Face CSV")
+    for row_number, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise FormatError(
+                f"{label}: row {row_number} has {len(row)} cells, the header has {len(header)}; "
+                "the file is truncated or damaged"
+            )
+
+    def column(name: str) -> np.ndarray | None:
+        index = columns.get(name.lower())
+        if index is None:
+            return None
+        values = np.empty(len(body))
+        for row_number, row in enumerate(body, start=2):
+            try:
+                values[row_number - 2] = float(row[index])
+            except ValueError:
+                raise FormatError(
+                    f"{label}: row {row_number}, column {header[index]!r}: {row[index]!r} is not a number"
+                ) from None
+        if not np.all(np.isfinite(values)):
+            raise FormatError(f"{label}: column {header[index]!r} holds NaN or infinite values")
+        return values
+
+    names = [n for n in ARKIT_52 if n.lower() in columns]
+    missing = [pascal_case(n) for n in ARKIT_52 if n.lower() not in columns]
+    if missing:
+        warnings.append(
+            f"{len(missing)} ARKit column(s) missing, left out of the motion: {', '.join(missing)}"
+        )
+    known = {n.lower() for n in ARKIT_52} | {n.lower() for n in LIVE_LINK_HEAD_EYE_CHANNELS}
+    known |= {TIMECODE_COLUMN.lower(), COUNT_COLUMN.lower()}
+    extra = [h for h in header if h.lower() not in known]
+    if extra:
+        warnings.append(f"ignored {len(extra)} unknown column(s): {', '.join(extra)}")
+    weights = np.stack([column(n) for n in names], axis=1) if names else np.zeros((len(body), 0))
+
+    pose: dict[str, np.ndarray] = {}
+    absent_pose = []
+    for name in LIVE_LINK_HEAD_EYE_CHANNELS:
+        values = column(name)
+        if values is None:
+            absent_pose.append(name)
+            values = np.zeros(len(body))
+        pose[name] = values
+    if absent_pose:
+        warnings.append(f"head/eye column(s) missing, read as 0: {', '.join(absent_pose)}")
+    rotation = rotation_from_livelink(pose["HeadYaw"], pose["HeadPitch"], pose["HeadRoll"])
+    eye_rotation = None
+    if any(n not in absent_pose for n in LIVE_LINK_HEAD_EYE_CHANNELS[3:]):
+        eye_rotation = np.stack(
+            [
+                rotation_from_livelink(pose[f"{side}EyeYaw"], pose[f"{side}EyePitch"], pose[f"{side}EyeRoll"])
+                for side in ("Left", "Right")
+            ],
+            axis=1,
+        )
+
+    seconds, in_second, plain = _parse_timecodes([row[columns["timecode"]] for row in body], label)
+    if fps is not None:
+        if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
+            raise InputError(f"fps must be a finite number > 0, got {fps!r}")
+        rate = float(fps)
+    elif plain:
+        rate = DEFAULT_FPS
+        warnings.append(f"Timecode holds plain frame numbers; assuming {rate:g} fps (pass fps= to override)")
+    else:
+        rate = _infer_rate(seconds, in_second, warnings)
+    timecode_rate = round(rate)
+    if not plain and in_second.size and in_second.max() >= timecode_rate:
+        raise FormatError(
+            f"{label}: timecode frame {int(in_second.max())} does not exist at {rate:g} fps; "
+            "pass the take's real capture rate as fps"
+        )
+    absolute = seconds * timecode_rate + in_second
+    frames = np.round(absolute - absolute[0]).astype(np.int64)
+    if np.any(np.diff(frames) <= 0):
+        warnings.append("timecodes are not strictly increasing at this rate; frames numbered by row instead")
+        frames = np.arange(len(body), dtype=np.int64)
+
+    for message in warnings:
+        logger.warning("%s: %s", label, message)
+    if warnings_out is not None:
+        warnings_out.extend(warnings)
+    frame_count = len(body)
+    try:
+        return Motion(
+            names=tuple(names),
+            weights=weights,
+            rotation=rotation,
+            translation=np.zeros((frame_count, 3), np.float32),
+            sh=np.zeros((frame_count, SH_COEFFS), np.float32),
+            fps=rate,
+            frames=frames,
+            eye_rotation=eye_rotation,
+        )
+    except FacePersonaError as error:
+        raise FormatError(f"{label}: invalid take: {error}") from None
+
+
+def write_csv(motion: Motion, path: str | os.PathLike[str], start_frame: int = 0) -> list[str]:
+    """Write ``motion`` as a Live Link Face CSV (atomically); returns the warnings.
+
+    Channels are matched to ARKit names ignoring case (``EyeBlinkLeft`` = ``eyeBlinkLeft``);
+    others are dropped (listed in the warnings), absent ARKit channels are written as 0.
+    Timecodes are ``start_frame + motion.frames`` at the integer rate ``round(fps)``
+    (non-drop-frame, sub-frame 0).  Translation and SH have no column and are dropped.
+    """
+    if not isinstance(motion, Motion):
+        raise InputError(f"write_csv() takes a Motion, got {type(motion).__name__}")
+    if isinstance(start_frame, bool) or not isinstance(start_frame, int) or start_frame < 0:
+        raise InputError(f"start_frame must be an integer >= 0, got {start_frame!r}")
+    if motion.frames[0] + start_frame < 0:
+        raise InputError("frames + start_frame must be >= 0 to form a timecode; raise start_frame")
+    warnings: list[str] = []
+    lookup = {n.lower(): n for n in ARKIT_52}
+    source: dict[str, int] = {}
+    dropped = []
+    for index, name in enumerate(motion.names):
+        arkit = lookup.get(name.lower())
+        if arkit is None or arkit in source:
+            dropped.append(name)
+        else:
+            source[arkit] = index
+    if dropped:
+        warnings.append(
+            f"dropped {len(dropped)} channel(s) that are not ARKit blendshapes: {', '.join(dropped)}"
+        )
+    absent = [n for n in ARKIT_52 if n not in source]
+    if absent:
+        warnings.append(
+            f"{len(absent)} ARKit channel(s) not in the motion, written as 0: {', '.join(absent)}"
+        )
+    if np.any(motion.translation != 0):
+        warnings.append("head translation has no Live Link column and was dropped")
+    if np.any(motion.sh != 0):
+        warnings.append("SH lighting has no Live Link column and was dropped")
+    timecode_rate = max(1, round(motion.fps))
+    if abs(timecode_rate - motion.fps) > 1e-6:
+        warnings.append(
+            f"fps {motion.fps:g} written as {timecode_rate} fps non-drop timecode; read back with fps={motion.fps:g}"
+        )
+
+    frame_count = motion.num_frames
+    zeros = np.zeros(frame_count, np.float32)
+    head_yaw, head_pitch, head_roll = livelink_from_rotation(motion.rotation)
+    pose_columns = [head_yaw, head_pitch, head_roll]
+    if motion.eye_rotation is not None:
+        for side in range(2):
+            pose_columns.extend(livelink_from_rotation(motion.eye_rotation[:, side]))
+    else:
+        pose_columns.extend([zeros] * 6)
+    blend_columns = [motion.weights[:, source[n]] if n in source else zeros for n in LIVE_LINK_BLENDSHAPES]
+    table = np.stack(blend_columns + pose_columns, axis=1)
+
+    lines = [",".join(HEADER)]
+    for t in range(frame_count):
+        cells = [format_timecode(int(motion.frames[t]) + start_frame, timecode_rate), str(CHANNEL_COUNT)]
+        cells.extend(_format_value(v) for v in table[t])
+        lines.append(",".join(cells))
+    payload = ("\n".join(lines) + "\n").encode("utf-8")
+
+    def write(handle: BinaryIO) -> None:
+        handle.write(payload)
+
+    atomic_write(path, write)
+    for message in warnings:
+        logger.warning("%s: %s", path, message)
+    return warnings

@@ -1,0 +1,524 @@
+"""The Persona: one user's personalized face model (paper eqs. 1 and 2) and its file format.
+
+A persona file is a zip holding ``manifest.json`` plus one ``.npy`` member per
+array (never pickled); see ``docs/formats.md``.  :func:`load` validates
+everything and raises :class:`~ml_backend.errors.FormatError` on any problem;
+:func:`save` writes atomically.
+
+Frames and units follow ``docs/architecture.md``: template/Blender frame,
+meters; UVs in Blender's convention (origin bottom-left); albedo float32 RGB in
+[0, 1].
+"""
+
+from __future__ import annotations
+
+import datetime
+import functools
+import json
+import math
+import os
+import zipfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from . import __version__
+from .dynamic_albedo import DynamicAlbedo
+from .errors import FacePersonaError, FormatError, InputError
+from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
+from .regions import NUM_REGIONS
+
+PERSONA_FORMAT = "facepersona.persona"
+PERSONA_VERSION = 1
+UNITS = "meters"
+MANIFEST_NAME = "manifest.json"
+MAX_MANIFEST_BYTES = 1 << 22
+"""A manifest larger than 4 MiB is treated as damage."""
+
+MAX_COORD_M = 10.0
+"""Largest |coordinate| accepted for a face in meters; larger values usually mean millimetres."""
+
+UV_TOLERANCE = 1e-4
+"""UVs may stray this far outside [0, 1] (rounding in exporters)."""
+
+PRUNE_TOLERANCE = 1e-5
+"""Default: a dynamic map whose ``max |A_i Delta_i|`` is at most this is saved as zero.
+
+1e-5 is 1/390 of an 8-bit level, so even all 56 maps pruned at weight 1 move a
+texel by less than a sixth of a level."""
+
+DYNAMIC_DTYPES = ("float16", "float32")
+"""Storage dtypes for the dynamic albedo maps (always float32 in memory)."""
+
+DEFAULT_DYNAMIC_DTYPE = "float16"
+"""float16 halves the largest member; its error (<= 2**-11 relative, i.e. <= 2.5e-4 for
+|Delta| <= 0.5) is far below one 8-bit level (3.9e-3).  Use "float32" for bit-exact files."""
+
+ARRAY_MEMBERS: dict[str, str] = {
+    "neutral": "neutral.npy",
+    "blendshapes": "blendshapes.npy",
+    "faces": "faces.npy",
+    "uv": "uv.npy",
+    "albedo": "albedo.npy",
+    "albedo_dynamic": "albedo_dynamic.npy",
+    "masks": "masks.npy",
+    "vertex_part": "vertex_part.npy",
+    "face_part": "face_part.npy",
+}
+"""Persona field -> zip member name."""
+
+
+def _frozen(array: np.ndarray, dtype: np.dtype | type, name: str) -> np.ndarray:
+    """A C-contiguous read-only copy of ``array`` as ``dtype``."""
+    source = np.asarray(array)
+    if source.dtype.hasobject or not (
+        np.issubdtype(source.dtype, np.number) or np.issubdtype(source.dtype, np.bool_)
+    ):
+        raise InputError(f"{name} must be a numeric array, got dtype {source.dtype}")
+    out = np.array(source, dtype=dtype, copy=True, order="C")
+    out.flags.writeable = False
+    return out
+
+
+def _check_shape(array: np.ndarray, shape: tuple[int | None, ...], name: str, meaning: str) -> None:
+    ok = array.ndim == len(shape) and all(
+        s is None or s == a for s, a in zip(shape, array.shape, strict=True)
+    )
+    if not ok:
+        raise InputError(f"{name} has shape {array.shape}, expected {meaning}")
+
+
+def _check_finite(array: np.ndarray, name: str) -> None:
+    if not np.all(np.isfinite(array)):
+        raise InputError(f"{name} holds NaN or infinite values; recompute or re-export it")
+
+
+def _check_range(array: np.ndarray, low: float, high: float, name: str, hint: str) -> None:
+    if array.size and (float(array.min()) < low or float(array.max()) > high):
+        raise InputError(
+            f"{name} spans [{float(array.min()):.4g}, {float(array.max()):.4g}], outside [{low}, {high}]; {hint}"
+        )
+
+
+def _integer_array(array: np.ndarray, dtype: type, name: str) -> np.ndarray:
+    source = np.asarray(array)
+    if not (np.issubdtype(source.dtype, np.integer) or source.size == 0):
+        raise InputError(f"{name} must hold integers, got dtype {source.dtype}")
+    info = np.iinfo(dtype)
+    if source.size and (int(source.min()) < info.min or int(source.max()) > info.max):
+        raise InputError(f"{name} values do not fit {np.dtype(dtype).name}")
+    return _frozen(source, dtype, name)
+
+
+def _json_metadata(metadata: Mapping[str, Any]) -> Mapping[str, Any]:
+    if not isinstance(metadata, Mapping) or not all(isinstance(k, str) for k in metadata):
+        raise InputError("metadata must be a mapping with string keys")
+    try:
+        text = json.dumps(dict(metadata), allow_nan=False)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"metadata must be JSON-serialisable without NaN ({error})") from None
+    return MappingProxyType(json.loads(text))
+
+
+@dataclass(frozen=True, eq=False)
+class Persona:
+    """A personalized face model; every array is validated and stored read-only.
+
+    Attributes (V vertices, F triangles, K blendshapes, H x W albedo, h x w masks):
+        template_id: id of the template the topology comes from.
+        blendshape_names: K unique names, in blendshape order.
+        neutral: ``(V, 3)`` float32, meters, template/Blender frame.
+        blendshapes: ``(K, V, 3)`` float32 ABSOLUTE positions (not deltas), meters.
+        faces: ``(F, 3)`` int32 vertex indices in [0, V).
+        uv: ``(V, 2)`` float32 per-vertex UVs, Blender convention, within [0, 1].
+        albedo: ``(H, W, 3)`` float32 static albedo ``R_0 + Delta_0`` in [0, 1].
+        albedo_dynamic: :class:`DynamicAlbedo` ``(K, H, W, 3)`` signed corrections ``Delta_i``
+            (a dense ndarray is accepted and wrapped).
+        masks: ``(K, h, w)`` float32 UV attention masks ``A_i`` in [0, 1]; H and W must be
+            integer multiples of h and w (masks are upsampled by pixel repetition).
+        vertex_part: optional ``(V,)`` uint8 :class:`~ml_backend.regions.Region` ids.
+        face_part: optional ``(F,)`` uint8 Region ids.
+        metadata: free JSON data (source, created, frames used, software version...).
+        units: always ``"meters"``.
+    """
+
+    template_id: str
+    blendshape_names: tuple[str, ...]
+    neutral: np.ndarray
+    blendshapes: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray
+    albedo: np.ndarray
+    albedo_dynamic: DynamicAlbedo
+    masks: np.ndarray
+    vertex_part: np.ndarray | None = None
+    face_part: np.ndarray | None = None
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+    units: str = UNITS
+
+    def __post_init__(self) -> None:
+        put = functools.partial(object.__setattr__, self)
+        if not isinstance(self.template_id, str) or not self.template_id.strip():
+            raise InputError("template_id must be a non-empty string naming the template")
+        if self.units != UNITS:
+            raise InputError(f"units must be {UNITS!r}, got {self.units!r}; convert the arrays to meters")
+        if isinstance(self.blendshape_names, str) or not isinstance(self.blendshape_names, Sequence):
+            raise InputError("blendshape_names must be a sequence of strings (one per blendshape)")
+        names = tuple(self.blendshape_names)
+        if not all(isinstance(n, str) and n.strip() for n in names):
+            raise InputError("blendshape_names must be non-empty strings")
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise InputError(f"blendshape names must be unique; duplicated: {', '.join(duplicates)}")
+        put("blendshape_names", names)
+        count = len(names)
+
+        neutral = _frozen(self.neutral, np.float32, "neutral")
+        _check_shape(neutral, (None, 3), "neutral", "(V, 3)")
+        vertices = neutral.shape[0]
+        if vertices < 3:
+            raise InputError(f"neutral has {vertices} vertices; a face mesh needs at least 3")
+        blendshapes = _frozen(self.blendshapes, np.float32, "blendshapes")
+        _check_shape(blendshapes, (count, vertices, 3), "blendshapes", f"(K={count}, V={vertices}, 3)")
+        for name, array in (("neutral", neutral), ("blendshapes", blendshapes)):
+            _check_finite(array, name)
+            _check_range(array, -MAX_COORD_M, MAX_COORD_M, name, "positions are in meters; convert them")
+
+        faces = _integer_array(self.faces, np.int32, "faces")
+        _check_shape(faces, (None, 3), "faces", "(F, 3) triangles")
+        if faces.shape[0] < 1:
+            raise InputError("faces is empty; a persona needs at least one triangle")
+        _check_range(faces, 0, vertices - 1, "faces", f"indices must address the {vertices} vertices")
+
+        uv = _frozen(self.uv, np.float32, "uv")
+        _check_shape(uv, (vertices, 2), "uv", f"(V={vertices}, 2)")
+        _check_finite(uv, "uv")
+        _check_range(uv, -UV_TOLERANCE, 1 + UV_TOLERANCE, "uv", "UVs must lie in the unit square")
+
+        albedo = _frozen(self.albedo, np.float32, "albedo")
+        _check_shape(albedo, (None, None, 3), "albedo", "(H, W, 3) RGB")
+        height, width = albedo.shape[:2]
+        if height < 1 or width < 1:
+            raise InputError("albedo is empty")
+        _check_finite(albedo, "albedo")
+        _check_range(albedo, 0.0, 1.0, "albedo", "albedo is float RGB in [0, 1]")
+
+        dynamic = self.albedo_dynamic
+        if not isinstance(dynamic, DynamicAlbedo):
+            dynamic = DynamicAlbedo.from_dense(np.asarray(dynamic))
+        if dynamic.shape != (count, height, width, 3):
+            raise InputError(
+                f"albedo_dynamic has shape {dynamic.shape}, expected (K={count}, H={height}, W={width}, 3)"
+            )
+
+        masks = _frozen(self.masks, np.float32, "masks")
+        _check_shape(masks, (count, None, None), "masks", f"(K={count}, h, w)")
+        mask_h, mask_w = masks.shape[1:]
+        if mask_h < 1 or mask_w < 1 or height % mask_h or width % mask_w:
+            raise InputError(
+                f"mask size {mask_h}x{mask_w} must divide the albedo size {height}x{width}; "
+                "resample the masks to the albedo resolution or an integer fraction of it"
+            )
+        _check_finite(masks, "masks")
+        _check_range(masks, 0.0, 1.0, "masks", "attention masks are in [0, 1]")
+
+        for attr, length, what in (("vertex_part", vertices, "V"), ("face_part", faces.shape[0], "F")):
+            value = getattr(self, attr)
+            if value is None:
+                continue
+            part = _integer_array(value, np.uint8, attr)
+            _check_shape(part, (length,), attr, f"({what}={length},)")
+            _check_range(part, 0, NUM_REGIONS - 1, attr, "values are ml_backend.regions.Region ids")
+            put(attr, part)
+
+        put("neutral", neutral)
+        put("blendshapes", blendshapes)
+        put("faces", faces)
+        put("uv", uv)
+        put("albedo", albedo)
+        put("albedo_dynamic", dynamic)
+        put("masks", masks)
+        put("metadata", _json_metadata(self.metadata))
+
+    @property
+    def num_vertices(self) -> int:
+        """V."""
+        return int(self.neutral.shape[0])
+
+    @property
+    def num_blendshapes(self) -> int:
+        """K."""
+        return len(self.blendshape_names)
+
+    @functools.cached_property
+    def deltas(self) -> np.ndarray:
+        """``(K, V, 3)`` float32 blendshape offsets ``S_i - S_0`` in meters (read-only)."""
+        deltas = self.blendshapes - self.neutral[None]
+        deltas.flags.writeable = False
+        return deltas
+
+    @functools.cached_property
+    def masks_full(self) -> np.ndarray:
+        """``(K, H, W)`` float32 masks upsampled to the albedo resolution by pixel repetition."""
+        height, width = self.albedo.shape[:2]
+        rows, cols = height // self.masks.shape[1], width // self.masks.shape[2]
+        full = np.repeat(np.repeat(self.masks, rows, axis=1), cols, axis=2)
+        full.flags.writeable = False
+        return full
+
+    def _weights(self, weights: np.ndarray) -> np.ndarray:
+        w = np.asarray(weights, dtype=np.float32)
+        if w.ndim not in (1, 2) or w.shape[-1] != self.num_blendshapes:
+            raise InputError(f"weights have shape {w.shape}, expected (K={self.num_blendshapes},) or (T, K)")
+        if not np.all(np.isfinite(w)):
+            raise InputError("weights hold NaN or infinite values")
+        return w
+
+    def evaluate(self, weights: np.ndarray) -> np.ndarray:
+        """Blend shapes: ``S_0 + sum_i w_i (S_i - S_0)`` (paper eq. 1 with ``w_0 = 1 - sum w_i``).
+
+        ``weights``: ``(K,)`` or ``(T, K)``.  Returns ``(V, 3)`` or ``(T, V, 3)`` float32 meters.
+        """
+        w = self._weights(weights)
+        flat = self.deltas.reshape(self.num_blendshapes, -1)
+        out = self.neutral.reshape(-1) + w @ flat
+        return out.reshape((*w.shape[:-1], self.num_vertices, 3)).astype(np.float32, copy=False)
+
+    def albedo_at(self, weights: np.ndarray, clip: bool = True) -> np.ndarray:
+        """Expression albedo ``R_static + sum_i w_i A_i Delta_i`` (paper eq. 2), ``(H, W, 3)`` float32.
+
+        ``weights``: ``(K,)``.  Zero (pruned) maps and zero weights cost nothing.  With
+        ``clip`` (default) the result is clipped to [0, 1] for use as a texture.
+        """
+        w = self._weights(weights)
+        if w.ndim != 1:
+            raise InputError(f"albedo_at takes one weight vector (K,), got shape {w.shape}")
+        out = np.array(self.albedo, dtype=np.float32, copy=True)
+        masks = self.masks_full
+        for index, correction in self.albedo_dynamic.items():
+            if w[index] != 0.0:
+                out += w[index] * masks[index][..., None] * correction
+        return np.clip(out, 0.0, 1.0) if clip else out
+
+
+# --------------------------------------------------------------------------- saving
+
+
+def save(
+    persona: Persona,
+    path: str | os.PathLike[str],
+    *,
+    dynamic_dtype: str = DEFAULT_DYNAMIC_DTYPE,
+    prune_tolerance: float = PRUNE_TOLERANCE,
+) -> Path:
+    """Write ``persona`` to ``path`` atomically (temp file in the same folder + ``os.replace``).
+
+    ``dynamic_dtype``: "float16" (default, see :data:`DEFAULT_DYNAMIC_DTYPE`) or "float32".
+    ``prune_tolerance``: dynamic maps with ``max |A_i Delta_i| <= prune_tolerance`` are saved
+    as zero (recorded in the manifest); pass 0 to keep every non-zero map.
+    """
+    if not isinstance(persona, Persona):
+        raise InputError(f"save() takes a Persona, got {type(persona).__name__}")
+    if dynamic_dtype not in DYNAMIC_DTYPES:
+        raise InputError(f"dynamic_dtype must be one of {DYNAMIC_DTYPES}, got {dynamic_dtype!r}")
+    if not (
+        isinstance(prune_tolerance, int | float) and math.isfinite(prune_tolerance) and prune_tolerance >= 0
+    ):
+        raise InputError(f"prune_tolerance must be a finite number >= 0, got {prune_tolerance!r}")
+    dynamic = persona.albedo_dynamic.pruned(persona.masks_full, float(prune_tolerance))
+    stored = list(dynamic.stored_indices)
+    height, width = persona.albedo.shape[:2]
+    packed = np.zeros((len(stored), height, width, 3), dtype=dynamic_dtype)
+    for slot, index in enumerate(stored):
+        packed[slot] = dynamic.map(index)
+
+    arrays: dict[str, np.ndarray] = {
+        "neutral": persona.neutral,
+        "blendshapes": persona.blendshapes,
+        "faces": persona.faces,
+        "uv": persona.uv,
+        "albedo": persona.albedo,
+        "albedo_dynamic": packed,
+        "masks": persona.masks,
+    }
+    if persona.vertex_part is not None:
+        arrays["vertex_part"] = persona.vertex_part
+    if persona.face_part is not None:
+        arrays["face_part"] = persona.face_part
+
+    metadata = dict(persona.metadata)
+    metadata.setdefault("software_version", __version__)
+    metadata.setdefault("created", datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"))
+    manifest = {
+        "format": PERSONA_FORMAT,
+        "version": PERSONA_VERSION,
+        "template_id": persona.template_id,
+        "units": persona.units,
+        "blendshape_names": list(persona.blendshape_names),
+        "members": {
+            key: {"file": ARRAY_MEMBERS[key], "dtype": array.dtype.name, "shape": list(array.shape)}
+            for key, array in arrays.items()
+        },
+        "albedo_dynamic": {
+            "stored": stored,
+            "pruned_as_zero": list(dynamic.zero_indices),
+            "storage_dtype": dynamic_dtype,
+            "prune_tolerance": float(prune_tolerance),
+        },
+        "metadata": metadata,
+    }
+
+    def write(handle: BinaryIO) -> None:
+        with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+            archive.writestr(MANIFEST_NAME, json.dumps(manifest, indent=1, allow_nan=False))
+            for key, array in arrays.items():
+                write_npy_member(archive, ARRAY_MEMBERS[key], array)
+
+    return atomic_write(path, write)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _field(manifest: Mapping[str, Any], key: str, kind: type | tuple[type, ...], label: str) -> Any:
+    if key not in manifest:
+        raise FormatError(f"{label}: manifest lacks {key!r}; the file is incomplete, re-export it")
+    value = manifest[key]
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise FormatError(f"{label}: manifest field {key!r} has the wrong type; re-export the file")
+    return value
+
+
+def _read_manifest(archive: zipfile.ZipFile, label: str) -> dict[str, Any]:
+    try:
+        info = archive.getinfo(MANIFEST_NAME)
+    except KeyError:
+        raise FormatError(
+            f"{label}: no {MANIFEST_NAME}; this is not a FacePersona persona file (or it is damaged)"
+        ) from None
+    if info.file_size > MAX_MANIFEST_BYTES:
+        raise FormatError(f"{label}: {MANIFEST_NAME} is implausibly large; the file is damaged")
+    try:
+        manifest = json.loads(archive.read(MANIFEST_NAME).decode("utf-8"))
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise FormatError(
+            f"{label}: {MANIFEST_NAME} is not valid JSON ({error}); the file is damaged"
+        ) from None
+    if not isinstance(manifest, dict):
+        raise FormatError(f"{label}: {MANIFEST_NAME} is not a JSON object; the file is damaged")
+    return manifest
+
+
+def _check_header(manifest: Mapping[str, Any], label: str) -> None:
+    fmt = manifest.get("format")
+    if fmt != PERSONA_FORMAT:
+        raise FormatError(
+            f"{label}: format is {fmt!r}, expected {PERSONA_FORMAT!r}; this is not a persona file"
+        )
+    version = manifest.get("version")
+    if version != PERSONA_VERSION or isinstance(version, bool):
+        raise FormatError(
+            f"{label}: persona format version {version!r} is not supported (this FacePersona reads "
+            f"version {PERSONA_VERSION}); update FacePersona or re-export the persona"
+        )
+
+
+def _index_list(value: Any, count: int, key: str, label: str) -> list[int]:
+    ok = isinstance(value, list) and all(isinstance(i, int) and not isinstance(i, bool) for i in value)
+    if not ok or any(not 0 <= i < count for i in value) or len(set(value)) != len(value):
+        raise FormatError(
+            f"{label}: albedo_dynamic.{key} is not a list of distinct indices in 0..{count - 1}"
+        )
+    return list(value)
+
+
+def _load_arrays(archive: zipfile.ZipFile, manifest: Mapping[str, Any], label: str) -> dict[str, np.ndarray]:
+    members = _field(manifest, "members", dict, label)
+    names = _field(manifest, "blendshape_names", list, label)
+    dyn = _field(manifest, "albedo_dynamic", dict, label)
+    storage = dyn.get("storage_dtype")
+    if storage not in DYNAMIC_DTYPES:
+        raise FormatError(f"{label}: albedo_dynamic.storage_dtype {storage!r} is not one of {DYNAMIC_DTYPES}")
+    expected_dtypes = {
+        "neutral": "float32",
+        "blendshapes": "float32",
+        "faces": "int32",
+        "uv": "float32",
+        "albedo": "float32",
+        "albedo_dynamic": storage,
+        "masks": "float32",
+        "vertex_part": "uint8",
+        "face_part": "uint8",
+    }
+    arrays: dict[str, np.ndarray] = {}
+    for key, member in ARRAY_MEMBERS.items():
+        entry = members.get(key)
+        if entry is None:
+            if key in ("vertex_part", "face_part"):
+                continue
+            raise FormatError(
+                f"{label}: manifest lists no {key!r} array; the file is incomplete, re-export it"
+            )
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
+            raise FormatError(f"{label}: manifest entry for {key!r} has no valid shape; the file is damaged")
+        arrays[key] = read_npy_member(archive, member, expected_dtypes[key], shape, label)
+    stored = _index_list(dyn.get("stored"), len(names), "stored", label)
+    pruned = _index_list(dyn.get("pruned_as_zero"), len(names), "pruned_as_zero", label)
+    if sorted(stored + pruned) != list(range(len(names))):
+        raise FormatError(
+            f"{label}: albedo_dynamic.stored and .pruned_as_zero must together list each of the "
+            f"{len(names)} blendshapes once; the file is damaged"
+        )
+    packed = arrays["albedo_dynamic"]
+    if packed.ndim != 4 or packed.shape[0] != len(stored):
+        raise FormatError(
+            f"{label}: albedo_dynamic.npy holds {packed.shape[:1]} maps, manifest says {len(stored)} are stored"
+        )
+    arrays["albedo_dynamic_indices"] = np.asarray(stored, dtype=np.int64)
+    return arrays
+
+
+def load(path: str | os.PathLike[str]) -> Persona:
+    """Read and validate a persona file; raises :class:`FormatError` (or :class:`InputError` if absent)."""
+    target = Path(path)
+    label = str(target)
+    if not target.is_file():
+        raise InputError(f"persona file {label} does not exist; check the path")
+    try:
+        with zipfile.ZipFile(target) as archive:
+            manifest = _read_manifest(archive, label)
+            _check_header(manifest, label)
+            arrays = _load_arrays(archive, manifest, label)
+        names = manifest["blendshape_names"]
+        packed = arrays.pop("albedo_dynamic")
+        indices = arrays.pop("albedo_dynamic_indices")
+        albedo = arrays["albedo"]
+        if albedo.ndim != 3 or packed.shape[1:] != albedo.shape:
+            raise FormatError(
+                f"{label}: albedo_dynamic maps do not match the albedo size; the file is damaged"
+            )
+        maps = {int(i): packed[slot].astype(np.float32) for slot, i in enumerate(indices)}
+        dynamic = DynamicAlbedo(len(names), albedo.shape[0], albedo.shape[1], maps)
+        metadata = manifest.get("metadata", {})
+        return Persona(
+            template_id=_field(manifest, "template_id", str, label),
+            blendshape_names=tuple(names),
+            albedo_dynamic=dynamic,
+            metadata=metadata if isinstance(metadata, dict) else {},
+            units=_field(manifest, "units", str, label),
+            **arrays,
+        )
+    except FormatError:
+        raise
+    except FacePersonaError as error:
+        raise FormatError(f"{label}: invalid persona: {error}") from None
+    except ZIP_READ_ERRORS as error:
+        raise FormatError(
+            f"{label}: not a readable persona file ({type(error).__name__}: {error}); "
+            "it is truncated or damaged, re-export it"
+        ) from None
