@@ -1,0 +1,264 @@
+"""Every dimension, loss weight and training setting of ModelNet / TrackNet in one frozen tree.
+
+Plain Python (no torch), so the runtime can read a model's JSON sidecar without torch.  The
+paper's loss weights live in its supplementary material, which we do not have; each value
+below records why it was chosen.  ``TrainingConfig.to_dict`` / ``from_dict`` round-trip the
+tree through the checkpoint and ONNX metadata (unknown or missing keys raise).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..camera import DEFAULT_DISTANCE_M
+from ..errors import FormatError
+
+CONFIG_VERSION = 1
+"""Bumped whenever a field changes meaning; stored in checkpoints and model JSON."""
+
+
+@dataclass(frozen=True)
+class NetDims:
+    """Network sizes and output parametrisations (shapes are per image / per identity)."""
+
+    num_blendshapes: int = 56
+    """K: the template's expression blendshapes (paper section 3.2)."""
+    uv_size: int = 128
+    """Side of the UV maps the decoders predict (paper section 4: 128 x 128 for 12K vertices)."""
+    image_px: int = 128
+    """Input side of both nets and of the training renders.  The paper uses 224; 128 keeps a
+    2-core CPU training step under a second and matches the UV size, so the U-Net skips of
+    ModelNet line up with the decoder resolutions (crops are 224 px, resized to 128)."""
+    sh_coeffs: int = 27
+    """9 SH coefficients per color channel (paper section 3.3)."""
+    model_channels: tuple[int, ...] = (16, 32, 64, 96, 128)
+    """E^model widths after each stride-2 stage: 128 px -> 64, 32, 16, 8, 4.  Small so the
+    decoder's 128 x 128 layers stay cheap on a CPU (the issue asks for CPU-sized ModelNet)."""
+    decoder_channels: tuple[int, ...] = (96, 64, 48, 32, 24)
+    """Widths of D_S and D_R after each x2 upsampling: 4 px -> 8, 16, 32, 64, 128."""
+    shape_scale_m: float = 0.01
+    """Decoder output 1.0 = 1 cm of shape correction: the identity differences we expect are
+    millimeters to ~1 cm, so unit-scale activations map to the right range."""
+    albedo_scale: float = 0.25
+    """Decoder output 1.0 = 0.25 albedo units: skin-tone and wrinkle corrections rarely exceed this."""
+    track_widths: tuple[int, ...] = (32, 64, 128, 256)
+    """ResNet-18 stage widths of E^track (2 BasicBlocks per stage).  Half of the usual 64..512:
+    4x fewer FLOPs, so CPU training is affordable and ONNX latency beats the paper's 15.4 ms."""
+    track_fc_hidden: int = 256
+    """Hidden width of TrackNet's fully connected layers."""
+    weight_logit_init: float = -3.0
+    """Initial bias of the expression logits: sigmoid(-3) ~ 0.05, so training starts near the
+    neutral face (expressions are sparse) instead of every blendshape at 0.5."""
+    rotation_scale_rad: float = 1.0
+    """TrackNet's Euler output 1.0 = 1 rad (yaw reaches +-60 deg = +-1.05 rad)."""
+    translation_scale_m: float = 0.1
+    """TrackNet's translation output 1.0 = 10 cm around the default crop camera distance."""
+    translation_init_m: tuple[float, float, float] = (0.0, 0.0, DEFAULT_DISTANCE_M)
+    """Translation (camera frame) at zero output: the face centered at the crop distance."""
+    ambient_init: float = 0.8
+    """SH band-0 coefficient at zero output (the renderer's neutral light, AMBIENT_INIT)."""
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """lambda_* of eq. 3 plus the two weights inside eq. 4 and eq. 8.
+
+    Scale reasoning: the l2,1 photometric term of a roughly aligned face is ~0.1, so it is the
+    unit; every other term is weighted to contribute about as much when its error is at the
+    level we care about.
+    """
+
+    photometric: float = 1.0
+    """eq. 4, lambda_ph: the reference term."""
+    image_gradient: float = 1.0
+    """eq. 4's image-gradient twin: gradients are ~3x smaller than colors, so weight 1 makes it a
+    detail term that does not dominate."""
+    landmark: float = 40.0
+    """lambda_lm on mean squared landmark error in image-fraction units: Deep3DFaceRecon's
+    1.6e-3 per px^2 relative to its 1.92 photometric weight, times 224^2 px^2, is ~42."""
+    parsing: float = 0.5
+    """eq. 5, lambda_pa on the per-frame RMS one-hot difference (~0.1-0.3 when misaligned);
+    half of the photometric weight so it guides geometry without fighting the colors."""
+    laplacian: float = 1.0e6
+    """eq. 6, lambda_sd on the mean squared edge difference of Delta_0^S in m^2: a 0.1 mm
+    roughness between neighbours (1e-8 m^2) costs 0.01, a tenth of the photometric term."""
+    blendshape_gradient: float = 1.0
+    """eq. 7, lambda_bg on the mean squared Frobenius change of deformation gradients
+    (dimensionless; a semantic change of a blendshape is O(0.1) per triangle)."""
+    weights_l1: float = 0.01
+    """L1 on the expression weights (sparse, paper 3.4); small because the corpus's
+    expressions are sparse already and a large weight biases intensities low."""
+    lighting: float = 0.05
+    """lambda of eq. 8 as a whole (L_reg^gamma): keeps the light nearly monochromatic."""
+    lighting_gamma: float = 0.1
+    """lambda_gamma inside eq. 8 on ||gamma||_2: a weak pull that bounds the overall light."""
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """Switches reproducing the rows of the paper's Table 1.
+
+    Row A (prior only) uses the template with no corrections (paper Fig. 3 b); B adds the
+    shape corrections Delta_0^S and Delta_i^S; C adds the albedo corrections Delta_0^R and
+    Delta_i^R; D adds the parsing loss; the final row adds the blendshape gradient loss.
+    The trainable mean albedo R_0^t is part of the prior and trains in every row.
+    """
+
+    shape_corrections: bool = True
+    albedo_corrections: bool = True
+    parsing_loss: bool = True
+    gradient_loss: bool = True
+
+
+ABLATION_ROWS: dict[str, Ablation] = {
+    "A_prior": Ablation(False, False, False, False),
+    "B_blendshapes": Ablation(True, False, False, False),
+    "C_albedo": Ablation(True, True, False, False),
+    "D_parsing": Ablation(True, True, True, False),
+    "final": Ablation(True, True, True, True),
+}
+"""Table 1 rows, top to bottom."""
+
+
+@dataclass(frozen=True)
+class CorpusConfig:
+    """The synthetic training corpus (``ml_backend.train.corpus``)."""
+
+    frames_per_identity: int = 4
+    """N of the paper's training mini-batches."""
+    identity_shape_m: float = 0.006
+    """Peak of the smooth identity correction (6 mm: faces differ by millimeters to a cm)."""
+    identity_grid: int = 5
+    """Control grid (per UV side) of the smooth identity and albedo fields: 5 x 5 bumps over the
+    face gives cheek / nose / chin sized variations."""
+    blendshape_gain_sd: float = 0.25
+    """SD of the per-person intensity gain of each blendshape's displacement (how far one
+    person's smile goes compared to the template's)."""
+    blendshape_noise_m: float = 0.002
+    """Peak of the free-form per-blendshape correction inside its attention mask."""
+    skin_tone_sd: float = 0.12
+    """SD of the per-channel multiplicative skin tone."""
+    albedo_noise: float = 0.06
+    """Peak of the smooth static albedo variation."""
+    wrinkle_depth: float = 0.15
+    """Darkening of expression-specific wrinkle stripes inside a blendshape's mask."""
+    wrinkle_fraction: float = 0.3
+    """Fraction of blendshapes that get dynamic wrinkle detail for a person."""
+    wrinkle_cycles: tuple[float, float] = (8.0, 20.0)
+    """Range of stripe frequency, cycles per UV side."""
+    mean_active_blendshapes: float = 3.0
+    """Poisson mean of the number of active blendshapes per frame (sparse expressions)."""
+    weight_range: tuple[float, float] = (0.2, 1.0)
+    """Range of an active blendshape's weight."""
+    yaw_max_deg: float = 60.0
+    pitch_max_deg: float = 25.0
+    roll_max_deg: float = 15.0
+    depth_range_m: tuple[float, float] = (1.0, 1.5)
+    """Camera distance of the source frame; the crop normalises it."""
+    ambient_range: tuple[float, float] = (0.55, 1.05)
+    """Range of the band-0 SH coefficient."""
+    light_color_sd: float = 0.08
+    """SD of per-channel band-0 deviations (slightly colored light)."""
+    directional_sd: float = 0.3
+    """SD of the band-1 coefficients (directional light)."""
+    band2_sd: float = 0.08
+    """SD of the band-2 coefficients."""
+    crop_jitter_shift: float = 0.04
+    """Crop center jitter as a fraction of the crop side."""
+    crop_jitter_scale: float = 0.06
+    """Crop scale jitter (relative SD)."""
+    source_px: int = 224
+    """Side of the rendered source frame the crop is cut from."""
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Two-stage training (paper section 4, implementation details)."""
+
+    stage1_lr: float = 1e-4
+    """Paper: Adam, 1e-4, TrackNet and ModelNet jointly."""
+    stage2_lr: float = 1e-5
+    """Paper: 1e-5 for ModelNet fine-tuning with TrackNet frozen."""
+    stage1_steps: int = 6000
+    stage2_steps: int = 1500
+    """Paper's stage 2 is ~1/4 of stage 1 (5 h vs 20 h); 6000 + 1500 steps at ~60 steps/min
+    fill the ~2 h CPU budget of ``make train``."""
+    identities_per_step: int = 2
+    """Identities per step (x N frames).  The paper uses 8; 2 keeps a CPU step under a second."""
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    grad_clip_norm: float = 10.0
+    """Clip the global gradient norm: the renderer's gradients spike when the face leaves the
+    crop early in training."""
+    checkpoint_every: int = 200
+    log_every: int = 10
+    bf16_autocast: bool = True
+    """bf16 autocast for the convolutions (CPU), the losses stay float32."""
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """The whole tree; one instance per training run."""
+
+    dims: NetDims = field(default_factory=NetDims)
+    loss: LossWeights = field(default_factory=LossWeights)
+    ablation: Ablation = field(default_factory=Ablation)
+    corpus: CorpusConfig = field(default_factory=CorpusConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    seed: int = 20200823
+    """Training corpus seed (ECCV 2020's first day).  Held-out sets must use another seed."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Nested plain dict (tuples become lists) for JSON."""
+        return _to_plain(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainingConfig:
+        """Inverse of :meth:`to_dict`; raises :class:`FormatError` on unknown or missing keys."""
+        return _build(cls, data, "config")
+
+
+def _to_plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_to_plain(v) for v in value]
+    return value
+
+
+def _build(kind: type, data: Any, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise FormatError(f"{where}: expected an object, got {type(data).__name__}; re-export the model")
+    fields = {f.name: f for f in dataclasses.fields(kind)}
+    unknown = set(data) - set(fields)
+    missing = set(fields) - set(data)
+    if unknown or missing:
+        raise FormatError(
+            f"{where}: unknown keys {sorted(unknown)}, missing keys {sorted(missing)}; the file was "
+            "written by another version of FacePersona: retrain or re-export it"
+        )
+    values: dict[str, Any] = {}
+    for name in fields:
+        raw = data[name]
+        sub = _NESTED.get(name)
+        if sub is not None:
+            values[name] = _build(sub, raw, f"{where}.{name}")
+        elif isinstance(raw, list):
+            values[name] = tuple(raw)
+        else:
+            values[name] = raw
+    return kind(**values)
+
+
+_NESTED: dict[str, type] = {
+    "dims": NetDims,
+    "loss": LossWeights,
+    "ablation": Ablation,
+    "corpus": CorpusConfig,
+    "optim": OptimConfig,
+}
+
+DEG = math.pi / 180.0
+"""Radians per degree."""
