@@ -1,0 +1,1 @@
+"""onnxruntime sessions for the networks the engine runs (face detector, FaceMesh, ...)."""

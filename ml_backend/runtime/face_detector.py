@@ -1,0 +1,208 @@
+"""MediaPipe BlazeFace (short and full range) on onnxruntime, decoded as MediaPipe does.
+
+Anchors follow MediaPipe's ``SsdAnchorsCalculator``; box and keypoint decoding its
+``TensorsToDetectionsCalculator`` (``reverse_output_order``, sigmoid scores clipped at 100);
+overlapping boxes merge with its weighted non-maximum suppression.  The options are those of
+``face_detection_short_range.pbtxt`` / ``face_detection_full_range.pbtxt``.
+
+Detections are in source-image pixels (origin at the top-left corner).  Keypoints: 0 right
+eye, 1 left eye, 2 nose tip, 3 mouth center, 4 right ear tragion, 5 left ear tragion
+(the subject's sides in a non-mirrored image).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .face_models import DEFAULT_THREADS, OnnxModel
+
+
+@dataclass(frozen=True)
+class DetectorOptions:
+    """One BlazeFace variant: model name, input size, anchor layout and thresholds."""
+
+    model: str
+    input_size: int
+    strides: tuple[int, ...]
+    interpolated_scale_aspect_ratio: float
+    min_score: float
+    min_scale: float = 0.1484375
+    max_scale: float = 0.75
+    anchor_offset: float = 0.5
+    num_keypoints: int = 6
+    score_clip: float = 100.0
+    nms_iou: float = 0.3
+
+
+SHORT_RANGE = DetectorOptions(
+    model="face_detection_short_range",
+    input_size=128,
+    strides=(8, 16, 16, 16),
+    interpolated_scale_aspect_ratio=1.0,
+    min_score=0.5,
+)
+"""Faces within about 2 m of the camera (896 anchors)."""
+
+FULL_RANGE = DetectorOptions(
+    model="face_detection_full_range",
+    input_size=192,
+    strides=(4,),
+    interpolated_scale_aspect_ratio=0.0,
+    min_score=0.6,
+)
+"""Small and distant faces, up to about 5 m (2304 anchors)."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A face box (x0, y0, x1, y1) px, six keypoints (6, 2) px and a score in [0, 1]."""
+
+    box: np.ndarray
+    keypoints: np.ndarray
+    score: float
+
+    @property
+    def area(self) -> float:
+        return float(max(self.box[2] - self.box[0], 0.0) * max(self.box[3] - self.box[1], 0.0))
+
+
+def _anchor_scale(options: DetectorOptions, index: int) -> float:
+    layers = len(options.strides)
+    if layers == 1:
+        return (options.min_scale + options.max_scale) * 0.5
+    return options.min_scale + (options.max_scale - options.min_scale) * index / (layers - 1)
+
+
+def ssd_anchors(options: DetectorOptions) -> np.ndarray:
+    """Anchor centers (N, 2) in [0, 1] (x, y), as SsdAnchorsCalculator with fixed anchor size.
+
+    Consecutive layers with equal stride share one feature map; each contributes one anchor per
+    aspect ratio (here 1.0) plus one interpolated-scale anchor when that ratio is > 0.
+    """
+    strides = options.strides
+    centers: list[np.ndarray] = []
+    layer = 0
+    while layer < len(strides):
+        per_cell = 0
+        last = layer
+        while last < len(strides) and strides[last] == strides[layer]:
+            per_cell += 1 + (options.interpolated_scale_aspect_ratio > 0)
+            last += 1
+        cells = math.ceil(options.input_size / strides[layer])
+        ys, xs = np.meshgrid(np.arange(cells), np.arange(cells), indexing="ij")
+        grid = np.stack([(xs + options.anchor_offset) / cells, (ys + options.anchor_offset) / cells], axis=-1)
+        centers.append(np.repeat(grid.reshape(-1, 2), per_cell, axis=0))
+        layer = last
+    return np.concatenate(centers).astype(np.float64)
+
+
+def decode_boxes(
+    raw_boxes: np.ndarray, raw_scores: np.ndarray, anchors: np.ndarray, options: DetectorOptions
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raw outputs (N, 16), (N,) -> boxes (N, 4) xyxy, keypoints (N, K, 2) in [0, 1], scores (N,)."""
+    size = float(options.input_size)
+    raw = raw_boxes.astype(np.float64)
+    center = raw[:, 0:2] / size + anchors
+    half = raw[:, 2:4] / size / 2.0
+    boxes = np.concatenate([center - half, center + half], axis=1)
+    kp = raw[:, 4 : 4 + 2 * options.num_keypoints].reshape(-1, options.num_keypoints, 2) / size
+    keypoints = kp + anchors[:, None, :]
+    logits = np.clip(raw_scores.astype(np.float64), -options.score_clip, options.score_clip)
+    scores = 1.0 / (1.0 + np.exp(-logits))
+    return boxes, keypoints, scores
+
+
+def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    x0 = np.maximum(box[0], boxes[:, 0])
+    y0 = np.maximum(box[1], boxes[:, 1])
+    x1 = np.minimum(box[2], boxes[:, 2])
+    y1 = np.minimum(box[3], boxes[:, 3])
+    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    return inter / np.maximum(area + areas - inter, 1e-12)
+
+
+def weighted_nms(
+    boxes: np.ndarray, keypoints: np.ndarray, scores: np.ndarray, iou_threshold: float
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """MediaPipe's WEIGHTED suppression: each cluster's score-weighted mean box/keypoints, top score."""
+    order = np.argsort(-scores, kind="stable")
+    boxes, keypoints, scores = boxes[order], keypoints[order], scores[order]
+    remaining = np.ones(len(scores), dtype=bool)
+    merged: list[tuple[np.ndarray, np.ndarray, float]] = []
+    for i in range(len(scores)):
+        if not remaining[i]:
+            continue
+        cluster = remaining & (_iou(boxes[i], boxes) > iou_threshold)
+        cluster[i] = True
+        weights = scores[cluster] / scores[cluster].sum()
+        box = (boxes[cluster] * weights[:, None]).sum(axis=0)
+        kps = (keypoints[cluster] * weights[:, None, None]).sum(axis=0)
+        merged.append((box, kps, float(scores[i])))
+        remaining &= ~cluster
+    return merged
+
+
+def letterbox_matrix(width: int, height: int, size: int) -> np.ndarray:
+    """(2, 3) source px -> tensor px: fit the image into a size x size square, centered."""
+    scale = size / max(width, height)
+    new_w, new_h = max(round(width * scale), 1), max(round(height * scale), 1)
+    pad_x, pad_y = (size - new_w) // 2, (size - new_h) // 2
+    return np.array([[new_w / width, 0.0, pad_x], [0.0, new_h / height, pad_y]])
+
+
+def letterbox(image_u8: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """RGB uint8 (H, W, 3) -> (size, size, 3) uint8 letterboxed with zeros, and its matrix."""
+    height, width = image_u8.shape[:2]
+    matrix = letterbox_matrix(width, height, size)
+    new_w = round(matrix[0, 0] * width)
+    new_h = round(matrix[1, 1] * height)
+    interp = cv2.INTER_AREA if new_w < width else cv2.INTER_LINEAR
+    resized = cv2.resize(image_u8, (new_w, new_h), interpolation=interp)
+    out = np.zeros((size, size, 3), dtype=np.uint8)
+    x0, y0 = int(matrix[0, 2]), int(matrix[1, 2])
+    out[y0 : y0 + new_h, x0 : x0 + new_w] = resized
+    return out, matrix
+
+
+class FaceDetector:
+    """BlazeFace short range, falling back to full range when no face is found."""
+
+    def __init__(self, threads: int = DEFAULT_THREADS, use_full_range: bool = True) -> None:
+        self.variants = [SHORT_RANGE, FULL_RANGE] if use_full_range else [SHORT_RANGE]
+        self.models = {v.model: OnnxModel(v.model, threads) for v in self.variants}
+        self.anchors = {v.model: ssd_anchors(v) for v in self.variants}
+
+    def detect_with(self, image_u8: np.ndarray, options: DetectorOptions) -> list[Detection]:
+        """Faces found by one variant in an RGB uint8 image (H, W, 3), best first."""
+        tensor_img, matrix = letterbox(image_u8, options.input_size)
+        batch = (tensor_img.astype(np.float32) * (2.0 / 255.0) - 1.0).transpose(2, 0, 1)[None]
+        raw_boxes, raw_scores = self.models[options.model].run(np.ascontiguousarray(batch))
+        boxes, keypoints, scores = decode_boxes(
+            raw_boxes[0], raw_scores[0, :, 0], self.anchors[options.model], options
+        )
+        keep = scores >= options.min_score
+        merged = weighted_nms(boxes[keep], keypoints[keep], scores[keep], options.nms_iou)
+        # Tensor [0, 1] -> tensor px -> source px (undo the letterbox).
+        sx, sy = matrix[0, 0], matrix[1, 1]
+        offset = matrix[:, 2]
+        scale = np.array([sx, sy])
+        out = []
+        for box, kps, score in merged:
+            corners = (box.reshape(2, 2) * options.input_size - offset) / scale
+            points = (kps * options.input_size - offset) / scale
+            out.append(Detection(box=corners.reshape(4), keypoints=points, score=score))
+        return out
+
+    def detect(self, image_u8: np.ndarray) -> list[Detection]:
+        """Faces in an RGB uint8 image (H, W, 3), best first: short range, else full range."""
+        for options in self.variants:
+            found = self.detect_with(image_u8, options)
+            if found:
+                return found
+        return []

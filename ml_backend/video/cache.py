@@ -1,0 +1,257 @@
+"""The analysis cache in a work directory: a versioned JSON manifest plus numpy arrays.
+
+Layout of ``WORKDIR/``::
+
+    analysis.json   manifest: format, version, cache key, source info, warnings, selection
+    analysis.npz    per-frame arrays (allow_pickle=False), see ARRAY_SHAPES
+    crops.npy       (T, 224, 224, 3) uint8 aligned crops, memory-mapped on load
+    parsing.npy     (T, 224, 224) uint8 Region ids, memory-mapped on load
+
+Crops and parsing maps are streamed to ``.npy`` files while analyzing (a fixed-size header is
+rewritten with the final frame count), so memory does not grow with video length.  Every file
+is written under a temporary name and renamed; the manifest is renamed last, so a crash leaves
+no manifest that points at partial arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from ..camera import CROP_SIZE
+from ..errors import FormatError
+
+ANALYSIS_FORMAT = "facepersona.analysis"
+ANALYSIS_VERSION = 1
+MANIFEST_NAME = "analysis.json"
+ARRAYS_NAME = "analysis.npz"
+CROPS_NAME = "crops.npy"
+PARSING_NAME = "parsing.npy"
+NPY_HEADER_BYTES = 128
+"""Fixed .npy header length so the frame count can be rewritten in place."""
+FINGERPRINT_CHUNK = 1 << 20
+"""Bytes hashed at the start and at the end of an input file for the cache key."""
+RERUN_HINT = "delete the work directory (or pass --force) and run `facepersona analyze` again"
+
+ARRAY_SHAPES: dict[str, tuple[str, ...]] = {
+    "frame_indices": ("T",),
+    "found": ("T",),
+    "landmarks": ("T", "468", "2"),
+    "landmarks_z": ("T", "468"),
+    "crop_matrices": ("T", "2", "3"),
+    "crop_landmarks": ("T", "468", "2"),
+    "presence": ("T",),
+    "detector_score": ("T",),
+    "blur": ("T",),
+    "quality": ("T",),
+    "selected": ("K",),
+}
+"""Arrays of analysis.npz and their shapes (T frames analyzed, K selected)."""
+
+
+@dataclass
+class Analysis:
+    """A loaded analysis.  Pixel arrays are in source-frame pixels unless named ``crop_``.
+
+    * ``frame_indices (T,)`` int64 source frame numbers; ``found (T,)`` bool.
+    * ``landmarks (T, 468, 2)`` float32 source px (NaN where no face); ``landmarks_z (T, 468)``.
+    * ``crop_matrices (T, 2, 3)`` float64 source px -> crop px (NaN where no face).
+    * ``crop_landmarks (T, 468, 2)`` float32 crop px; ``crops (T, 224, 224, 3)`` uint8 and
+      ``parsing (T, 224, 224)`` uint8 Region ids (memory-mapped, zeros where no face).
+    * ``presence``, ``detector_score`` (NaN on tracked frames), ``blur`` (Laplacian variance),
+      ``quality`` in [0, 1], all (T,).
+    * ``selected (K,)`` source frame numbers chosen for personalization.
+    * ``fps`` (0 for image folders), ``source_size`` (width, height), ``mirrored``.
+    """
+
+    workdir: Path
+    manifest: dict[str, Any]
+    frame_indices: np.ndarray
+    found: np.ndarray
+    landmarks: np.ndarray
+    landmarks_z: np.ndarray
+    crop_matrices: np.ndarray
+    crop_landmarks: np.ndarray
+    presence: np.ndarray
+    detector_score: np.ndarray
+    blur: np.ndarray
+    quality: np.ndarray
+    selected: np.ndarray
+    crops: np.ndarray
+    parsing: np.ndarray
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def fps(self) -> float:
+        return float(self.manifest["source"]["fps"])
+
+    @property
+    def source_size(self) -> tuple[int, int]:
+        width, height = self.manifest["source"]["size"]
+        return int(width), int(height)
+
+    @property
+    def mirrored(self) -> bool:
+        return bool(self.manifest["options"]["mirrored"])
+
+    @property
+    def selected_positions(self) -> np.ndarray:
+        """Positions (K,) of the selected frames in the T analyzed frames."""
+        return np.searchsorted(self.frame_indices, self.selected)
+
+
+def _npy_header(shape: tuple[int, ...], dtype: np.dtype) -> bytes:
+    """A version-1.0 .npy header padded to exactly NPY_HEADER_BYTES."""
+    text = repr(
+        {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)), "fortran_order": False, "shape": shape}
+    )
+    prefix = b"\x93NUMPY\x01\x00"
+    body_len = NPY_HEADER_BYTES - len(prefix) - 2
+    body = text.encode("latin1").ljust(body_len - 1) + b"\n"
+    if len(body) != body_len:
+        raise FormatError(f"npy header for shape {shape} does not fit {NPY_HEADER_BYTES} bytes")
+    return prefix + body_len.to_bytes(2, "little") + body
+
+
+class NpyAppender:
+    """Stream equally shaped items into ``path`` (.npy) without holding them; atomic on close."""
+
+    def __init__(self, path: Path, item_shape: tuple[int, ...], dtype: np.dtype) -> None:
+        self.path = path
+        self.partial = path.with_name(path.name + ".partial")
+        self.item_shape = item_shape
+        self.dtype = np.dtype(dtype)
+        self.count = 0
+        self.file: BinaryIO = open(self.partial, "wb")  # noqa: SIM115 (closed in close/abort)
+        self.file.write(_npy_header((0, *item_shape), self.dtype))
+
+    def append(self, item: np.ndarray) -> None:
+        if item.shape != self.item_shape:
+            raise FormatError(f"{self.path.name}: item shape {item.shape} != {self.item_shape}")
+        self.file.write(np.ascontiguousarray(item, dtype=self.dtype).tobytes())
+        self.count += 1
+
+    def close(self) -> None:
+        """Write the final count into the header and rename into place."""
+        self.file.seek(0)
+        self.file.write(_npy_header((self.count, *self.item_shape), self.dtype))
+        self.file.close()
+        os.replace(self.partial, self.path)
+
+    def abort(self) -> None:
+        self.file.close()
+        self.partial.unlink(missing_ok=True)
+
+
+def input_fingerprint(path: Path) -> dict[str, Any]:
+    """Size, mtime and a hash of the first and last MiB of each input file (cache key part)."""
+    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+    digest = hashlib.sha256()
+    entries = []
+    for file in files:
+        stat = file.stat()
+        entries.append([file.name, stat.st_size, stat.st_mtime_ns])
+        with open(file, "rb") as handle:
+            digest.update(handle.read(FINGERPRINT_CHUNK))
+            if stat.st_size > 2 * FINGERPRINT_CHUNK:
+                handle.seek(-FINGERPRINT_CHUNK, os.SEEK_END)
+                digest.update(handle.read(FINGERPRINT_CHUNK))
+    return {"path": str(path.resolve()), "files": entries, "sha256_ends": digest.hexdigest()}
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(json.dumps(payload, indent=2) + "\n")
+    os.replace(partial, path)
+
+
+def write_arrays(workdir: Path, arrays: dict[str, np.ndarray]) -> None:
+    """analysis.npz (uncompressed; small per-frame arrays), atomically."""
+    missing = set(ARRAY_SHAPES) - set(arrays)
+    if missing:
+        raise FormatError(f"analysis arrays missing: {sorted(missing)}")
+    partial = workdir / (ARRAYS_NAME + ".partial.npz")
+    np.savez(partial, **arrays)
+    os.replace(partial, workdir / ARRAYS_NAME)
+
+
+def read_manifest(workdir: Path) -> dict[str, Any] | None:
+    """The manifest if present and of this format/version, else None (no error)."""
+    try:
+        data = json.loads((workdir / MANIFEST_NAME).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if data.get("format") != ANALYSIS_FORMAT or data.get("version") != ANALYSIS_VERSION:
+        return None
+    return data
+
+
+def _check_shape(name: str, array: np.ndarray, sizes: dict[str, int], where: Path) -> None:
+    expected = ARRAY_SHAPES[name]
+    if array.ndim != len(expected):
+        raise FormatError(f"{where}: {name} has {array.ndim} dims, expected {expected}; {RERUN_HINT}")
+    for axis, symbol in zip(array.shape, expected, strict=True):
+        want = sizes.setdefault(symbol, axis) if not symbol.isdigit() else int(symbol)
+        if axis != want:
+            raise FormatError(f"{where}: {name} shape {array.shape} != {expected}; {RERUN_HINT}")
+
+
+def _load_npy(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        array = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError) as error:
+        raise FormatError(f"{path}: cannot read ({error}); {RERUN_HINT}") from error
+    if array.shape != shape or array.dtype != np.uint8:
+        raise FormatError(f"{path}: shape {array.shape} {array.dtype}, expected {shape} uint8; {RERUN_HINT}")
+    return array
+
+
+def load_analysis(workdir: str | Path) -> Analysis:
+    """Load and validate ``WORKDIR/analysis.json`` and its arrays (crops/parsing memory-mapped)."""
+    workdir = Path(workdir)
+    manifest_path = workdir / MANIFEST_NAME
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except OSError as error:
+        raise FormatError(
+            f"{manifest_path}: no analysis here ({error}); run `facepersona analyze` first"
+        ) from error
+    except json.JSONDecodeError as error:
+        raise FormatError(f"{manifest_path}: not valid JSON ({error}); {RERUN_HINT}") from error
+    if manifest.get("format") != ANALYSIS_FORMAT or manifest.get("version") != ANALYSIS_VERSION:
+        raise FormatError(
+            f"{manifest_path}: format {manifest.get('format')!r} v{manifest.get('version')!r}, "
+            f"expected {ANALYSIS_FORMAT} v{ANALYSIS_VERSION}; {RERUN_HINT}"
+        )
+    for key in ("source", "options", "frames", "warnings"):
+        if key not in manifest:
+            raise FormatError(f"{manifest_path}: missing {key!r}; {RERUN_HINT}")
+    try:
+        with np.load(workdir / ARRAYS_NAME, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in ARRAY_SHAPES}
+    except (OSError, KeyError, ValueError) as error:
+        raise FormatError(
+            f"{workdir / ARRAYS_NAME}: unreadable or incomplete ({error}); {RERUN_HINT}"
+        ) from error
+    sizes: dict[str, int] = {}
+    for name, array in arrays.items():
+        _check_shape(name, array, sizes, workdir / ARRAYS_NAME)
+    count = sizes["T"]
+    if count != manifest["frames"]["analyzed"]:
+        raise FormatError(f"{manifest_path}: frame count disagrees with {ARRAYS_NAME}; {RERUN_HINT}")
+    crops = _load_npy(workdir / CROPS_NAME, (count, CROP_SIZE, CROP_SIZE, 3))
+    parsing = _load_npy(workdir / PARSING_NAME, (count, CROP_SIZE, CROP_SIZE))
+    return Analysis(
+        workdir=workdir,
+        manifest=manifest,
+        crops=crops,
+        parsing=parsing,
+        warnings=list(manifest["warnings"]),
+        **arrays,
+    )

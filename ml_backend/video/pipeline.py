@@ -1,0 +1,303 @@
+"""``analyze``: input -> per-frame landmarks, aligned crops, parsing maps, quality, chosen frames.
+
+One pass over the selected frames, streamed (decode runs a few frames ahead in a thread);
+results go to the analysis cache (:mod:`ml_backend.video.cache`).  A rerun with the same
+input (size, mtime, hash of its ends) and options returns the cached analysis.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..camera import CROP_SIZE
+from ..errors import FormatError, InputError, NoFaceError
+from ..progress import ProgressCallback, check_cancel, null_progress
+from ..regions import Region
+from ..runtime.face_detector import FaceDetector
+from ..runtime.face_mesh import FaceMesh
+from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
+from . import cache
+from .crops import apply_crop, compose, crop_transform, face_frame, mirror_matrix, transform_points
+from .frames import FrameSpec, parse_frame_spec
+from .parsing import parsing_map
+from .quality import laplacian_variance, quality_score
+from .selection import DEFAULT_SELECT, select_frames
+from .sources import FrameSource, open_source, prefetch
+from .tracking import FaceTracker, Observation
+
+log = logging.getLogger(__name__)
+
+TINY_FACE_PX = 48.0
+"""Face extent (crops.face_frame, px) below which crops are heavily upsampled: warn."""
+MAX_LISTED_RANGES = 5
+"""Frame ranges spelled out in a warning before the rest are summarized."""
+PROGRESS_EVERY = 8
+"""Report progress every this many frames."""
+
+
+def _ranges(frames: Sequence[int]) -> str:
+    """'3-7, 12, 20-21 (+2 more)' for sorted frame numbers."""
+    runs: list[list[int]] = []
+    for f in frames:
+        if runs and f == runs[-1][1] + 1:
+            runs[-1][1] = f
+        else:
+            runs.append([f, f])
+    text = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:MAX_LISTED_RANGES])
+    more = len(runs) - MAX_LISTED_RANGES
+    return text + (f" (+{more} more ranges)" if more > 0 else "")
+
+
+class _Collector:
+    """Per-frame results in lists; crops and parsing maps streamed to disk."""
+
+    def __init__(self, workdir: Path) -> None:
+        self.rows: dict[str, list[np.ndarray | float | int | bool]] = {
+            name: [] for name in cache.ARRAY_SHAPES if name not in ("selected", "quality")
+        }
+        self.crops = cache.NpyAppender(workdir / cache.CROPS_NAME, (CROP_SIZE, CROP_SIZE, 3), np.uint8)
+        self.parsing = cache.NpyAppender(workdir / cache.PARSING_NAME, (CROP_SIZE, CROP_SIZE), np.uint8)
+        self.empty_crop = np.zeros((CROP_SIZE, CROP_SIZE, 3), np.uint8)
+        self.empty_parsing = np.full((CROP_SIZE, CROP_SIZE), Region.BACKGROUND, np.uint8)
+        self.nan_points = np.full((468, 2), np.nan, np.float32)
+
+    def add_missing(self, index: int, observation: Observation) -> None:
+        self._add(index, False, self.nan_points, np.full(468, np.nan, np.float32), np.full((2, 3), np.nan))
+        self.rows["crop_landmarks"].append(self.nan_points)
+        self.rows["presence"].append(observation.presence)
+        self.rows["detector_score"].append(observation.detector_score)
+        self.rows["blur"].append(0.0)
+        self.crops.append(self.empty_crop)
+        self.parsing.append(self.empty_parsing)
+
+    def add_found(self, index: int, observation: Observation, frame: np.ndarray, mirrored: bool) -> float:
+        """Crop, parse and store one frame with a face; returns the face extent in px."""
+        points = observation.landmarks
+        matrix = crop_transform(points[:, :2])
+        crop = apply_crop(frame, matrix)
+        crop_points = transform_points(points[:, :2], matrix)
+        if mirrored:
+            # The frame was flipped for the models; report source-file pixels.
+            flip = mirror_matrix(frame.shape[1])
+            matrix = compose(matrix, flip)
+            points = np.hstack([transform_points(points[:, :2], flip), points[:, 2:3]])
+        self._add(index, True, points[:, :2].astype(np.float32), points[:, 2].astype(np.float32), matrix)
+        self.rows["crop_landmarks"].append(crop_points.astype(np.float32))
+        self.rows["presence"].append(observation.presence)
+        self.rows["detector_score"].append(observation.detector_score)
+        self.rows["blur"].append(laplacian_variance(crop))
+        self.crops.append(crop)
+        self.parsing.append(parsing_map(crop_points))
+        return face_frame(points[:, :2])[2]
+
+    def _add(self, index: int, found: bool, points: np.ndarray, z: np.ndarray, matrix: np.ndarray) -> None:
+        self.rows["frame_indices"].append(index)
+        self.rows["found"].append(found)
+        self.rows["landmarks"].append(points)
+        self.rows["landmarks_z"].append(z)
+        self.rows["crop_matrices"].append(matrix)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        dtypes = {"frame_indices": np.int64, "found": bool, "crop_matrices": np.float64}
+        out = {}
+        for name, values in self.rows.items():
+            dtype = dtypes.get(name, np.float32)
+            shape = tuple(int(s) for s in cache.ARRAY_SHAPES[name][1:])
+            out[name] = np.array(values, dtype=dtype).reshape((len(values), *shape))
+        return out
+
+    def abort(self) -> None:
+        self.crops.abort()
+        self.parsing.abort()
+
+
+def _options_key(spec: FrameSpec, mirrored: bool, select: int | Sequence[int]) -> dict[str, object]:
+    chosen: object = int(select) if isinstance(select, int) else sorted(int(f) for f in select)
+    return {"frames": spec.text, "mirrored": bool(mirrored), "select": chosen}
+
+
+def _choose(
+    arrays: dict[str, np.ndarray], select: int | Sequence[int], where: Path
+) -> tuple[np.ndarray, list[str]]:
+    """Selected source frame numbers and any warnings (explicit list or automatic)."""
+    indices, found = arrays["frame_indices"], arrays["found"]
+    if isinstance(select, int):
+        positions = select_frames(arrays["crop_landmarks"], arrays["quality"], found, select)
+        return indices[positions], []
+    wanted = sorted({int(f) for f in select})
+    usable = set(indices[found].tolist())
+    kept = [f for f in wanted if f in usable]
+    dropped = [f for f in wanted if f not in usable]
+    notes = []
+    if dropped:
+        notes.append(
+            f"{where}: requested frames {_ranges(dropped)} were not analyzed or show no face; skipped"
+        )
+    if not kept:
+        raise InputError(
+            f"{where}: none of the requested personalization frames ({_ranges(wanted)}) has a face; "
+            "pick frames where the face is visible or use automatic selection"
+        )
+    return np.array(kept, dtype=np.int64), notes
+
+
+def analyze(
+    input_path: str | Path,
+    workdir: str | Path,
+    frames: str | Iterable[int] | None = "all",
+    mirrored: bool = False,
+    select: int | Sequence[int] = DEFAULT_SELECT,
+    progress: ProgressCallback = null_progress,
+    cancel: threading.Event | None = None,
+    threads: int = DEFAULT_THREADS,
+    force: bool = False,
+) -> cache.Analysis:
+    """Analyze a video, image folder or image into ``workdir``; returns the loaded analysis.
+
+    ``frames``: a ``--frames`` SPEC string or explicit frame numbers (timeline markers).
+    ``mirrored``: the input is a mirrored (selfie) view; frames are flipped before the models
+    run, landmarks are reported in the file's pixels, crops are un-mirrored (docs/video.md).
+    ``select``: how many frames to choose for personalization, or an explicit list.
+    Raises InputError (unreadable input, zero frames) or NoFaceError (no face anywhere).
+    """
+    input_path = Path(input_path)
+    workdir = Path(workdir)
+    spec = parse_frame_spec(frames)
+    source = open_source(input_path)
+    key = {
+        "input": cache.input_fingerprint(input_path),
+        "options": _options_key(spec, mirrored, select),
+        "models": models_fingerprint(),
+        "version": cache.ANALYSIS_VERSION,
+    }
+    workdir.mkdir(parents=True, exist_ok=True)
+    previous = cache.read_manifest(workdir)
+    if not force and previous is not None and previous.get("key") == key:
+        try:
+            analysis = cache.load_analysis(workdir)
+        except FormatError as error:
+            log.warning("cached analysis unusable (%s); analyzing again", error)
+        else:
+            progress(1.0, "reused cached analysis")
+            return analysis
+    (workdir / cache.MANIFEST_NAME).unlink(missing_ok=True)
+    progress(0.0, "loading face models")
+    tracker = FaceTracker(FaceDetector(threads), FaceMesh(threads))
+    collector = _Collector(workdir)
+    try:
+        stats = _run(source, spec, tracker, collector, mirrored, progress, cancel)
+        arrays = collector.arrays()
+        arrays["quality"] = quality_score(arrays["presence"], arrays["blur"]).astype(np.float32)
+        selected, notes = _choose(arrays, select, input_path)
+    except BaseException:
+        collector.abort()
+        raise
+    warnings = list(source.warnings) + stats.pop("warnings")
+    arrays["selected"] = selected
+    warnings += notes
+    cache.write_arrays(workdir, arrays)
+    collector.crops.close()
+    collector.parsing.close()
+    manifest = {
+        "format": cache.ANALYSIS_FORMAT,
+        "version": cache.ANALYSIS_VERSION,
+        "key": key,
+        "source": {
+            "path": str(input_path.resolve()),
+            "kind": source.kind,
+            "fps": source.fps,
+            "size": [source.width, source.height],
+            "frame_count_header": source.frame_count,
+        },
+        "options": key["options"],
+        "frames": {"analyzed": len(arrays["found"]), "with_face": int(arrays["found"].sum())},
+        "selected": selected.tolist(),
+        "warnings": warnings,
+        "stats": stats,
+        "files": {"arrays": cache.ARRAYS_NAME, "crops": cache.CROPS_NAME, "parsing": cache.PARSING_NAME},
+    }
+    cache.write_json_atomic(workdir / cache.MANIFEST_NAME, manifest)
+    for message in notes:
+        log.warning("%s", message)
+    progress(1.0, f"{manifest['frames']['with_face']}/{manifest['frames']['analyzed']} frames with a face")
+    return cache.load_analysis(workdir)
+
+
+def _run(
+    source: FrameSource,
+    spec: FrameSpec,
+    tracker: FaceTracker,
+    collector: _Collector,
+    mirrored: bool,
+    progress: ProgressCallback,
+    cancel: threading.Event | None,
+) -> dict[str, object]:
+    """The frame loop; returns stats (and the warnings it raised under 'warnings')."""
+    expected = max(len(spec.indices(source.frame_count)), 1)
+    missing: list[int] = []
+    several: list[int] = []
+    tiny: list[int] = []
+    detections = 0
+    count = 0
+    start = time.perf_counter()
+    for index, frame in prefetch(source.frames(spec)):
+        check_cancel(cancel)
+        count += 1
+        if frame is None:
+            tracker.reset()
+            collector.add_missing(index, Observation(None, 0.0, float("nan"), 0, False))
+            missing.append(index)
+            continue
+        if mirrored:
+            frame = cv2.flip(frame, 1)
+        observation = tracker.observe(frame)
+        detections += observation.detected
+        if observation.faces_detected > 1:
+            several.append(index)
+        if observation.found:
+            extent = collector.add_found(index, observation, frame, mirrored)
+            if extent < TINY_FACE_PX:
+                tiny.append(index)
+        else:
+            collector.add_missing(index, observation)
+            missing.append(index)
+        if count % PROGRESS_EVERY == 0:
+            progress(min(count / expected, 0.99), f"frame {index}")
+    seconds = time.perf_counter() - start
+    where = source.path
+    if count == 0:
+        raise InputError(
+            f"{where}: no frames to analyze (--frames {spec.text!r} selects none of them); check --frames"
+        )
+    if len(missing) == count:
+        raise NoFaceError(
+            f"{where}: no face found in any of the {count} analyzed frames ({_ranges(missing)}); "
+            "use footage where the face is visible, frontal-ish and at least ~50 px tall"
+        )
+    warnings = []
+    if missing:
+        warnings.append(
+            f"{where}: no face in {len(missing)} of {count} frames: {_ranges(missing)}; they are marked"
+        )
+    if several:
+        warnings.append(f"{where}: several faces in frames {_ranges(several)}; the largest face was used")
+    if tiny:
+        warnings.append(
+            f"{where}: the face is smaller than {TINY_FACE_PX:.0f} px in frames {_ranges(tiny)}; "
+            "crops are upsampled and blurry, move closer or use a higher resolution"
+        )
+    for message in warnings:
+        log.warning("%s", message)
+    return {
+        "seconds": round(seconds, 3),
+        "frames_per_second": round(count / seconds, 2) if seconds > 0 else None,
+        "detector_runs": detections,
+        "warnings": warnings,
+    }
