@@ -1,0 +1,82 @@
+"""``facepersona analyze INPUT --out WORKDIR``: the video front end on the command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..progress import JsonLinesProgress, TerminalBar
+from .selection import DEFAULT_SELECT
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``analyze`` verb."""
+    parser = subparsers.add_parser(
+        "analyze",
+        help="detect the face, landmarks, crops and parsing maps in a video, image folder or image",
+        description="Analyze a video (mp4, mov, avi, mkv), a folder of images or one image into WORKDIR "
+        "(analysis.json + arrays); a rerun with the same input and options reuses the cache.",
+    )
+    parser.add_argument("input", help="video file, image folder or image")
+    parser.add_argument(
+        "--out", required=True, metavar="WORKDIR", help="work directory for the analysis cache"
+    )
+    parser.add_argument(
+        "--frames",
+        default="all",
+        metavar="SPEC",
+        help='frames to analyze: "all", "START:STOP[:STEP]" (e.g. "0:300:2") or a list "5,10,20"',
+    )
+    parser.add_argument(
+        "--mirrored", action="store_true", help="the input is a mirrored (selfie) view; un-mirror it"
+    )
+    parser.add_argument(
+        "--select",
+        default=str(DEFAULT_SELECT),
+        metavar="N|LIST",
+        help=f"frames to choose for personalization: a count (default {DEFAULT_SELECT}) or a list '3,40,97'",
+    )
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads per model (default 1)")
+    parser.add_argument("--force", action="store_true", help="analyze again even if the cache matches")
+    parser.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
+    parser.set_defaults(func=run)
+
+
+def _parse_select(text: str) -> int | list[int]:
+    from ..errors import InputError
+
+    try:
+        if "," in text:
+            return [int(t) for t in text.split(",") if t.strip()]
+        return int(text)
+    except ValueError:
+        raise InputError(
+            f"--select {text!r}: give a count such as 20 or frame numbers such as 3,40,97"
+        ) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``analyze``; prints a summary and the warnings; returns the exit code."""
+    from .pipeline import analyze
+
+    progress = JsonLinesProgress() if args.progress_json else TerminalBar("analyze")
+    analysis = analyze(
+        args.input,
+        args.out,
+        frames=args.frames,
+        mirrored=args.mirrored,
+        select=_parse_select(args.select),
+        progress=progress,
+        threads=args.threads,
+        force=args.force,
+    )
+    stream = sys.stderr if args.progress_json else sys.stdout
+    for message in analysis.warnings:
+        print(f"warning: {message}", file=stream)
+    frames = analysis.manifest["frames"]
+    print(
+        f"analyzed {frames['analyzed']} frames ({frames['with_face']} with a face) -> {args.out}; "
+        f"selected {len(analysis.selected)} frames: {analysis.selected.tolist()}",
+        file=stream,
+    )
+    return 0
