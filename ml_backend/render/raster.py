@@ -1,0 +1,216 @@
+"""Non-differentiable z-buffer: the id of the visible triangle at every pixel.
+
+Conventions (docs/architecture.md, docs/renderer.md):
+
+* pixel ``(row, col)`` has its center at ``(col + 0.5, row + 0.5)`` in pixel coordinates
+  (origin top-left, x right, y down);
+* vertex positions are snapped to ``1 / SUBPIXEL_STEPS`` of a pixel before coverage is
+  tested (like GPU rasterizers), which makes the edge functions exact in float64, so the
+  numba rasterizer and the numpy reference agree bit for bit;
+* coverage follows the top-left fill rule, so a pixel center on an edge shared by two
+  triangles belongs to exactly one of them;
+* depth test on interpolated ``1 / z`` (linear in screen space); the nearer triangle wins,
+  and on an exact tie the smaller triangle id wins (both implementations visit triangles in
+  increasing id order and replace only on strictly nearer);
+* triangles of either winding are drawn (no back-face culling); triangles with a vertex
+  closer than ``NEAR_Z_M`` to the camera plane, or with zero area, are skipped.
+
+``rasterize`` is the fast numba version (parallel over batch items, and over bands of rows
+when the batch has fewer items than threads);
+``rasterize_reference`` is a slow numpy version kept for tests.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..errors import InputError
+
+SUBPIXEL_STEPS = 256
+"""Vertex positions are snapped to multiples of 1/256 px (8 sub-pixel bits)."""
+
+NEAR_Z_M = 1e-3
+"""Triangles with a vertex nearer than this (camera z, meters) are not drawn."""
+
+BACKGROUND_ID = -1
+"""Triangle id stored where no triangle covers the pixel center."""
+
+_MAX_COORD_PX = 1 << 14
+"""Screen coordinates are clamped to +-this before snapping (keeps edge functions exact)."""
+
+
+def _check_inputs(screen: np.ndarray, faces: np.ndarray, height: int, width: int) -> None:
+    if screen.ndim != 3 or screen.shape[2] != 3:
+        raise InputError(
+            f"rasterize: screen vertices must be (B, V, 3) = (x px, y px, z m), got {screen.shape}; "
+            "project camera-frame vertices first"
+        )
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(f"rasterize: faces must be (F, 3) vertex indices, got {faces.shape}")
+    if faces.size and (faces.min() < 0 or faces.max() >= screen.shape[1]):
+        raise InputError(
+            f"rasterize: face indices must lie in [0, {screen.shape[1]}), got "
+            f"[{faces.min()}, {faces.max()}]; pass the faces of this mesh"
+        )
+    if height <= 0 or width <= 0:
+        raise InputError(f"rasterize: image size must be positive, got {height}x{width}")
+    if not np.isfinite(screen).all():
+        raise InputError("rasterize: screen vertices contain NaN or inf; check the pose and projection")
+
+
+def _snap(values: np.ndarray) -> np.ndarray:
+    clamped = np.clip(values, -_MAX_COORD_PX, _MAX_COORD_PX)
+    return np.round(clamped * SUBPIXEL_STEPS) / SUBPIXEL_STEPS
+
+
+@numba.njit(cache=True, inline="always")
+def _edge(ax: float, ay: float, bx: float, by: float, px: float, py: float) -> float:
+    return (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+
+
+@numba.njit(cache=True, inline="always")
+def _is_top_left(ax: float, ay: float, bx: float, by: float) -> bool:
+    # Positive orientation (interior where all edge functions > 0) with y down:
+    # a top edge is horizontal running +x, a left edge runs -y.
+    dy = by - ay
+    return (dy == 0.0 and bx - ax > 0.0) or dy < 0.0
+
+
+@numba.njit(cache=True, parallel=True)
+def _fill(snapped: np.ndarray, depth: np.ndarray, faces: np.ndarray, height: int, width: int, n_bands: int):
+    n_batch, n_faces = snapped.shape[0], faces.shape[0]
+    ids = np.full((n_batch, height, width), BACKGROUND_ID, dtype=np.int32)
+    inv_z = np.zeros((n_batch, height, width))
+    band_rows = (height + n_bands - 1) // n_bands
+    for job in numba.prange(n_batch * n_bands):
+        b = job // n_bands
+        band_row0 = (job - b * n_bands) * band_rows
+        band_row1 = min(band_row0 + band_rows, height) - 1
+        for f in range(n_faces):
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            x0, y0 = snapped[b, i0, 0], snapped[b, i0, 1]
+            x1, y1 = snapped[b, i1, 0], snapped[b, i1, 1]
+            x2, y2 = snapped[b, i2, 0], snapped[b, i2, 1]
+            row0 = max(int(np.ceil(min(y0, y1, y2) - 0.5)), band_row0)
+            row1 = min(int(np.floor(max(y0, y1, y2) - 0.5)), band_row1)
+            if row0 > row1:
+                continue
+            col0 = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
+            col1 = min(int(np.floor(max(x0, x1, x2) - 0.5)), width - 1)
+            if col0 > col1:
+                continue
+            z0, z1, z2 = depth[b, i0], depth[b, i1], depth[b, i2]
+            if min(z0, z1, z2) < NEAR_Z_M:
+                continue
+            area = _edge(x0, y0, x1, y1, x2, y2)
+            if area == 0.0:
+                continue
+            if area < 0.0:  # make the orientation positive
+                x1, y1, z1, x2, y2, z2 = x2, y2, z2, x1, y1, z1
+                area = -area
+            iz0, iz1, iz2 = 1.0 / z0, 1.0 / z1, 1.0 / z2
+            tl0 = _is_top_left(x1, y1, x2, y2)
+            tl1 = _is_top_left(x2, y2, x0, y0)
+            tl2 = _is_top_left(x0, y0, x1, y1)
+            for row in range(row0, row1 + 1):
+                py = row + 0.5
+                for col in range(col0, col1 + 1):
+                    px = col + 0.5
+                    e0 = _edge(x1, y1, x2, y2, px, py)
+                    if e0 < 0.0 or (e0 == 0.0 and not tl0):
+                        continue
+                    e1 = _edge(x2, y2, x0, y0, px, py)
+                    if e1 < 0.0 or (e1 == 0.0 and not tl1):
+                        continue
+                    e2 = _edge(x0, y0, x1, y1, px, py)
+                    if e2 < 0.0 or (e2 == 0.0 and not tl2):
+                        continue
+                    iz = (e0 * iz0 + e1 * iz1 + e2 * iz2) / area
+                    if iz > inv_z[b, row, col]:
+                        inv_z[b, row, col] = iz
+                        ids[b, row, col] = f
+    return ids, inv_z
+
+
+def rasterize(
+    screen: np.ndarray, faces: np.ndarray, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Visible triangle per pixel (numba, parallel over batch items and row bands).
+
+    Args:
+        screen: (B, V, 3) float: x, y in pixels (origin top-left, y down) and camera-frame
+            depth z in meters (> 0 in front of the camera).
+        faces: (F, 3) int vertex indices.
+        height, width: image size in pixels.
+
+    Returns:
+        ids: (B, H, W) int32 triangle index, ``BACKGROUND_ID`` (-1) where empty.
+        depth: (B, H, W) float64 camera z in meters (``inf`` where empty).
+    """
+    screen = np.ascontiguousarray(screen, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    _check_inputs(screen, faces, height, width)
+    n_bands = max(1, -(-numba.get_num_threads() // screen.shape[0]))  # >= one job per thread
+    ids, inv_z = _fill(
+        _snap(screen[..., :2]), np.ascontiguousarray(screen[..., 2]), faces, height, width, n_bands
+    )
+    return ids, _depth_from_inverse(inv_z)
+
+
+@numba.njit(cache=True, parallel=True)
+def _depth_from_inverse(inv_z: np.ndarray) -> np.ndarray:
+    flat = inv_z.reshape(-1)
+    depth = np.empty_like(flat)
+    for i in numba.prange(flat.shape[0]):
+        depth[i] = 1.0 / flat[i] if flat[i] > 0.0 else np.inf
+    return depth.reshape(inv_z.shape)
+
+
+def rasterize_reference(
+    screen: np.ndarray, faces: np.ndarray, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Slow numpy z-buffer with the same rules as :func:`rasterize` (for tests).
+
+    Loops over batch items and triangles in Python and vectorizes over the pixels of each
+    triangle's bounding box.  Same arguments and returns as :func:`rasterize`.
+    """
+    screen = np.asarray(screen, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    _check_inputs(screen, faces, height, width)
+    snapped = _snap(screen[..., :2])
+    n_batch = screen.shape[0]
+    ids = np.full((n_batch, height, width), BACKGROUND_ID, dtype=np.int32)
+    inv_z = np.zeros((n_batch, height, width))
+    for b in range(n_batch):
+        for f, (i0, i1, i2) in enumerate(faces):
+            (x0, y0), (x1, y1), (x2, y2) = snapped[b, i0], snapped[b, i1], snapped[b, i2]
+            z0, z1, z2 = screen[b, i0, 2], screen[b, i1, 2], screen[b, i2, 2]
+            area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+            if area < 0.0:
+                x1, y1, z1, x2, y2, z2 = x2, y2, z2, x1, y1, z1
+                area = -area
+            if area == 0.0 or min(z0, z1, z2) < NEAR_Z_M:
+                continue
+            col0 = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
+            col1 = min(int(np.floor(max(x0, x1, x2) - 0.5)), width - 1)
+            row0 = max(int(np.ceil(min(y0, y1, y2) - 0.5)), 0)
+            row1 = min(int(np.floor(max(y0, y1, y2) - 0.5)), height - 1)
+            if col0 > col1 or row0 > row1:
+                continue
+            py, px = np.mgrid[row0 : row1 + 1, col0 : col1 + 1] + 0.5
+            inside = np.ones(px.shape, dtype=bool)
+            edges = []
+            for (ax, ay), (bx, by) in (((x1, y1), (x2, y2)), ((x2, y2), (x0, y0)), ((x0, y0), (x1, y1))):
+                e = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+                top_left = (by - ay == 0.0 and bx - ax > 0.0) or by - ay < 0.0
+                inside &= (e > 0.0) | ((e == 0.0) & top_left)
+                edges.append(e)
+            iz = (edges[0] * (1.0 / z0) + edges[1] * (1.0 / z1) + edges[2] * (1.0 / z2)) / area
+            window_z = inv_z[b, row0 : row1 + 1, col0 : col1 + 1]
+            window_ids = ids[b, row0 : row1 + 1, col0 : col1 + 1]
+            nearer = inside & (iz > window_z)
+            window_z[nearer] = iz[nearer]
+            window_ids[nearer] = f
+    with np.errstate(divide="ignore"):
+        return ids, np.where(ids >= 0, 1.0 / inv_z, np.inf)

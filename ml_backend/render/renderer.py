@@ -1,0 +1,230 @@
+"""The differentiable face renderer R(S~, n, R, gamma) of paper section 3.3 (torch + numba).
+
+``FaceRenderer`` holds a mesh topology (faces, per-vertex UV, which faces count as face
+skin, the UV parsing map T, landmark vertices) as buffers and renders batches of
+camera-frame meshes with a UV albedo texture under SH lighting.  The z-buffer is numba
+(:mod:`.raster`, not differentiable); barycentrics, interpolation, texture lookup and
+shading are torch, so images are differentiable w.r.t. vertex positions (hence pose and
+shape), the albedo texture and the SH coefficients, everywhere except across silhouette and
+occlusion boundaries (ids are piecewise constant).  See docs/renderer.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as nnf
+
+from ..camera import CROP_SIZE
+from ..errors import InputError
+from ..regions import NUM_REGIONS, Region
+from .interpolate import (
+    Fragments,
+    fragments_from_ids,
+    interpolate,
+    perspective_barycentrics,
+    sample_texture,
+    scatter_image,
+)
+from .projection import intrinsics_tensor, project
+from .raster import rasterize
+from .shading import NORMAL_EPS, sh_irradiance_packed, vertex_normals
+
+
+@dataclass(frozen=True)
+class RenderOutput:
+    """Named outputs of :meth:`FaceRenderer.forward` (B images of H x W pixels).
+
+    image: (B, 3, H, W) shaded albedo, composited over the background (0 or the given one).
+    mask: (B, 1, H, W) the photometric mask M of eq. 4: pixels whose triangle is face skin
+        (no background, eyeballs or mouth interior); not differentiable.
+    coverage: (B, 1, H, W) 1 where any triangle is visible.
+    parsing: (B, NUM_REGIONS, H, W) rendered parsing map R(S, n, T): per-region
+        probabilities, bilinear samples of the one-hot UV map T (background pixels one-hot
+        BACKGROUND); differentiable w.r.t. geometry through the barycentrics (not through
+        visibility changes).
+    depth: (B, 1, H, W) camera-frame depth in meters, 0 on background.
+    tri_ids: (B, H, W) int64 visible triangle, -1 on background.
+    albedo: (B, 3, H, W) unshaded texture samples (0 on background).
+    shading: (B, 3, H, W) SH irradiance (0 on background).
+    landmarks68: (B, 68, 2) pixels, or None when the renderer has no 68-landmark vertices.
+    landmarks468: (B, 468, 2) pixels, or None.
+    """
+
+    image: torch.Tensor
+    mask: torch.Tensor
+    coverage: torch.Tensor
+    parsing: torch.Tensor
+    depth: torch.Tensor
+    tri_ids: torch.Tensor
+    albedo: torch.Tensor
+    shading: torch.Tensor
+    landmarks68: torch.Tensor | None
+    landmarks468: torch.Tensor | None
+
+
+class FaceRenderer(torch.nn.Module):
+    """Rasterize-then-shade renderer for one mesh topology.
+
+    Args:
+        faces: (F, 3) int vertex indices, counter-clockwise seen from outside.
+        uv: (V, 2) per-vertex Blender UV.
+        mask_faces: (F,) bool, True for triangles inside the photometric mask M (face skin);
+            None = all triangles.
+        parsing_uv: (Ht, Wt) uint8 UV parsing map T of ``Region`` ids, or None.
+        landmarks68, landmarks468: vertex indices of the projected landmarks, or None.
+        size_px: square image side; intrinsics from ``ml_backend.camera.intrinsics``.
+        device, dtype: of the buffers (and of the inputs ``forward`` expects).
+    """
+
+    def __init__(
+        self,
+        faces: np.ndarray,
+        uv: np.ndarray,
+        *,
+        mask_faces: np.ndarray | None = None,
+        parsing_uv: np.ndarray | None = None,
+        landmarks68: np.ndarray | None = None,
+        landmarks468: np.ndarray | None = None,
+        size_px: int = CROP_SIZE,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        super().__init__()
+        faces = np.asarray(faces)
+        uv = np.asarray(uv)
+        if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+            raise InputError(f"FaceRenderer: faces must be (F, 3) integers, got {faces.shape} {faces.dtype}")
+        if uv.ndim != 2 or uv.shape[1] != 2 or (faces.size and faces.max() >= uv.shape[0]):
+            raise InputError(f"FaceRenderer: uv must be (V, 2) with one row per vertex, got {uv.shape}")
+        if size_px <= 0:
+            raise InputError(f"FaceRenderer: size_px must be positive, got {size_px}")
+        self.size_px = size_px
+        self._faces_np = np.ascontiguousarray(faces, dtype=np.int64)
+        self.register_buffer("faces", torch.as_tensor(self._faces_np, device=device))
+        self.register_buffer("uv", torch.as_tensor(uv, device=device, dtype=dtype))
+        if mask_faces is None:
+            mask_faces = np.ones(len(faces), dtype=bool)
+        mask_faces = np.asarray(mask_faces, dtype=bool)
+        if mask_faces.shape != (len(faces),):
+            raise InputError(f"FaceRenderer: mask_faces must be ({len(faces)},) bool, got {mask_faces.shape}")
+        self.register_buffer("mask_faces", torch.as_tensor(mask_faces, device=device, dtype=dtype))
+        if parsing_uv is None:
+            onehot = torch.zeros(NUM_REGIONS, 1, 1, device=device, dtype=dtype)
+            onehot[Region.SKIN] = 1.0
+        else:
+            parsing_uv = np.asarray(parsing_uv)
+            if parsing_uv.ndim != 2 or parsing_uv.max() >= NUM_REGIONS:
+                raise InputError(
+                    f"FaceRenderer: parsing_uv must be (Ht, Wt) Region ids < {NUM_REGIONS}, got "
+                    f"{parsing_uv.shape} max {parsing_uv.max()}"
+                )
+            labels = torch.as_tensor(parsing_uv.astype(np.int64), device=device)
+            onehot = nnf.one_hot(labels, NUM_REGIONS).permute(2, 0, 1).to(dtype)
+        self.register_buffer("parsing_onehot", onehot)
+        for name, idx in (("landmarks68", landmarks68), ("landmarks468", landmarks468)):
+            tensor = None
+            if idx is not None:
+                idx = np.asarray(idx, dtype=np.int64)
+                if idx.ndim != 1 or idx.min() < 0 or idx.max() >= uv.shape[0]:
+                    raise InputError(f"FaceRenderer: {name} must be (L,) vertex indices < {uv.shape[0]}")
+                tensor = torch.as_tensor(idx, device=device)
+            self.register_buffer(f"{name}_idx", tensor)
+        self.register_buffer("k", intrinsics_tensor(size_px, device=torch.device(device), dtype=dtype))
+
+    def rasterize(self, vertices_cam_m: torch.Tensor) -> torch.Tensor:
+        """Triangle ids (B, H, W) int64 (-1 background) of camera-frame vertices (B, V, 3) m."""
+        screen = torch.cat([project(vertices_cam_m, self.k), vertices_cam_m[..., 2:3]], dim=-1)
+        ids, _ = rasterize(screen.detach().cpu().numpy(), self._faces_np, self.size_px, self.size_px)
+        return torch.from_numpy(ids).to(device=vertices_cam_m.device, dtype=torch.int64)
+
+    def forward(
+        self,
+        vertices_cam_m: torch.Tensor,
+        albedo_uv: torch.Tensor,
+        sh: torch.Tensor,
+        *,
+        background: torch.Tensor | None = None,
+        tri_ids: torch.Tensor | None = None,
+    ) -> RenderOutput:
+        """Render a batch.
+
+        Args:
+            vertices_cam_m: (B, V, 3) posed vertices in the OpenCV camera frame, meters
+                (see :func:`.pose.pose_to_camera`).
+            albedo_uv: (B, 3, Ht, Wt) or (3, Ht, Wt) UV albedo in [0, 1] (row 0 = top).
+            sh: (B, 27) SH coefficients (:mod:`.shading`).
+            background: (B, 3, H, W) or (3, H, W) image to composite over, or None (black).
+            tri_ids: (B, H, W) ids from :meth:`rasterize` to reuse (e.g. with fixed
+                visibility in gradcheck); None rasterizes ``vertices_cam_m``.
+
+        Returns:
+            :class:`RenderOutput`.
+        """
+        n_batch = self._check(vertices_cam_m, albedo_uv, sh)
+        if tri_ids is None:
+            tri_ids = self.rasterize(vertices_cam_m)
+        shape = (n_batch, self.size_px, self.size_px)
+        if tuple(tri_ids.shape) != shape:
+            raise InputError(f"tri_ids must be {shape}, got {tuple(tri_ids.shape)}")
+        frags = fragments_from_ids(tri_ids)
+        screen_xy = project(vertices_cam_m, self.k)
+        bary, depth_m = perspective_barycentrics(screen_xy, vertices_cam_m[..., 2], self.faces, frags)
+
+        normals = interpolate(vertex_normals(vertices_cam_m, self.faces), self.faces, frags, bary)
+        normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
+        shading = sh_irradiance_packed(normals, sh, frags.batch)
+        uv_px = interpolate(self.uv, self.faces, frags, bary)
+        albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags, n_batch)
+        color = albedo_px * shading
+
+        if background is not None:
+            background = background.to(color.dtype)
+            if background.shape[-3:] != (3, *shape[1:]):
+                raise InputError(f"background must be (B, 3, H, W) with H = W = {self.size_px}")
+        parsing_bg = torch.zeros(NUM_REGIONS, 1, 1, dtype=color.dtype, device=color.device)
+        parsing_bg[Region.BACKGROUND] = 1.0
+        ones = color.new_ones(frags.pixel.shape[0], 1)
+        return RenderOutput(
+            image=scatter_image(color, frags, shape, 0.0 if background is None else background),
+            mask=scatter_image(self.mask_faces[frags.face].unsqueeze(1), frags, shape),
+            coverage=scatter_image(ones, frags, shape),
+            parsing=scatter_image(parsing_px, frags, shape, parsing_bg),
+            depth=scatter_image(depth_m.unsqueeze(1), frags, shape),
+            tri_ids=tri_ids,
+            albedo=scatter_image(albedo_px, frags, shape),
+            shading=scatter_image(shading, frags, shape),
+            landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
+            landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
+        )
+
+    def _sample_maps(
+        self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments, n_batch: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        if albedo_uv.ndim == 3:
+            albedo_uv = albedo_uv.unsqueeze(0)
+        albedo_uv = albedo_uv.expand(n_batch, -1, -1, -1)
+        parsing = self.parsing_onehot.expand(albedo_uv.shape[0], -1, -1, -1)
+        if parsing.shape[-2:] == albedo_uv.shape[-2:]:
+            both = sample_texture(torch.cat([albedo_uv, parsing], dim=1), uv_px, frags)
+            return both[:, :3], both[:, 3:]
+        return sample_texture(albedo_uv, uv_px, frags), sample_texture(parsing, uv_px, frags)
+
+    def _check(self, vertices: torch.Tensor, albedo: torch.Tensor, sh: torch.Tensor) -> int:
+        if vertices.ndim != 3 or vertices.shape[1:] != (self.uv.shape[0], 3):
+            raise InputError(
+                f"vertices must be (B, {self.uv.shape[0]}, 3) camera-frame meters, got {tuple(vertices.shape)}; "
+                "pose them with ml_backend.render.pose.pose_to_camera"
+            )
+        n_batch = vertices.shape[0]
+        if (
+            albedo.ndim not in (3, 4)
+            or albedo.shape[-3] != 3
+            or (albedo.ndim == 4 and albedo.shape[0] != n_batch)
+        ):
+            raise InputError(f"albedo must be (B, 3, Ht, Wt) or (3, Ht, Wt), got {tuple(albedo.shape)}")
+        if sh.shape[0] != n_batch:
+            raise InputError(f"SH coefficients must be ({n_batch}, 27), got {tuple(sh.shape)}")
+        return n_batch

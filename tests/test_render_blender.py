@@ -1,0 +1,113 @@
+"""An independent renderer agrees: Blender (Workbench) renders the same mesh, pose and camera.
+
+The Blender camera reproduces ``ml_backend.camera.intrinsics`` exactly: horizontal sensor
+fit, focal length in mm = focal_px * sensor_width / width, zero shift (principal point at the
+center); it sits at the default camera position (Blender -Y, ``DEFAULT_DISTANCE_M``)
+looking +Y.  The object uses rotation_mode 'XYZ' and the location whose camera-frame
+translation is ``camera.blender_to_camera(location)``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+torch = pytest.importorskip("torch")
+pytest.importorskip("numba")
+
+from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
+from mathutils import Vector  # noqa: E402
+
+from ml_backend.camera import CROP_FOCAL_PX, CROP_SIZE, DEFAULT_DISTANCE_M, blender_to_camera  # noqa: E402
+from ml_backend.render.meshes import uv_sphere  # noqa: E402
+from ml_backend.render.pose import pose_to_camera  # noqa: E402
+from ml_backend.render.renderer import FaceRenderer  # noqa: E402
+from ml_backend.render.shading import neutral_sh  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+SENSOR_WIDTH_MM = 36.0
+EULER_XYZ = (0.35, -0.25, 0.6)
+LOCATION_M = (0.015, -0.05, -0.01)
+
+
+def _blob() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An asymmetric bumpy closed mesh (so the silhouette depends on the pose)."""
+    mesh = uv_sphere(40, 80, 0.08)
+    v = mesh.vertices
+    polar = np.arccos(np.clip(v[:, 2] / 0.08, -1, 1))
+    azimuth = np.arctan2(v[:, 1], v[:, 0])
+    radius = 1.0 + 0.25 * np.sin(3 * polar) * np.cos(2 * azimuth) + 0.1 * np.cos(5 * azimuth)
+    return v * radius[:, None] * np.array([1.0, 0.8, 1.3]), mesh.faces, mesh.uv
+
+
+def _blender_render(vertices: np.ndarray, faces: np.ndarray, out_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    mesh = bpy.data.meshes.new("blob")
+    mesh.from_pydata(vertices.tolist(), [], faces.tolist())
+    obj = bpy.data.objects.new("blob", mesh)
+    scene.collection.objects.link(obj)
+    obj.rotation_mode = "XYZ"
+    obj.rotation_euler = EULER_XYZ
+    obj.location = LOCATION_M
+
+    cam_data = bpy.data.cameras.new("crop")
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam_data.sensor_width = SENSOR_WIDTH_MM
+    cam_data.lens = CROP_FOCAL_PX * SENSOR_WIDTH_MM / CROP_SIZE
+    cam_data.shift_x = cam_data.shift_y = 0.0
+    cam_data.clip_start = 0.01
+    cam = bpy.data.objects.new("crop", cam_data)
+    scene.collection.objects.link(cam)
+    cam.location = (0.0, -DEFAULT_DISTANCE_M, 0.0)
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looks along +Y, image up = +Z
+    scene.camera = cam
+
+    render = scene.render
+    render.engine = "BLENDER_WORKBENCH"
+    render.resolution_x = render.resolution_y = CROP_SIZE
+    render.resolution_percentage = 100
+    render.pixel_aspect_x = render.pixel_aspect_y = 1.0
+    render.film_transparent = True
+    scene.display.render_aa = "OFF"
+    scene.display.shading.light = "FLAT"
+    render.image_settings.file_format = "PNG"
+    render.image_settings.color_mode = "RGBA"
+    render.filepath = str(out_path)
+    bpy.context.view_layer.update()
+    bpy.ops.render.render(write_still=True)
+
+    image = bpy.data.images.load(str(out_path))
+    rgba = np.array(image.pixels[:], dtype=np.float32).reshape(CROP_SIZE, CROP_SIZE, 4)[::-1]
+    silhouette = rgba[..., 3] > 0.5
+    world = obj.matrix_world
+    ndc = [world_to_camera_view(scene, cam, world @ Vector(v)) for v in vertices]
+    pixels = np.array([(p.x * CROP_SIZE, (1.0 - p.y) * CROP_SIZE) for p in ndc])
+    return silhouette, pixels
+
+
+def test_silhouette_and_projection_agree_with_blender(tmp_path: Path) -> None:
+    vertices, faces, uv = _blob()
+    landmark_idx = np.arange(0, len(vertices), 37)
+    silhouette_bl, pixels_bl = _blender_render(vertices, faces, tmp_path / "blob.png")
+
+    renderer = FaceRenderer(faces, uv, landmarks68=landmark_idx, dtype=torch.float64)
+    translation = torch.as_tensor(blender_to_camera(np.array(LOCATION_M)))[None]
+    cam = pose_to_camera(
+        torch.as_tensor(vertices)[None], torch.tensor([EULER_XYZ], dtype=torch.float64), translation
+    )
+    out = renderer(
+        cam, torch.full((3, 4, 4), 0.5, dtype=torch.float64), neutral_sh(1, device="cpu", dtype=torch.float64)
+    )
+    silhouette = out.coverage[0, 0].numpy() > 0.5
+
+    iou = (silhouette & silhouette_bl).sum() / (silhouette | silhouette_bl).sum()
+    assert silhouette.sum() > 2000
+    assert iou > 0.98, f"silhouette IoU with Blender {iou:.4f}"
+    error_px = np.linalg.norm(out.landmarks68[0].numpy() - pixels_bl[landmark_idx], axis=1)
+    assert error_px.max() < 0.5, f"landmark projection differs from Blender by {error_px.max():.3f} px"

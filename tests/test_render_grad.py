@@ -1,0 +1,168 @@
+"""Differentiable part of the renderer: gradcheck (float64, ids fixed) and analytic checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("numba")
+
+from ml_backend.errors import InputError  # noqa: E402
+from ml_backend.regions import NUM_REGIONS, Region  # noqa: E402
+from ml_backend.render.meshes import grid, uv_sphere  # noqa: E402
+from ml_backend.render.pose import pose_to_camera, translation_from_blender_location  # noqa: E402
+from ml_backend.render.renderer import FaceRenderer  # noqa: E402
+from ml_backend.render.shading import A_0, C_0, neutral_sh, sh_irradiance, vertex_normals  # noqa: E402
+
+F64 = torch.float64
+SIZE = 16
+
+
+def _tiny():
+    mesh = uv_sphere(5, 7, 0.12)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, landmarks68=np.array([3, 10, 20]), size_px=SIZE, dtype=F64)
+    vertices = torch.as_tensor(mesh.vertices, dtype=F64)[None]
+    euler = torch.tensor([[0.2, -0.3, 0.1]], dtype=F64)
+    translation = torch.tensor([[0.01, -0.02, 1.2]], dtype=F64)
+    gen = torch.Generator().manual_seed(0)
+    albedo = torch.rand(1, 3, 6, 6, generator=gen, dtype=F64)
+    sh = neutral_sh(1, device="cpu", dtype=F64) + 0.1 * torch.randn(1, 27, generator=gen, dtype=F64)
+    ids = renderer.rasterize(pose_to_camera(vertices, euler, translation))
+    return renderer, vertices, euler, translation, albedo, sh, ids
+
+
+def _outputs(renderer, ids, vertices, euler, translation, albedo, sh):
+    out = renderer(pose_to_camera(vertices, euler, translation), albedo, sh, tri_ids=ids)
+    return out.image, out.parsing, out.depth, out.landmarks68
+
+
+def test_tiny_scene_covers_pixels() -> None:
+    ids = _tiny()[-1]
+    assert 40 < (ids >= 0).sum() < SIZE * SIZE
+
+
+@pytest.mark.parametrize("wrt", ["vertices", "pose", "albedo", "sh"])
+def test_gradcheck(wrt: str) -> None:
+    renderer, vertices, euler, translation, albedo, sh, ids = _tiny()
+    inputs = {"vertices": vertices, "euler": euler, "translation": translation, "albedo": albedo, "sh": sh}
+    names = ["euler", "translation"] if wrt == "pose" else [wrt]
+    variables = tuple(inputs[n].clone().requires_grad_() for n in names)
+
+    def fn(*args):
+        given = dict(inputs, **dict(zip(names, args, strict=True)))
+        return _outputs(renderer, ids, **given)
+
+    assert torch.autograd.gradcheck(fn, variables, eps=1e-6, atol=1e-5, rtol=1e-3, fast_mode=True)
+
+
+def _front_grid(size: int = 32, n: int = 4):
+    mesh = grid(n, 0.2)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, size_px=size, dtype=F64)
+    return mesh, renderer
+
+
+def test_flat_grid_shading_is_albedo_times_ambient() -> None:
+    mesh, renderer = _front_grid()
+    cam = pose_to_camera(
+        torch.as_tensor(mesh.vertices, dtype=F64)[None],
+        torch.zeros(1, 3, dtype=F64),
+        translation_from_blender_location(torch.zeros(1, 3, dtype=F64)),
+    )
+    albedo = torch.tensor([0.2, 0.5, 0.9], dtype=F64).view(3, 1, 1).expand(3, 4, 4)
+    out = renderer(cam, albedo, neutral_sh(1, device="cpu", dtype=F64))
+    inside = out.coverage[0, 0] > 0
+    assert inside.sum() > 100
+    expected = albedo[:, 0, 0] * A_0 * C_0 * 0.8
+    torch.testing.assert_close(out.image[0][:, inside].T, expected.expand(int(inside.sum()), 3))
+    torch.testing.assert_close(out.depth[0, 0][inside], torch.full_like(out.depth[0, 0][inside], 1.2))
+    parsing = out.parsing[0]
+    torch.testing.assert_close(parsing.sum(0), torch.ones(32, 32, dtype=F64))
+    assert (parsing[Region.BACKGROUND][~inside] == 1).all() and (parsing[Region.SKIN][inside] == 1).all()
+
+
+def test_uv_convention_top_left_texel_lands_top_left() -> None:
+    # u along +X (image right), v along +Z (image up): texel row 0 = top of the map = top of the image.
+    mesh, renderer = _front_grid(64, 2)
+    cam = pose_to_camera(
+        torch.as_tensor(mesh.vertices, dtype=F64)[None],
+        torch.zeros(1, 3, dtype=F64),
+        torch.tensor([[0.0, 0.0, 1.2]], dtype=F64),
+    )
+    texture = torch.arange(12, dtype=F64).view(3, 2, 2) / 12.0
+    out = renderer(cam, texture, neutral_sh(1, device="cpu", dtype=F64))
+    # The grid spans pixels ~10.3..53.7; u < 1/4 (border-clamped texel col 0) is x < ~21.1.
+    top_left = out.albedo[0][:, 12:20, 12:20].reshape(3, -1)
+    bottom_right = out.albedo[0][:, 44:52, 44:52].reshape(3, -1)
+    assert (out.coverage[0, 0, 12:20, 12:20] == 1).all()
+    torch.testing.assert_close(top_left, texture[:, 0, 0, None].expand(3, 64))
+    torch.testing.assert_close(bottom_right, texture[:, 1, 1, None].expand(3, 64))
+
+
+def test_perspective_correct_depth_on_tilted_plane() -> None:
+    mesh, renderer = _front_grid(48, 1)
+    euler = torch.tensor([[0.0, 0.0, 0.9]], dtype=F64)  # turned about Z: depth varies across x
+    cam = pose_to_camera(
+        torch.as_tensor(mesh.vertices, dtype=F64)[None], euler, torch.tensor([[0.0, 0.0, 1.2]], dtype=F64)
+    )
+    out = renderer(cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64))
+    # The plane through three camera-frame corners; intersect each pixel ray with it.
+    p0, p1, p2 = cam[0, 0], cam[0, 1], cam[0, 2]
+    normal = torch.linalg.cross(p1 - p0, p2 - p0)
+    rows, cols = torch.nonzero(out.coverage[0, 0] > 0, as_tuple=True)
+    k = renderer.k
+    rays = torch.stack(
+        [
+            (cols + 0.5 - k[0, 2]) / k[0, 0],
+            (rows + 0.5 - k[1, 2]) / k[1, 1],
+            torch.ones_like(k[0, 0]).expand(len(rows)),
+        ],
+        1,
+    )
+    depth = (normal @ p0) / (rays @ normal)
+    torch.testing.assert_close(out.depth[0, 0, rows, cols], depth, atol=0, rtol=1e-7)
+
+
+def test_mask_excludes_non_skin_faces_and_background_composites() -> None:
+    mesh, _ = _front_grid()
+    mask_faces = np.ones(len(mesh.faces), dtype=bool)
+    mask_faces[:4] = False
+    renderer = FaceRenderer(mesh.faces, mesh.uv, mask_faces=mask_faces, size_px=32, dtype=F64)
+    cam = pose_to_camera(
+        torch.as_tensor(mesh.vertices, dtype=F64)[None],
+        torch.zeros(1, 3, dtype=F64),
+        torch.tensor([[0.0, 0.0, 1.2]], dtype=F64),
+    )
+    background = torch.rand(1, 3, 32, 32, dtype=F64)
+    out = renderer(
+        cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64), background=background
+    )
+    covered = out.coverage[0, 0] > 0
+    in_removed = (out.tri_ids[0] >= 0) & (out.tri_ids[0] < 4)
+    assert in_removed.sum() > 0
+    assert (out.mask[0, 0][in_removed] == 0).all() and (out.mask[0, 0][covered & ~in_removed] == 1).all()
+    torch.testing.assert_close(out.image[0][:, ~covered], background[0][:, ~covered])
+
+
+def test_vertex_normals_of_sphere_are_radial_and_sh_is_uniform_for_ambient() -> None:
+    mesh = uv_sphere(24, 48, 0.1)
+    v = torch.as_tensor(mesh.vertices, dtype=F64)[None]
+    n = vertex_normals(v, torch.as_tensor(mesh.faces))
+    radial = v / v.norm(dim=-1, keepdim=True)
+    # Pole and seam vertices are duplicated (one UV each), so they see only part of their fan.
+    interior = (radial[0, :, 2].abs() < 0.95) & torch.as_tensor((mesh.uv[:, 0] > 0) & (mesh.uv[:, 0] < 1))
+    assert ((n * radial).sum(-1)[0, interior] > 0.999).all()
+    shading = sh_irradiance(n, neutral_sh(1, device="cpu", dtype=F64))
+    torch.testing.assert_close(shading, torch.full_like(shading, A_0 * C_0 * 0.8))
+    assert math.isclose(A_0 * C_0 * 0.8, 0.8 * math.sqrt(math.pi) / 2)
+
+
+def test_bad_inputs_raise() -> None:
+    mesh, renderer = _front_grid()
+    cam = torch.zeros(1, len(mesh.vertices) + 1, 3, dtype=F64)
+    with pytest.raises(InputError, match="pose_to_camera"):
+        renderer(cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64))
+    with pytest.raises(InputError, match="Region ids"):
+        FaceRenderer(mesh.faces, mesh.uv, parsing_uv=np.full((4, 4), NUM_REGIONS, np.uint8))
