@@ -275,6 +275,21 @@ class _Matcher:
                 self.done_source(source)
             del sided[n.key_base]
 
+    def report_shadowed(self) -> None:
+        """Warn about free targets that normalise like a driven one (likely duplicates)."""
+        driven_by_key: dict[str, str] = {}
+        for pair in self.pairs:
+            key = self.norm[pair.target].key
+            if key:
+                driven_by_key.setdefault(key, pair.target)
+        for target in self.free_targets:
+            twin = driven_by_key.get(self.norm[target].key)
+            if twin is not None:
+                self.warnings.append(
+                    f"target {target!r} normalises like {twin!r} (driven by {self.owner[twin]!r}) and was left "
+                    "undriven; add a preset entry to drive it too"
+                )
+
     def result(self) -> MatchResult:
         driven_sources = {p.source for p in self.pairs}
         return MatchResult(
@@ -324,4 +339,5 @@ def match_channels(
     matcher.one_to_one("normalised", lambda name: matcher.norm[name].key)
     matcher.split()
     matcher.merge()
+    matcher.report_shadowed()
     return matcher.result()
