@@ -171,7 +171,7 @@ def letterbox(image_u8: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class FaceDetector:
-    """BlazeFace short range, falling back to full range when no face is found."""
+    """BlazeFace short and full range together (the detector runs only when tracking is lost)."""
 
     def __init__(self, threads: int = DEFAULT_THREADS, use_full_range: bool = True) -> None:
         self.variants = [SHORT_RANGE, FULL_RANGE] if use_full_range else [SHORT_RANGE]
@@ -180,29 +180,51 @@ class FaceDetector:
 
     def detect_with(self, image_u8: np.ndarray, options: DetectorOptions) -> list[Detection]:
         """Faces found by one variant in an RGB uint8 image (H, W, 3), best first."""
-        tensor_img, matrix = letterbox(image_u8, options.input_size)
-        batch = (tensor_img.astype(np.float32) * (2.0 / 255.0) - 1.0).transpose(2, 0, 1)[None]
-        raw_boxes, raw_scores = self.models[options.model].run(np.ascontiguousarray(batch))
-        boxes, keypoints, scores = decode_boxes(
-            raw_boxes[0], raw_scores[0, :, 0], self.anchors[options.model], options
-        )
-        keep = scores >= options.min_score
-        merged = weighted_nms(boxes[keep], keypoints[keep], scores[keep], options.nms_iou)
-        # Tensor [0, 1] -> tensor px -> source px (undo the letterbox).
-        sx, sy = matrix[0, 0], matrix[1, 1]
-        offset = matrix[:, 2]
-        scale = np.array([sx, sy])
-        out = []
-        for box, kps, score in merged:
-            corners = (box.reshape(2, 2) * options.input_size - offset) / scale
-            points = (kps * options.input_size - offset) / scale
-            out.append(Detection(box=corners.reshape(4), keypoints=points, score=score))
-        return out
+        batch, matrix = detector_input(image_u8, options)
+        raw_boxes, raw_scores = self.models[options.model].run(batch)
+        return decode_detections(raw_boxes, raw_scores, self.anchors[options.model], matrix, options)
 
     def detect(self, image_u8: np.ndarray) -> list[Detection]:
-        """Faces in an RGB uint8 image (H, W, 3), best first: short range, else full range."""
+        """Faces in an RGB uint8 image (H, W, 3), best first.
+
+        Runs every variant (short range, then full range for small and distant faces) and keeps
+        a later variant's face only where no earlier one overlaps it (IoU <= nms_iou).
+        """
+        found: list[Detection] = []
         for options in self.variants:
-            found = self.detect_with(image_u8, options)
-            if found:
-                return found
-        return []
+            for detection in self.detect_with(image_u8, options):
+                boxes = np.array([d.box for d in found]).reshape(-1, 4)
+                if not len(found) or _iou(detection.box, boxes).max() <= options.nms_iou:
+                    found.append(detection)
+        return sorted(found, key=lambda d: -d.score)
+
+
+def detector_input(image_u8: np.ndarray, options: DetectorOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Letterboxed float32 NCHW batch (1, 3, S, S) in [-1, 1] and its (2, 3) source -> tensor matrix."""
+    tensor_img, matrix = letterbox(image_u8, options.input_size)
+    batch = (tensor_img.astype(np.float32) * (2.0 / 255.0) - 1.0).transpose(2, 0, 1)[None]
+    return np.ascontiguousarray(batch), matrix
+
+
+def decode_detections(
+    raw_boxes: np.ndarray,
+    raw_scores: np.ndarray,
+    anchors: np.ndarray,
+    matrix: np.ndarray,
+    options: DetectorOptions,
+) -> list[Detection]:
+    """Raw outputs (1, N, 16), (1, N, 1) -> merged detections in source px, best first."""
+    boxes, keypoints, scores = decode_boxes(
+        np.asarray(raw_boxes).reshape(len(anchors), -1), np.asarray(raw_scores).reshape(-1), anchors, options
+    )
+    keep = scores >= options.min_score
+    merged = weighted_nms(boxes[keep], keypoints[keep], scores[keep], options.nms_iou)
+    # Tensor [0, 1] -> tensor px -> source px (undo the letterbox).
+    scale = np.array([matrix[0, 0], matrix[1, 1]])
+    offset = matrix[:, 2]
+    out = []
+    for box, kps, score in merged:
+        corners = (box.reshape(2, 2) * options.input_size - offset) / scale
+        points = (kps * options.input_size - offset) / scale
+        out.append(Detection(box=corners.reshape(4), keypoints=points, score=score))
+    return out

@@ -88,19 +88,27 @@ class FaceMesh:
 
     def run(self, image_u8: np.ndarray, roi: Roi) -> MeshResult:
         """Landmarks of the face in ``roi`` of an RGB uint8 image (H, W, 3)."""
-        matrix = roi.matrix(MESH_INPUT)
-        patch = cv2.warpAffine(
-            image_u8,
-            to_cv2_matrix(matrix),
-            (MESH_INPUT, MESH_INPUT),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-        batch = (patch.astype(np.float32) * (1.0 / 255.0)).transpose(2, 0, 1)[None]
-        raw_landmarks, raw_presence = self.model.run(np.ascontiguousarray(batch))
-        local = raw_landmarks.reshape(NUM_MESH_LANDMARKS, 3).astype(np.float64)
-        inverse = invert_crop(matrix)
-        xy = transform_points(local[:, :2], inverse)
-        z = local[:, 2:3] * (roi.size / MESH_INPUT)
-        presence = float(1.0 / (1.0 + np.exp(-float(raw_presence.reshape(-1)[0]))))
-        return MeshResult(np.hstack([xy, z]), presence)
+        batch = mesh_input(image_u8, roi)
+        raw_landmarks, raw_presence = self.model.run(batch)
+        return decode_mesh(raw_landmarks, raw_presence, roi)
+
+
+def mesh_input(image_u8: np.ndarray, roi: Roi) -> np.ndarray:
+    """The FaceMesh input: ``roi`` of an RGB uint8 image as float32 NCHW (1, 3, 192, 192) in [0, 1]."""
+    patch = cv2.warpAffine(
+        image_u8,
+        to_cv2_matrix(roi.matrix(MESH_INPUT)),
+        (MESH_INPUT, MESH_INPUT),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    return np.ascontiguousarray((patch.astype(np.float32) * (1.0 / 255.0)).transpose(2, 0, 1)[None])
+
+
+def decode_mesh(raw_landmarks: np.ndarray, raw_presence: np.ndarray, roi: Roi) -> MeshResult:
+    """Raw outputs (1404 values in 192-px input space, one presence logit) -> source px and score."""
+    local = np.asarray(raw_landmarks).reshape(NUM_MESH_LANDMARKS, 3).astype(np.float64)
+    xy = transform_points(local[:, :2], invert_crop(roi.matrix(MESH_INPUT)))
+    z = local[:, 2:3] * (roi.size / MESH_INPUT)
+    presence = float(1.0 / (1.0 + np.exp(-float(np.asarray(raw_presence).reshape(-1)[0]))))
+    return MeshResult(np.hstack([xy, z]), presence)
