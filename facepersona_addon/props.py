@@ -6,10 +6,55 @@ from __future__ import annotations
 import bpy
 
 
+def _is_mesh(_self: bpy.types.PropertyGroup, obj: bpy.types.Object) -> bool:
+    return obj.type == "MESH"
+
+
 class FacePersonaScenePropertyGroup(bpy.types.PropertyGroup):
-    persona_path: bpy.props.StringProperty(  # type: ignore[valid-type]
-        name="Persona",
-        description="A persona file (.fpersona) to build into the scene",
-        subtype="FILE_PATH",
-        default="",
+    source_kind: bpy.props.EnumProperty(  # type: ignore[valid-type]
+        name="Source",
+        items=(
+            ("FILE", "Video / Image", "A video file or a single image"),
+            ("FOLDER", "Image Folder", "A folder of images, in name order"),
+            ("CLIP", "Movie Clip", "A Movie Clip already in this file"),
+        ),
+        default="FILE",
     )
+    source_path: bpy.props.StringProperty(name="Video", subtype="FILE_PATH")  # type: ignore[valid-type]
+    source_folder: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH")  # type: ignore[valid-type]
+    source_clip: bpy.props.PointerProperty(name="Clip", type=bpy.types.MovieClip)  # type: ignore[valid-type]
+    frame_mode: bpy.props.EnumProperty(  # type: ignore[valid-type]
+        name="Frames",
+        items=(
+            ("AUTO", "Automatic", "N diverse frames chosen over expression and pose"),
+            ("RANGE", "Range", "A frame range with a step"),
+            ("MARKERS", "Markers", "The frames of the timeline markers"),
+        ),
+        default="AUTO",
+    )
+    frame_count: bpy.props.IntProperty(name="Frames", default=16, min=1, max=256)  # type: ignore[valid-type]
+    frame_start: bpy.props.IntProperty(name="Start", default=0, min=0)  # type: ignore[valid-type]
+    frame_end: bpy.props.IntProperty(name="End", default=300, min=0)  # type: ignore[valid-type]
+    frame_step: bpy.props.IntProperty(name="Step", default=1, min=1)  # type: ignore[valid-type]
+    mirrored: bpy.props.BoolProperty(  # type: ignore[valid-type]
+        name="Mirrored (Selfie)", description="The video is mirrored: swap Left/Right", default=False
+    )
+    workdir: bpy.props.StringProperty(name="Work Folder", subtype="DIR_PATH")  # type: ignore[valid-type]
+    persona_path: bpy.props.StringProperty(  # type: ignore[valid-type]
+        name="Persona", description="A persona file (.fpersona) to build into the scene", subtype="FILE_PATH"
+    )
+    motion_path: bpy.props.StringProperty(  # type: ignore[valid-type]
+        name="Motion", description="A motion (.npz) or Live Link Face take (.csv)", subtype="FILE_PATH"
+    )
+    retarget_source: bpy.props.PointerProperty(  # type: ignore[valid-type]
+        name="Source", type=bpy.types.Object, poll=_is_mesh, description="The animated persona"
+    )
+    retarget_target: bpy.props.PointerProperty(  # type: ignore[valid-type]
+        name="Target", type=bpy.types.Object, poll=_is_mesh, description="The rig mesh to drive"
+    )
+    preset_path: bpy.props.StringProperty(  # type: ignore[valid-type]
+        name="Mapping Preset",
+        description="Optional JSON name mapping with per-channel gains",
+        subtype="FILE_PATH",
+    )
+    head_bone: bpy.props.StringProperty(name="Head Bone", description="Key head rotation on this bone")  # type: ignore[valid-type]

@@ -8,6 +8,7 @@ import logging
 import bpy
 
 from . import preferences, props
+from .animation import ops as animation_ops
 from .persona import ops as persona_ops
 from .ui import panel
 
@@ -17,6 +18,7 @@ CLASSES: tuple[type, ...] = (
     preferences.FacePersonaPreferences,
     props.FacePersonaScenePropertyGroup,
     *persona_ops.CLASSES,
+    *animation_ops.CLASSES,
     *panel.CLASSES,
 )
 

@@ -43,3 +43,42 @@ def build_face_object(
     context.collection.objects.link(obj)
     shape_keys.add_shape_keys(obj, names, blendshapes)
     return obj
+
+
+PERSONA_PROP = "facepersona_template_id"
+"""Custom property on persona objects: the template id their topology comes from."""
+
+
+def masked_dynamic_maps(persona: object) -> dict[str, np.ndarray]:
+    """Shape-key name -> ``A_i * Delta_i`` (H, W, 3) for every stored (non-pruned) dynamic map."""
+    masks = persona.masks_full
+    names = persona.blendshape_names
+    return {names[i]: masks[i][..., None] * correction for i, correction in persona.albedo_dynamic.items()}
+
+
+def build_persona_object(
+    context: bpy.types.Context, persona: object, name: str = "Persona"
+) -> bpy.types.Object:
+    """A new object from an ``ml_backend.persona.Persona``: shape keys, UVs, the eq. 2 material."""
+    from ..blender_io import dynamic_albedo
+
+    obj = build_face_object(
+        context,
+        name,
+        persona.neutral,
+        persona.faces,
+        persona.uv,
+        persona.blendshape_names,
+        persona.blendshapes,
+    )
+    material = dynamic_albedo.build_material(
+        unique_name(bpy.data.materials, f"{obj.name}_skin"),
+        obj.data.shape_keys,
+        persona.albedo,
+        masked_dynamic_maps(persona),
+        mesh_io.UV_LAYER_NAME,
+        image_prefix=obj.name,
+    )
+    obj.data.materials.append(material)
+    obj[PERSONA_PROP] = persona.template_id
+    return obj

@@ -8,17 +8,108 @@ import bpy
 CATEGORY = "FacePersona"
 
 
-class FACEPERSONA_PT_main(bpy.types.Panel):
-    bl_idname = "FACEPERSONA_PT_main"
-    bl_label = "FacePersona"
+def settings(context: bpy.types.Context) -> bpy.types.PropertyGroup:
+    return context.scene.facepersona
+
+
+class _Section:
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = CATEGORY
 
+
+class FACEPERSONA_PT_main(_Section, bpy.types.Panel):
+    bl_idname = "FACEPERSONA_PT_main"
+    bl_label = "FacePersona"
+
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout
-        column = layout.column(align=True)
-        column.operator("facepersona.add_template_face", icon="MONKEY")
+        layout.operator("facepersona.add_template_face", icon="MONKEY")
 
 
-CLASSES: tuple[type, ...] = (FACEPERSONA_PT_main,)
+class FACEPERSONA_PT_source(_Section, bpy.types.Panel):
+    bl_idname = "FACEPERSONA_PT_source"
+    bl_label = "Source"
+    bl_parent_id = "FACEPERSONA_PT_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = settings(context)
+        layout = self.layout
+        layout.prop(props, "source_kind", expand=True)
+        if props.source_kind == "FILE":
+            layout.prop(props, "source_path")
+        elif props.source_kind == "FOLDER":
+            layout.prop(props, "source_folder")
+        else:
+            layout.prop(props, "source_clip")
+        layout.prop(props, "frame_mode")
+        if props.frame_mode == "AUTO":
+            layout.prop(props, "frame_count")
+        elif props.frame_mode == "RANGE":
+            row = layout.row(align=True)
+            row.prop(props, "frame_start")
+            row.prop(props, "frame_end")
+            row.prop(props, "frame_step")
+        layout.prop(props, "mirrored")
+        layout.prop(props, "workdir")
+
+
+class FACEPERSONA_PT_persona(_Section, bpy.types.Panel):
+    bl_idname = "FACEPERSONA_PT_persona"
+    bl_label = "Persona"
+    bl_parent_id = "FACEPERSONA_PT_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = settings(context)
+        layout = self.layout
+        layout.prop(props, "persona_path")
+        op = layout.operator("facepersona.build_persona", icon="USER")
+        op.filepath = props.persona_path
+
+
+class FACEPERSONA_PT_animation(_Section, bpy.types.Panel):
+    bl_idname = "FACEPERSONA_PT_animation"
+    bl_label = "Animation"
+    bl_parent_id = "FACEPERSONA_PT_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = settings(context)
+        layout = self.layout
+        layout.prop(props, "motion_path")
+        layout.prop(props, "head_bone")
+        op = layout.operator("facepersona.apply_motion", icon="ACTION")
+        op.filepath = props.motion_path
+        op.head_bone = props.head_bone
+        op.preset_path = props.preset_path
+        layout.operator("facepersona.export_livelink", icon="EXPORT")
+
+
+class FACEPERSONA_PT_retarget(_Section, bpy.types.Panel):
+    bl_idname = "FACEPERSONA_PT_retarget"
+    bl_label = "Retarget"
+    bl_parent_id = "FACEPERSONA_PT_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        props = settings(context)
+        layout = self.layout
+        layout.prop(props, "retarget_source")
+        layout.prop(props, "retarget_target")
+        layout.prop(props, "preset_path")
+        row = layout.row()
+        row.enabled = props.retarget_source is not None and props.retarget_target is not None
+        op = row.operator("facepersona.retarget", icon="ARROW_LEFTRIGHT")
+        if props.retarget_source is not None:
+            op.source_name = props.retarget_source.name
+        if props.retarget_target is not None:
+            op.target_name = props.retarget_target.name
+        op.preset_path = props.preset_path
+        op.head_bone = props.head_bone
+
+
+CLASSES: tuple[type, ...] = (
+    FACEPERSONA_PT_main,
+    FACEPERSONA_PT_source,
+    FACEPERSONA_PT_persona,
+    FACEPERSONA_PT_animation,
+    FACEPERSONA_PT_retarget,
+)

@@ -1,0 +1,144 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Operators: apply a motion file, retarget a persona's animation, export Live Link Face CSV."""
+
+from __future__ import annotations
+
+import bpy
+
+from ..reporting import lookup, run_operator
+from . import motion_io
+
+
+def _target(context: bpy.types.Context, name: str) -> bpy.types.Object:
+    if name:
+        return lookup(bpy.data.objects, name, "Object")
+    from ml_backend.errors import InputError
+
+    if context.active_object is None:
+        raise InputError("no target: select the mesh whose shape keys should move")
+    return context.active_object
+
+
+def _report_result(op: bpy.types.Operator, applied: motion_io.AppliedMotion) -> list[str]:
+    for line in applied.report.splitlines():
+        print(line)
+    op.report(
+        {"INFO"},
+        f"Wrote action {applied.shape_action!r}: {len(applied.matched)} shape keys matched, "
+        f"{len(applied.unmatched_sources)} motion channels unmatched (see the console / Info log for the list)",
+    )
+    return [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
+
+
+class FACEPERSONA_OT_apply_motion(bpy.types.Operator):
+    """Key a motion (.npz, or a Live Link Face .csv) onto the shape keys of the target as a new action"""
+
+    bl_idname = "facepersona.apply_motion"
+    bl_label = "Apply Motion"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: bpy.props.StringProperty(name="Motion", subtype="FILE_PATH")  # type: ignore[valid-type]
+    filter_glob: bpy.props.StringProperty(default="*.npz;*.csv", options={"HIDDEN"})  # type: ignore[valid-type]
+    target_name: bpy.props.StringProperty(name="Target", description="Object (default: the active one)")  # type: ignore[valid-type]
+    preset_path: bpy.props.StringProperty(name="Mapping Preset", subtype="FILE_PATH")  # type: ignore[valid-type]
+    head_bone: bpy.props.StringProperty(name="Head Bone", description="Key head rotation on this bone")  # type: ignore[valid-type]
+    use_head: bpy.props.BoolProperty(name="Head Rotation", default=True)  # type: ignore[valid-type]
+    action_name: bpy.props.StringProperty(name="Action", default="FacePersonaMotion")  # type: ignore[valid-type]
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        if not self.filepath:
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return self.execute(context)
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        def body() -> list[str]:
+            motion, warnings = motion_io.load_motion(self.filepath)
+            target = _target(context, self.target_name)
+            applied = motion_io.apply_motion(
+                context,
+                target,
+                motion,
+                self.action_name,
+                self.preset_path or None,
+                self.head_bone or None,
+                self.use_head,
+            )
+            return warnings + _report_result(self, applied)
+
+        return run_operator(self, body)
+
+
+class FACEPERSONA_OT_retarget(bpy.types.Operator):
+    """Retarget the source's shape-key animation onto the target's shape keys (matched by name) as a new action"""
+
+    bl_idname = "facepersona.retarget"
+    bl_label = "Retarget"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source_name: bpy.props.StringProperty(name="Source", description="Animated persona object")  # type: ignore[valid-type]
+    target_name: bpy.props.StringProperty(name="Target", description="Rig mesh with shape keys")  # type: ignore[valid-type]
+    preset_path: bpy.props.StringProperty(name="Mapping Preset", subtype="FILE_PATH")  # type: ignore[valid-type]
+    head_bone: bpy.props.StringProperty(name="Head Bone")  # type: ignore[valid-type]
+    use_head: bpy.props.BoolProperty(name="Head Rotation", default=True)  # type: ignore[valid-type]
+    action_name: bpy.props.StringProperty(name="Action", default="FacePersonaRetarget")  # type: ignore[valid-type]
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        def body() -> list[str]:
+            from ml_backend.errors import InputError
+
+            source = lookup(bpy.data.objects, self.source_name, "Source object")
+            target = _target(context, self.target_name)
+            if source == target:
+                raise InputError("source and target are the same object; pick the rig to retarget onto")
+            motion = motion_io.motion_from_object(source)
+            applied = motion_io.apply_motion(
+                context,
+                target,
+                motion,
+                self.action_name,
+                self.preset_path or None,
+                self.head_bone or None,
+                self.use_head,
+            )
+            return _report_result(self, applied)
+
+        return run_operator(self, body)
+
+
+class FACEPERSONA_OT_export_livelink(bpy.types.Operator):
+    """Write the object's shape-key animation as a Live Link Face CSV (52 ARKit channels + head)"""
+
+    bl_idname = "facepersona.export_livelink"
+    bl_label = "Export Live Link Face CSV"
+    bl_options = {"REGISTER"}
+
+    filepath: bpy.props.StringProperty(name="CSV", subtype="FILE_PATH")  # type: ignore[valid-type]
+    filter_glob: bpy.props.StringProperty(default="*.csv", options={"HIDDEN"})  # type: ignore[valid-type]
+    source_name: bpy.props.StringProperty(name="Source")  # type: ignore[valid-type]
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        if not self.filepath:
+            self.filepath = "take.csv"
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return self.execute(context)
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        def body() -> list[str]:
+            from ml_backend import livelink
+
+            source = _target(context, self.source_name)
+            motion = motion_io.motion_from_object(source)
+            dropped = livelink.write_csv(motion, bpy.path.abspath(self.filepath))
+            self.report({"INFO"}, f"Wrote {motion.num_frames} frames to {self.filepath}")
+            return [f"not ARKit channels, left out: {', '.join(dropped)}"] if dropped else []
+
+        return run_operator(self, body)
+
+
+CLASSES: tuple[type, ...] = (
+    FACEPERSONA_OT_apply_motion,
+    FACEPERSONA_OT_retarget,
+    FACEPERSONA_OT_export_livelink,
+)
