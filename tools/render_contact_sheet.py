@@ -27,9 +27,9 @@ COLUMNS = 8
 CAMERA_YAW_DEG = 28.0
 """Rotation of the camera toward the subject's left, for the three-quarter view."""
 CAMERA_PITCH_DEG = 6.0
-CAMERA_DISTANCE_M = 0.42
+CAMERA_DISTANCE_M = 0.47
 CAMERA_LENS_MM = 85.0
-FACE_CENTER = (0.0, -0.02, -0.01)
+FACE_CENTER = (0.0, -0.02, -0.004)
 LABEL_HEIGHT_PX = 22
 BACKGROUND_RGB = (0.18, 0.19, 0.21)
 

@@ -17,8 +17,12 @@ from .context import (
     NOSE_SIDE_L,
     RigContext,
 )
+from .fields import falloff
 from .mouth import lip_select, lip_zone, toward_midline
 
+FLIP_X = np.array([-1.0, 1.0, 1.0])
+HEAD_AXIS_Y_M = 0.030
+"""The head's vertical axis (X = 0, this Y): cheeks inflate away from it."""
 BROW_DOWN = np.array([-0.0015, -0.001, -0.0055])
 BROW_RADIUS_M = 0.020
 BROW_INNER_UP = np.array([0.0, -0.0008, 0.0075])
@@ -32,7 +36,7 @@ CHEEK_PUFF_M = 0.009
 CHEEK_PUFF_RADIUS_M = 0.032
 CHEEK_PUFF_LIPS_FORWARD_M = 0.002
 CHEEK_SUCK_M = 0.006
-CHEEK_SUCK_RADIUS_M = 0.020
+CHEEK_SUCK_RADIUS_M = 0.026
 CHEEK_SUCK_LIPS_FORWARD_M = 0.0025
 CHEEK_SQUINT = np.array([0.0, -0.001, 0.0045])
 CHEEK_SQUINT_RADIUS_M = 0.022
@@ -76,18 +80,31 @@ def brow_squeeze(ctx: RigContext) -> np.ndarray:
     return ctx.full(skin)
 
 
+def cheek_field(ctx: RigContext, landmarks: tuple[int, ...], radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth cheek weight ``(Vs,)`` (Euclidean falloff from the landmarks' mean, each side)
+    and the outward direction ``(Vs, 3)`` (horizontal, away from the head's vertical axis)."""
+    p = ctx.skin_positions
+    center = ctx.point(*landmarks)
+    weight = np.zeros(ctx.num_skin)
+    for c in (center, center * FLIP_X):
+        weight = np.maximum(weight, falloff(np.linalg.norm(p - c, axis=1), radius, 0.2))
+    outward = p - np.array([0.0, HEAD_AXIS_Y_M, 0.0])
+    outward[:, 2] = 0.0
+    return weight, outward / np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-9)
+
+
 def cheek_puff(ctx: RigContext) -> np.ndarray:
     """cheekPuff: both cheeks inflate outward; the lips push forward slightly."""
-    region = ctx.region(_both(ctx, CHEEK_L + BUCCAL_L), CHEEK_PUFF_RADIUS_M, 0.25)
-    skin = (CHEEK_PUFF_M * region)[:, None] * ctx.normals
+    region, outward = cheek_field(ctx, CHEEK_L + BUCCAL_L, CHEEK_PUFF_RADIUS_M)
+    skin = (CHEEK_PUFF_M * region)[:, None] * outward
     skin[:, 1] -= CHEEK_PUFF_LIPS_FORWARD_M * lip_zone(ctx)
     return ctx.full(skin)
 
 
 def cheek_suck(ctx: RigContext) -> np.ndarray:
     """cheekSuck (extra; FACS AD35): the cheeks below the cheekbones suck in, lips purse slightly."""
-    region = ctx.region(_both(ctx, BUCCAL_L), CHEEK_SUCK_RADIUS_M, 0.2)
-    skin = (-CHEEK_SUCK_M * region)[:, None] * ctx.normals
+    region, outward = cheek_field(ctx, BUCCAL_L, CHEEK_SUCK_RADIUS_M)
+    skin = (-CHEEK_SUCK_M * region)[:, None] * outward
     skin[:, 1] -= CHEEK_SUCK_LIPS_FORWARD_M * lip_zone(ctx)
     return ctx.full(skin)
 
