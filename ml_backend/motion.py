@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import zipfile
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,7 +121,7 @@ class Motion:
             raise InputError(
                 f"channel names must be non-empty strings of at most {MAX_NAME_CHARS} characters"
             )
-        duplicates = sorted({n for n in names if names.count(n) > 1})
+        duplicates = sorted(n for n, c in Counter(names).items() if c > 1)
         if duplicates:
             raise InputError(f"channel names must be unique; duplicated: {', '.join(duplicates)}")
         weights = _float_array(self.weights, (None, len(names)), "weights", f"(T, K={len(names)})")

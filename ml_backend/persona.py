@@ -18,6 +18,7 @@ import json
 import math
 import os
 import zipfile
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,7 +172,7 @@ class Persona:
         names = tuple(self.blendshape_names)
         if not all(isinstance(n, str) and n.strip() for n in names):
             raise InputError("blendshape_names must be non-empty strings")
-        duplicates = sorted({n for n in names if names.count(n) > 1})
+        duplicates = sorted(n for n, c in Counter(names).items() if c > 1)
         if duplicates:
             raise InputError(f"blendshape names must be unique; duplicated: {', '.join(duplicates)}")
         put("blendshape_names", names)

@@ -20,7 +20,7 @@ rule, nothing is paired for it and the ambiguity is reported; a preset entry res
 from __future__ import annotations
 
 import os
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -143,8 +143,8 @@ class _Matcher:
     def __init__(self, sources: tuple[str, ...], targets: tuple[str, ...]) -> None:
         self.sources = sources
         self.targets = targets
-        self.free_sources = list(sources)
-        self.free_targets = list(targets)
+        self.free_sources: dict[str, None] = dict.fromkeys(sources)  # ordered sets
+        self.free_targets: dict[str, None] = dict.fromkeys(targets)
         self.pairs: list[ChannelPair] = []
         self.owner: dict[str, str] = {}
         self.ambiguities: list[Ambiguity] = []
@@ -154,12 +154,10 @@ class _Matcher:
     def take(self, source: str, target: str, gain: float, rule: str) -> None:
         self.pairs.append(ChannelPair(source, target, gain, rule))
         self.owner.setdefault(target, source)
-        if target in self.free_targets:
-            self.free_targets.remove(target)
+        self.free_targets.pop(target, None)
 
     def done_source(self, source: str) -> None:
-        if source in self.free_sources:
-            self.free_sources.remove(source)
+        self.free_sources.pop(source, None)
 
     def blocked(self, source: str, target: str, rule: str) -> None:
         self.warnings.append(
@@ -307,7 +305,7 @@ def _names(values: Sequence[str], what: str) -> tuple[str, ...]:
     if isinstance(values, str) or not all(isinstance(v, str) and v for v in values):
         raise InputError(f"{what} must be a sequence of non-empty strings")
     names = tuple(values)
-    duplicates = sorted({n for n in names if names.count(n) > 1})
+    duplicates = sorted(n for n, c in Counter(names).items() if c > 1)
     if duplicates:
         raise InputError(f"{what} contain duplicates: {', '.join(duplicates)}")
     return names
