@@ -202,8 +202,8 @@ def test_cancel_leaves_no_manifest(jittered, tmp_path):
 def test_load_analysis_validates(analysis, tmp_path):
     with pytest.raises(FormatError, match="run `facepersona analyze` first"):
         load_analysis(tmp_path)
-    for name in ("analysis.json", "analysis.npz", "crops.npy", "parsing.npy"):
-        (tmp_path / name).write_bytes((analysis.workdir / name).read_bytes())
+    for file in analysis.workdir.iterdir():
+        (tmp_path / file.name).write_bytes(file.read_bytes())
     assert load_analysis(tmp_path).found.all()
     manifest = json.loads((tmp_path / "analysis.json").read_text())
     manifest["version"] = 99

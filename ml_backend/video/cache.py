@@ -2,13 +2,17 @@
 
 Layout of ``WORKDIR/``::
 
-    analysis.json   manifest: format, version, cache key, source info, warnings, selection
-    analysis.npz    per-frame arrays (allow_pickle=False), see ARRAY_SHAPES
-    crops.npy       (T, 224, 224, 3) uint8 aligned crops, memory-mapped on load
-    parsing.npy     (T, 224, 224) uint8 Region ids, memory-mapped on load
+    analysis.json       manifest: format, version, cache key, source info, warnings, selection
+    analysis.npz        small per-frame arrays (allow_pickle=False), see ARRAY_SHAPES
+    landmarks.npy       (T, 468, 2) float32 source px          \
+    landmarks_z.npy     (T, 468) float32                        |  streamed, see STREAMED
+    crop_landmarks.npy  (T, 468, 2) float32 crop px             |
+    crops.npy           (T, 224, 224, 3) uint8, memory-mapped   |
+    parsing.npy         (T, 224, 224) uint8, memory-mapped     /
 
-Crops and parsing maps are streamed to ``.npy`` files while analyzing (a fixed-size header is
-rewritten with the final frame count), so memory does not grow with video length.  Every file
+The streamed arrays are appended frame by frame to ``.npy`` files while analyzing (a
+fixed-size header is rewritten with the final frame count), so memory does not grow with the
+video's length (about 100 bytes per frame stay in memory).  Every file
 is written under a temporary name and renamed; the manifest is renamed last, so a crash leaves
 no manifest that points at partial arrays.
 """
@@ -31,8 +35,16 @@ ANALYSIS_FORMAT = "facepersona.analysis"
 ANALYSIS_VERSION = 1
 MANIFEST_NAME = "analysis.json"
 ARRAYS_NAME = "analysis.npz"
-CROPS_NAME = "crops.npy"
-PARSING_NAME = "parsing.npy"
+STREAMED: dict[str, tuple[tuple[int, ...], type]] = {
+    "landmarks": ((468, 2), np.float32),
+    "landmarks_z": ((468,), np.float32),
+    "crop_landmarks": ((468, 2), np.float32),
+    "crops": ((CROP_SIZE, CROP_SIZE, 3), np.uint8),
+    "parsing": ((CROP_SIZE, CROP_SIZE), np.uint8),
+}
+"""Per-frame arrays streamed to ``<name>.npy``: item shape and dtype."""
+MEMORY_MAPPED = ("crops", "parsing")
+"""Streamed arrays that load_analysis memory-maps instead of reading."""
 NPY_HEADER_BYTES = 128
 """Fixed .npy header length so the frame count can be rewritten in place."""
 FINGERPRINT_CHUNK = 1 << 20
@@ -42,10 +54,7 @@ RERUN_HINT = "delete the work directory (or pass --force) and run `facepersona a
 ARRAY_SHAPES: dict[str, tuple[str, ...]] = {
     "frame_indices": ("T",),
     "found": ("T",),
-    "landmarks": ("T", "468", "2"),
-    "landmarks_z": ("T", "468"),
     "crop_matrices": ("T", "2", "3"),
-    "crop_landmarks": ("T", "468", "2"),
     "presence": ("T",),
     "detector_score": ("T",),
     "blur": ("T",),
@@ -202,14 +211,19 @@ def _check_shape(name: str, array: np.ndarray, sizes: dict[str, int], where: Pat
             raise FormatError(f"{where}: {name} shape {array.shape} != {expected}; {RERUN_HINT}")
 
 
-def _load_npy(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+def _load_streamed(workdir: Path, name: str, count: int) -> np.ndarray:
+    item_shape, dtype = STREAMED[name]
+    path = workdir / f"{name}.npy"
     try:
         array = np.load(path, mmap_mode="r", allow_pickle=False)
     except (OSError, ValueError) as error:
         raise FormatError(f"{path}: cannot read ({error}); {RERUN_HINT}") from error
-    if array.shape != shape or array.dtype != np.uint8:
-        raise FormatError(f"{path}: shape {array.shape} {array.dtype}, expected {shape} uint8; {RERUN_HINT}")
-    return array
+    shape = (count, *item_shape)
+    if array.shape != shape or array.dtype != dtype:
+        raise FormatError(
+            f"{path}: shape {array.shape} {array.dtype}, expected {shape} {np.dtype(dtype)}; {RERUN_HINT}"
+        )
+    return array if name in MEMORY_MAPPED else np.array(array)
 
 
 def load_analysis(workdir: str | Path) -> Analysis:
@@ -245,13 +259,7 @@ def load_analysis(workdir: str | Path) -> Analysis:
     count = sizes["T"]
     if count != manifest["frames"]["analyzed"]:
         raise FormatError(f"{manifest_path}: frame count disagrees with {ARRAYS_NAME}; {RERUN_HINT}")
-    crops = _load_npy(workdir / CROPS_NAME, (count, CROP_SIZE, CROP_SIZE, 3))
-    parsing = _load_npy(workdir / PARSING_NAME, (count, CROP_SIZE, CROP_SIZE))
+    streamed = {name: _load_streamed(workdir, name, count) for name in STREAMED}
     return Analysis(
-        workdir=workdir,
-        manifest=manifest,
-        crops=crops,
-        parsing=parsing,
-        warnings=list(manifest["warnings"]),
-        **arrays,
+        workdir=workdir, manifest=manifest, warnings=list(manifest["warnings"]), **arrays, **streamed
     )

@@ -16,10 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..camera import CROP_SIZE
 from ..errors import FormatError, InputError, NoFaceError
 from ..progress import ProgressCallback, check_cancel, null_progress
-from ..regions import Region
 from ..runtime.face_detector import FaceDetector
 from ..runtime.face_mesh import FaceMesh
 from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
@@ -56,26 +54,25 @@ def _ranges(frames: Sequence[int]) -> str:
 
 
 class _Collector:
-    """Per-frame results in lists; crops and parsing maps streamed to disk."""
+    """Per-frame results: scalars in lists, landmarks, crops and parsing maps streamed to disk."""
 
     def __init__(self, workdir: Path) -> None:
-        self.rows: dict[str, list[np.ndarray | float | int | bool]] = {
+        self.rows: dict[str, list] = {
             name: [] for name in cache.ARRAY_SHAPES if name not in ("selected", "quality")
         }
-        self.crops = cache.NpyAppender(workdir / cache.CROPS_NAME, (CROP_SIZE, CROP_SIZE, 3), np.uint8)
-        self.parsing = cache.NpyAppender(workdir / cache.PARSING_NAME, (CROP_SIZE, CROP_SIZE), np.uint8)
-        self.empty_crop = np.zeros((CROP_SIZE, CROP_SIZE, 3), np.uint8)
-        self.empty_parsing = np.full((CROP_SIZE, CROP_SIZE), Region.BACKGROUND, np.uint8)
-        self.nan_points = np.full((468, 2), np.nan, np.float32)
+        self.streams = {
+            name: cache.NpyAppender(workdir / f"{name}.npy", shape, dtype)
+            for name, (shape, dtype) in cache.STREAMED.items()
+        }
+        self.missing_items = {name: np.zeros(shape, dtype) for name, (shape, dtype) in cache.STREAMED.items()}
+        for name in ("landmarks", "landmarks_z", "crop_landmarks"):
+            self.missing_items[name][:] = np.nan
+        self.found_landmarks: list[np.ndarray] = []
 
     def add_missing(self, index: int, observation: Observation) -> None:
-        self._add(index, False, self.nan_points, np.full(468, np.nan, np.float32), np.full((2, 3), np.nan))
-        self.rows["crop_landmarks"].append(self.nan_points)
-        self.rows["presence"].append(observation.presence)
-        self.rows["detector_score"].append(observation.detector_score)
-        self.rows["blur"].append(0.0)
-        self.crops.append(self.empty_crop)
-        self.parsing.append(self.empty_parsing)
+        self._add(index, False, observation, np.full((2, 3), np.nan), 0.0)
+        for name, stream in self.streams.items():
+            stream.append(self.missing_items[name])
 
     def add_found(self, index: int, observation: Observation, frame: np.ndarray, mirrored: bool) -> float:
         """Crop, parse and store one frame with a face; returns the face extent in px."""
@@ -88,21 +85,23 @@ class _Collector:
             flip = mirror_matrix(frame.shape[1])
             matrix = compose(matrix, flip)
             points = np.hstack([transform_points(points[:, :2], flip), points[:, 2:3]])
-        self._add(index, True, points[:, :2].astype(np.float32), points[:, 2].astype(np.float32), matrix)
-        self.rows["crop_landmarks"].append(crop_points.astype(np.float32))
-        self.rows["presence"].append(observation.presence)
-        self.rows["detector_score"].append(observation.detector_score)
-        self.rows["blur"].append(laplacian_variance(crop))
-        self.crops.append(crop)
-        self.parsing.append(parsing_map(crop_points))
+        self._add(index, True, observation, matrix, laplacian_variance(crop))
+        self.streams["landmarks"].append(points[:, :2])
+        self.streams["landmarks_z"].append(points[:, 2])
+        self.streams["crop_landmarks"].append(crop_points)
+        self.streams["crops"].append(crop)
+        self.streams["parsing"].append(parsing_map(crop_points))
         return face_frame(points[:, :2])[2]
 
-    def _add(self, index: int, found: bool, points: np.ndarray, z: np.ndarray, matrix: np.ndarray) -> None:
+    def _add(
+        self, index: int, found: bool, observation: Observation, matrix: np.ndarray, blur: float
+    ) -> None:
         self.rows["frame_indices"].append(index)
         self.rows["found"].append(found)
-        self.rows["landmarks"].append(points)
-        self.rows["landmarks_z"].append(z)
         self.rows["crop_matrices"].append(matrix)
+        self.rows["presence"].append(observation.presence)
+        self.rows["detector_score"].append(observation.detector_score)
+        self.rows["blur"].append(blur)
 
     def arrays(self) -> dict[str, np.ndarray]:
         dtypes = {"frame_indices": np.int64, "found": bool, "crop_matrices": np.float64}
@@ -113,9 +112,22 @@ class _Collector:
             out[name] = np.array(values, dtype=dtype).reshape((len(values), *shape))
         return out
 
+    def crop_landmarks(self) -> np.ndarray:
+        """The streamed crop landmarks so far, memory-mapped (T, 468, 2) (flushes the stream)."""
+        stream = self.streams["crop_landmarks"]
+        stream.file.flush()
+        shape = (stream.count, *stream.item_shape)
+        return np.memmap(
+            stream.partial, dtype=stream.dtype, mode="r", offset=cache.NPY_HEADER_BYTES, shape=shape
+        )
+
+    def close(self) -> None:
+        for stream in self.streams.values():
+            stream.close()
+
     def abort(self) -> None:
-        self.crops.abort()
-        self.parsing.abort()
+        for stream in self.streams.values():
+            stream.abort()
 
 
 def _options_key(spec: FrameSpec, mirrored: bool, select: int | Sequence[int]) -> dict[str, object]:
@@ -124,12 +136,12 @@ def _options_key(spec: FrameSpec, mirrored: bool, select: int | Sequence[int]) -
 
 
 def _choose(
-    arrays: dict[str, np.ndarray], select: int | Sequence[int], where: Path
+    arrays: dict[str, np.ndarray], crop_landmarks: np.ndarray, select: int | Sequence[int], where: Path
 ) -> tuple[np.ndarray, list[str]]:
     """Selected source frame numbers and any warnings (explicit list or automatic)."""
     indices, found = arrays["frame_indices"], arrays["found"]
     if isinstance(select, int):
-        positions = select_frames(arrays["crop_landmarks"], arrays["quality"], found, select)
+        positions = select_frames(crop_landmarks, arrays["quality"], found, select)
         return indices[positions], []
     wanted = sorted({int(f) for f in select})
     usable = set(indices[found].tolist())
@@ -195,7 +207,7 @@ def analyze(
         stats = _run(source, spec, tracker, collector, mirrored, progress, cancel)
         arrays = collector.arrays()
         arrays["quality"] = quality_score(arrays["presence"], arrays["blur"]).astype(np.float32)
-        selected, notes = _choose(arrays, select, input_path)
+        selected, notes = _choose(arrays, collector.crop_landmarks(), select, input_path)
     except BaseException:
         collector.abort()
         raise
@@ -203,8 +215,7 @@ def analyze(
     arrays["selected"] = selected
     warnings += notes
     cache.write_arrays(workdir, arrays)
-    collector.crops.close()
-    collector.parsing.close()
+    collector.close()
     manifest = {
         "format": cache.ANALYSIS_FORMAT,
         "version": cache.ANALYSIS_VERSION,
@@ -221,7 +232,7 @@ def analyze(
         "selected": selected.tolist(),
         "warnings": warnings,
         "stats": stats,
-        "files": {"arrays": cache.ARRAYS_NAME, "crops": cache.CROPS_NAME, "parsing": cache.PARSING_NAME},
+        "files": [cache.ARRAYS_NAME, *(f"{name}.npy" for name in cache.STREAMED)],
     }
     cache.write_json_atomic(workdir / cache.MANIFEST_NAME, manifest)
     for message in notes:
