@@ -14,6 +14,9 @@ from .ui import panel
 
 log = logging.getLogger(__name__)
 
+CLI_COMMAND = "facepersona"
+"""``blender -b -c facepersona <verb> ...``"""
+
 CLASSES: tuple[type, ...] = (
     preferences.FacePersonaPreferences,
     props.FacePersonaScenePropertyGroup,
@@ -23,13 +26,21 @@ CLASSES: tuple[type, ...] = (
 )
 
 
+_cli_handles: list[object] = []
+
+
 def register() -> None:
+    from . import batch
+
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.facepersona = bpy.props.PointerProperty(type=props.FacePersonaScenePropertyGroup)
+    _cli_handles.append(bpy.utils.register_cli_command(CLI_COMMAND, batch.cli_command))
 
 
 def unregister() -> None:
+    while _cli_handles:
+        bpy.utils.unregister_cli_command(_cli_handles.pop())
     if hasattr(bpy.types.Scene, "facepersona"):
         del bpy.types.Scene.facepersona
     for cls in reversed(CLASSES):

@@ -17,7 +17,11 @@ from collections.abc import Sequence
 from . import __version__
 from .errors import FacePersonaError
 
-VERB_MODULES: tuple[str, ...] = ("ml_backend.template.cli", "ml_backend.video.cli")
+VERB_MODULES: tuple[str, ...] = (
+    "ml_backend.template.cli",
+    "ml_backend.video.cli",
+    "ml_backend.blender_bridge",
+)
 """Modules that register verbs, in the order ``--help`` lists them."""
 
 EXIT_OK = 0

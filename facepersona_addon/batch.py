@@ -1,0 +1,161 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Batch verbs: ``blender -b -c facepersona <verb> ...`` and ``python -m facepersona_addon.batch <verb> ...``.
+
+* ``blend``: persona (+ optional motion / Live Link take) -> a .blend with the persona
+  object, its shape keys, the dynamic-albedo material and the animation.
+* ``retarget``: motion + a rig .blend -> a copy of the rig .blend with a new action
+  on the rig's shape keys (the input file is never overwritten).
+
+The engine's ``facepersona blend`` / ``facepersona retarget`` run this module in a
+Python that has bpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import bpy
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="facepersona", description="FacePersona batch jobs inside Blender")
+    verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    blend = verbs.add_parser("blend", help="write a .blend with a persona object, its material and animation")
+    blend.add_argument("--persona", required=True, type=Path, help="persona file (.fpersona)")
+    blend.add_argument(
+        "--motion", type=Path, help="motion (.npz) or Live Link Face take (.csv) to animate it with"
+    )
+    blend.add_argument("--out", required=True, type=Path, help="the .blend to write")
+    blend.add_argument("--name", default="Persona", help="object name (default: Persona)")
+    blend.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+
+    retarget = verbs.add_parser("retarget", help="retarget a motion onto a rig's shape keys, as a new action")
+    retarget.add_argument(
+        "--motion", required=True, type=Path, help="motion (.npz) or Live Link Face take (.csv)"
+    )
+    retarget.add_argument("--rig", required=True, type=Path, help="the .blend holding the rig")
+    retarget.add_argument("--object", help="the mesh with shape keys (default: the one with most shape keys)")
+    retarget.add_argument("--preset", type=Path, help="name-mapping preset (JSON) with per-channel gains")
+    retarget.add_argument("--head-bone", help="key head rotation on this bone of the rig's armature")
+    retarget.add_argument("--no-head", action="store_true", help="do not key head rotation")
+    retarget.add_argument("--action", default="FacePersonaRetarget", help="name of the new action")
+    retarget.add_argument("--out", required=True, type=Path, help="the .blend to write (never the rig file)")
+    retarget.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    return parser
+
+
+def _check_out(out: Path, overwrite: bool, protected: Path | None = None) -> None:
+    from ml_backend.errors import InputError
+
+    if protected is not None and out.resolve() == protected.resolve():
+        raise InputError(f"--out {out} is the input rig file; write the result to another file")
+    if out.exists() and not overwrite:
+        raise InputError(f"{out} exists; pass --overwrite to replace it or pick another --out")
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+
+def _save(out: Path) -> None:
+    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False, compress=True)
+
+
+def run_blend(args: argparse.Namespace) -> list[str]:
+    from ml_backend import persona as persona_format
+
+    from .animation import motion_io
+    from .persona import build
+
+    _check_out(args.out, args.overwrite)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    persona = persona_format.load(args.persona)
+    obj = build.build_persona_object(bpy.context, persona, args.name)
+    lines = [f"persona {obj.name}: {persona.num_vertices} vertices, {persona.num_blendshapes} shape keys"]
+    if args.motion is not None:
+        motion, warnings = motion_io.load_motion(str(args.motion))
+        lines += warnings
+        scene = bpy.context.scene
+        scene.render.fps = round(motion.fps)
+        scene.frame_start = 1
+        scene.frame_end = motion.num_frames
+        applied = motion_io.apply_motion(bpy.context, obj, motion, f"{obj.name}Motion")
+        lines += [f"action {applied.shape_action}: {motion.num_frames} frames", applied.report]
+    _save(args.out)
+    lines.append(f"wrote {args.out}")
+    return lines
+
+
+def _pick_rig(name: str | None) -> bpy.types.Object:
+    from ml_backend.errors import InputError
+
+    from .animation.motion_io import shape_key_names
+
+    if name:
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            raise InputError(
+                f"no object {name!r} in the rig file; objects: {sorted(bpy.data.objects.keys())}"
+            )
+        return obj
+    meshes = [o for o in bpy.data.objects if shape_key_names(o)]
+    if not meshes:
+        raise InputError("the rig file has no mesh with shape keys; retargeting drives shape keys by name")
+    return max(meshes, key=lambda o: len(shape_key_names(o)))
+
+
+def run_retarget(args: argparse.Namespace) -> list[str]:
+    from ml_backend.errors import InputError
+
+    from .animation import motion_io
+
+    _check_out(args.out, args.overwrite, protected=args.rig)
+    if not args.rig.is_file():
+        raise InputError(f"rig file {args.rig} does not exist")
+    motion, warnings = motion_io.load_motion(str(args.motion))
+    bpy.ops.wm.open_mainfile(filepath=str(args.rig.resolve()))
+    rig = _pick_rig(args.object)
+    applied = motion_io.apply_motion(
+        bpy.context,
+        rig,
+        motion,
+        args.action,
+        preset=str(args.preset) if args.preset else None,
+        head_bone=args.head_bone,
+        head=not args.no_head,
+    )
+    _save(args.out)
+    return [*warnings, applied.report, f"action {applied.shape_action} on {rig.name}", f"wrote {args.out}"]
+
+
+VERBS = {"blend": run_blend, "retarget": run_retarget}
+
+
+def main(argv: Sequence[str]) -> int:
+    """Run one batch verb; returns the process exit code."""
+    from ml_backend.errors import FacePersonaError
+
+    args = build_parser().parse_args(list(argv))
+    try:
+        for line in VERBS[args.verb](args):
+            print(line)
+    except FacePersonaError as error:
+        print(f"facepersona {args.verb}: error: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    return EXIT_OK
+
+
+def cli_command(argv: list[str]) -> int:
+    """The ``blender -c facepersona`` entry point (registered by the add-on)."""
+    try:
+        return main(argv)
+    except SystemExit as done:  # argparse --help / usage errors
+        return int(done.code or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

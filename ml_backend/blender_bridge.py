@@ -1,0 +1,56 @@
+"""CLI verbs that need Blender (``blend``, ``retarget``), run in a child process.
+
+The engine never imports bpy: these verbs start ``python -m
+facepersona_addon.batch <verb> ...`` in the same interpreter (which must have the
+``bpy`` module, as the project's .venv does), so ``facepersona blend ...`` and
+``blender -b -c facepersona blend ...`` run the very same code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from .errors import MissingDependencyError
+
+BLENDER_VERBS = {
+    "blend": "write a .blend: persona object, shape keys, dynamic-albedo material, animation",
+    "retarget": "retarget a motion onto a rig .blend's shape keys as a new action",
+}
+ADDON_PACKAGE = "facepersona_addon"
+
+
+def addon_root() -> Path:
+    """The folder that holds ``facepersona_addon`` next to this engine (a source checkout)."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ADDON_PACKAGE / "batch.py").is_file():
+        raise MissingDependencyError(
+            f"{ADDON_PACKAGE} is not next to the engine at {root}; inside Blender run "
+            "`blender -b -c facepersona <verb> ...` with the extension installed instead"
+        )
+    return root
+
+
+def run_in_blender(verb: str, arguments: list[str]) -> int:
+    """Run ``facepersona_addon.batch`` with ``verb`` in a child Python that has bpy; returns its exit code."""
+    if importlib.util.find_spec("bpy") is None:
+        raise MissingDependencyError(
+            f"`facepersona {verb}` needs the bpy module (Blender 5.2 as a Python module), which this Python "
+            "lacks; run `make setup` and use .venv/bin/facepersona, or `blender -b -c facepersona ...`"
+        )
+    root = addon_root()
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root), env.get("PYTHONPATH", "")) if p)
+    command = [sys.executable, "-m", f"{ADDON_PACKAGE}.batch", verb, *arguments]
+    return subprocess.run(command, env=env, check=False).returncode
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    for verb, help_text in BLENDER_VERBS.items():
+        parser = subparsers.add_parser(verb, help=help_text, add_help=False, description=help_text)
+        parser.add_argument("arguments", nargs=argparse.REMAINDER, help="see `facepersona %(prog)s --help`")
+        parser.set_defaults(func=lambda args, verb=verb: run_in_blender(verb, args.arguments))
