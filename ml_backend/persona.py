@@ -506,11 +506,13 @@ def load(path: str | os.PathLike[str]) -> Persona:
         maps = {int(i): packed[slot].astype(np.float32) for slot, i in enumerate(indices)}
         dynamic = DynamicAlbedo(len(names), albedo.shape[0], albedo.shape[1], maps)
         metadata = manifest.get("metadata", {})
+        if not isinstance(metadata, dict):
+            raise FormatError(f"{label}: manifest 'metadata' is not a JSON object; the file is damaged")
         return Persona(
             template_id=_field(manifest, "template_id", str, label),
             blendshape_names=tuple(names),
             albedo_dynamic=dynamic,
-            metadata=metadata if isinstance(metadata, dict) else {},
+            metadata=metadata,
             units=_field(manifest, "units", str, label),
             **arrays,
         )

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ml_backend import livelink
 from ml_backend.arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
@@ -192,3 +194,24 @@ def test_header_constants():
     assert len(livelink.HEADER) == 63 and livelink.CHANNEL_COUNT == 61
     assert set(livelink.LIVE_LINK_BLENDSHAPES) == set(ARKIT_52)
     assert livelink.HEADER[-9:] == LIVE_LINK_HEAD_EYE_CHANNELS
+
+
+_CELLS = st.sampled_from(
+    ["Timecode", "JawOpen", "HeadYaw", "00:00:01:02.5", "1:2:3:4", "0.5", "-3", "nan", "", "x"]
+)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.lists(_CELLS, min_size=1, max_size=4), min_size=0, max_size=5) | st.text(max_size=200))
+def test_fuzzed_csv_raises_only_format_errors(tmp_path: Path, content):
+    path = tmp_path / "fuzz.csv"
+    if isinstance(content, str):
+        path.write_bytes(content.encode("utf-8", errors="surrogatepass"))
+    else:
+        path.write_text("\n".join(",".join(row) for row in content))
+    try:
+        motion = livelink.read_csv(path)
+    except FormatError as error:
+        assert str(error)
+    else:
+        assert isinstance(motion, Motion) and motion.num_frames >= 1

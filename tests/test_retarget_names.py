@@ -28,6 +28,12 @@ def _snake(name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
 
+def _cc3_arkit(name: str) -> str:
+    """CC3+ ARKit-profile spelling: ``A14_Eye_Blink_Left`` (numbered, Title_Snake, sides spelled out)."""
+    words = re.sub(r"(?<!^)(?=[A-Z])", " ", name).split()
+    return f"A{ARKIT_52.index(name) + 1:02d}_" + "_".join(w.capitalize() for w in words)
+
+
 def _check(result, expected: dict[str, tuple[str, float, str]], unmatched_sources, unmatched_targets):
     got = {p.target: (p.source, p.gain, p.rule) for p in result.pairs}
     assert got == expected
@@ -143,6 +149,8 @@ def test_character_creator_4():
         lambda n: _snake(n),  # snake_case words
         lambda n: _snake(n).upper().replace("_", "-"),  # SCREAMING-KEBAB
         lambda n: _sided(pascal_case(n), "{side}_{base}"),  # Left_EyeBlink
+        _cc3_arkit,
+        lambda n: "facs_bs_" + _sided(pascal_case(n), "{base}_{s}"),  # Daz-style FACS prefix
     ],
     ids=[
         "glTF",
@@ -154,6 +162,8 @@ def test_character_creator_4():
         "snake",
         "kebab",
         "side-word-prefix",
+        "CC3-ARKit",
+        "facs",
     ],
 )
 def test_convention_variants_all_match(rename):

@@ -22,10 +22,12 @@ SIDE_TOKENS: dict[str, str] = {"l": "L", "left": "L", "r": "R", "right": "R"}
 
 _NAMESPACE = re.compile(r"^.*[:|]")
 _WORD_PREFIX = re.compile(
-    r"^(?:blend[_\- ]?shapes?\d*|bs|shape[_\- ]?keys?|sk|morph[_\- ]?targets?|morphs?|arkit|"
-    r"face[_\- ]?blend[_\- ]?shapes?)[_\-. ]+",
+    r"^(?:blend[_\- ]?shapes?\d*|bs|shape[_\- ]?keys?|shapes?|sk|morph[_\- ]?targets?|morphs?|arkit|facs|"
+    r"face[_\- ]?blend[_\- ]?shapes?|[a-z]\d{2,3})[_\-. ]+",
     re.IGNORECASE,
 )
+"""Word prefixes dropped from the front (repeatedly): ``BS_``, ``ShapeKey_``, ``Morph_``, ``ARKit_``,
+``facs_`` (Daz FACS sets), and numbered codes such as CC3's ``A01_`` / ``T01_`` ARKit-profile names."""
 _SEPARATORS = re.compile(r"[\s_\-.]+")
 _WORDS = re.compile(r"[A-Z]+(?=[A-Z][a-z]|\d|\b)|[A-Z]?[a-z]+|[A-Z]+|\d+")
 
