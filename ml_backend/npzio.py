@@ -53,6 +53,9 @@ ZIP_READ_ERRORS: tuple[type[BaseException], ...] = (
 )
 """Exceptions a damaged zip/npy can raise from the standard library and numpy."""
 
+DEFAULT_FILE_MODE = 0o644
+"""Permissions of a newly written file (owner read/write, others read)."""
+
 ShapeSpec = Sequence[int | None]
 """An expected shape; ``None`` accepts any extent on that axis."""
 
@@ -69,6 +72,8 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]
         raise InputError(f"cannot write {target}: folder {folder} does not exist; create it first")
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
     try:
+        # mkstemp creates 0600; give the result the old file's mode, or the usual 0644.
+        os.chmod(tmp_name, target.stat().st_mode & 0o777 if target.exists() else DEFAULT_FILE_MODE)
         with os.fdopen(fd, "wb") as handle:
             write(handle)
             handle.flush()

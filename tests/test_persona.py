@@ -165,6 +165,7 @@ def test_weights_are_checked():
 def test_save_is_atomic_and_keeps_the_old_file(tmp_path: Path, monkeypatch):
     target = tmp_path / "keep.persona"
     P.save(make_persona(seed=1), target)
+    assert target.stat().st_mode & 0o777 == 0o644  # not mkstemp's 0600
     before = target.read_bytes()
 
     def explode(*args, **kwargs):

@@ -46,6 +46,9 @@ def test_arkit_camel_exact_with_extra_visemes():
     result = match_channels(ARKIT_52, targets)
     _check(result, {n: (n, 1.0, "exact") for n in ARKIT_52}, [], ["viseme_aa", "viseme_O"])
     assert result.warnings == ()
+    source, target, gain, rule = result.pairs[0]
+    assert (source, target, gain, rule) == ("eyeBlinkLeft", "eyeBlinkLeft", 1.0, "exact")
+    np.testing.assert_array_equal(result.matrix()[: len(ARKIT_52)], np.eye(len(ARKIT_52)))
 
 
 def test_pascal_case_live_link_metahuman():

@@ -23,7 +23,7 @@ import os
 from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -44,9 +44,8 @@ jawLeft/jawRight are deliberately excluded: their mean is not a shape."""
 RULES = ("preset", "exact", "case", "normalised", "alias", "split", "merge")
 
 
-@dataclass(frozen=True)
-class ChannelPair:
-    """``target = gain * source`` found by ``rule``."""
+class ChannelPair(NamedTuple):
+    """``target = gain * source`` found by ``rule``; unpacks as ``(source, target, gain, rule)``."""
 
     source: str
     target: str
