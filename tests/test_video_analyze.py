@@ -13,6 +13,7 @@ import pytest
 from video_synth import HEIGHT, WIDTH, astronaut_rgb, jitter_matrix, jittered_video, render_frame, write_video
 
 import ml_backend.cli as cli
+import ml_backend.video.sources as sources
 from ml_backend.errors import CancelledError, FormatError, InputError, NoFaceError
 from ml_backend.regions import Region
 from ml_backend.video import analyze, load_analysis
@@ -215,3 +216,20 @@ def test_load_analysis_validates(analysis, tmp_path):
     (tmp_path / "crops.npy").write_bytes((analysis.workdir / "crops.npy").read_bytes()[:5000])
     with pytest.raises(FormatError, match=r"crops\.npy"):
         load_analysis(tmp_path)
+
+
+def test_tiny_and_huge_frames(tmp_path, monkeypatch):
+    photo = astronaut_rgb()
+    scale = 0.45
+    tiny = render_frame(photo, np.array([[scale, 0, 320 - 225 * scale], [0, scale, 240 - 135 * scale]]))
+    cv2.imwrite(str(tmp_path / "tiny.png"), cv2.cvtColor(tiny, cv2.COLOR_RGB2BGR))
+    result = analyze(tmp_path / "tiny.png", tmp_path / "w_tiny", select=1)
+    assert result.found.all() and any("smaller than 48 px" in w for w in result.warnings)
+    big = cv2.resize(photo, (3000, 3000), interpolation=cv2.INTER_CUBIC)
+    cv2.imwrite(str(tmp_path / "big.jpg"), cv2.cvtColor(big, cv2.COLOR_RGB2BGR))
+    result = analyze(tmp_path / "big.jpg", tmp_path / "w_big", select=1)
+    assert result.found.all() and result.source_size == (3000, 3000)
+    assert np.allclose(result.landmarks[0, 1] / (3000 / 512), [225, 140], atol=12)
+    monkeypatch.setattr(sources, "MAX_FRAME_PIXELS", 1000 * 1000)
+    with pytest.raises(InputError, match=r"big\.jpg.*too large.*downscale"):
+        analyze(tmp_path / "big.jpg", tmp_path / "w_huge")

@@ -34,12 +34,14 @@ def jitter_matrix(rng: np.random.Generator, max_angle_deg: float = 15.0) -> np.n
     return np.hstack([linear, (target - linear @ np.array(FACE_CENTER))[:, None]])
 
 
-def render_frame(photo: np.ndarray, matrix: np.ndarray, blur_sigma: float = 0.0) -> np.ndarray:
-    """The photo warped into the canvas (RGB uint8 (480, 640, 3)), optionally Gaussian-blurred."""
+def render_frame(
+    photo: np.ndarray, matrix: np.ndarray, blur_sigma: float = 0.0, size: tuple[int, int] = (WIDTH, HEIGHT)
+) -> np.ndarray:
+    """The photo warped into a canvas of ``size`` (width, height), RGB uint8, optionally blurred."""
     shift_in = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
     shift_out = np.array([[1.0, 0.0, -0.5], [0.0, 1.0, -0.5], [0.0, 0.0, 1.0]])
     full = shift_out @ np.vstack([matrix, [0.0, 0.0, 1.0]]) @ shift_in
-    frame = cv2.warpAffine(photo, full[:2], (WIDTH, HEIGHT), flags=cv2.INTER_LINEAR, borderValue=(90, 90, 90))
+    frame = cv2.warpAffine(photo, full[:2], size, flags=cv2.INTER_LINEAR, borderValue=(90, 90, 90))
     if blur_sigma > 0:
         frame = cv2.GaussianBlur(frame, (0, 0), blur_sigma)
     return frame
@@ -66,3 +68,28 @@ def jittered_video(path: Path, count: int, seed: int = 0, blur_every: int = 5) -
         for i, m in enumerate(matrices)
     ]
     return write_video(path, frames), matrices
+
+
+def smooth_matrix(t: int, size: tuple[int, int] = (WIDTH, HEIGHT)) -> np.ndarray:
+    """Frame ``t`` of a slow, continuous head motion (like real footage): photo px -> canvas px."""
+    scale_to_canvas = size[1] / HEIGHT
+    angle = np.radians(10.0) * np.sin(2 * np.pi * t / 90.0)
+    scale = scale_to_canvas * (1.0 + 0.12 * np.sin(2 * np.pi * t / 130.0))
+    shift = scale_to_canvas * np.array(
+        [60.0 * np.sin(2 * np.pi * t / 110.0), 25.0 * np.sin(2 * np.pi * t / 70.0)]
+    )
+    cos, sin = scale * np.cos(angle), scale * np.sin(angle)
+    linear = np.array([[cos, -sin], [sin, cos]])
+    target = np.array([size[0] / 2.0, size[1] / 2.0]) + shift
+    return np.hstack([linear, (target - linear @ np.array(FACE_CENTER))[:, None]])
+
+
+def smooth_video(path: Path, count: int, size: tuple[int, int] = (WIDTH, HEIGHT), fps: float = 30.0) -> Path:
+    """Write ``count`` frames of :func:`smooth_matrix` motion, streamed (never all in memory)."""
+    photo = astronaut_rgb()
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    assert writer.isOpened(), "OpenCV cannot write mp4v here"
+    for t in range(count):
+        writer.write(cv2.cvtColor(render_frame(photo, smooth_matrix(t, size), size=size), cv2.COLOR_RGB2BGR))
+    writer.release()
+    return path

@@ -1,0 +1,170 @@
+"""Benchmark the video front end; prints tables (medians of one run).
+
+1. Per-model latency on one thread: BlazeFace short/full range and FaceMesh on onnxruntime,
+   FaceMesh as tflite2onnx emits it (PRelu kept, converted here when tflite2onnx is
+   installed) and the original TFLite model on LiteRT (when ai-edge-litert is installed).
+2. ``analyze`` end to end (decode + track + crop + parse + write) on a 640 x 480 video of the
+   astronaut moving smoothly.
+3. Peak memory (max RSS of a fresh process) of ``analyze`` on 1080p videos of growing length,
+   to show it does not grow with the length.
+
+Usage: ``python bench/bench_analyze.py [--frames 300] [--memory-frames 120 360]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO), str(REPO / "tests")]
+
+from video_synth import astronaut_rgb, smooth_video  # noqa: E402
+
+from ml_backend.runtime.face_detector import FULL_RANGE, SHORT_RANGE, FaceDetector, detector_input  # noqa: E402
+from ml_backend.runtime.face_mesh import FaceMesh, mesh_input, roi_from_detection, roi_from_landmarks  # noqa: E402
+from ml_backend.video import analyze  # noqa: E402
+
+LATENCY_RUNS = 200
+SOURCES = REPO / "tests" / "data" / "face_models"
+MEMORY_SCRIPT = """
+import sys
+sys.path.insert(0, {repo!r})
+from ml_backend.video import analyze
+analyze({video!r}, {work!r})
+print(next(l.split()[1] for l in open("/proc/self/status") if l.startswith("VmHWM")))
+"""
+
+
+def median_ms(run, batch: np.ndarray, runs: int = LATENCY_RUNS) -> float:
+    for _ in range(10):
+        run(batch)
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        run(batch)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times) * 1e3)
+
+
+def litert_runner(name: str):
+    try:
+        from ai_edge_litert.interpreter import Interpreter
+    except ImportError:
+        return None
+    interpreter = Interpreter(model_path=str(SOURCES / f"{name}.tflite"), num_threads=1)
+    interpreter.allocate_tensors()
+    index = interpreter.get_input_details()[0]["index"]
+
+    def run(batch_nchw: np.ndarray) -> None:
+        interpreter.set_tensor(index, np.ascontiguousarray(batch_nchw.transpose(0, 2, 3, 1)))
+        interpreter.invoke()
+
+    return run
+
+
+def unrewritten_mesh_runner(tmp: Path):
+    """FaceMesh straight out of tflite2onnx (PRelu kept), for comparison."""
+    try:
+        import onnxruntime as ort
+        import tflite2onnx
+    except ImportError:
+        return None
+    target = tmp / "face_landmark_prelu.onnx"
+    tflite2onnx.convert(str(SOURCES / "face_landmark.tflite"), str(target))
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    session = ort.InferenceSession(str(target), options, providers=["CPUExecutionProvider"])
+    name = session.get_inputs()[0].name
+    return lambda batch: session.run(None, {name: batch})
+
+
+def latency_table(tmp: Path) -> None:
+    photo = astronaut_rgb()
+    detector = FaceDetector()
+    mesh = FaceMesh()
+    roi = roi_from_landmarks(mesh.run(photo, roi_from_detection(detector.detect(photo)[0])).landmarks)
+    mesh_batch = mesh_input(photo, roi)
+    rows = []
+    for options in (SHORT_RANGE, FULL_RANGE):
+        batch, _ = detector_input(photo, options)
+        rows.append((f"{options.model} (onnxruntime)", median_ms(detector.models[options.model].run, batch)))
+        reference = litert_runner(options.model)
+        if reference is not None:
+            rows.append((f"{options.model} (LiteRT, original)", median_ms(reference, batch)))
+    rows.append(("face_landmark (onnxruntime, PRelu rewritten)", median_ms(mesh.model.run, mesh_batch)))
+    unrewritten = unrewritten_mesh_runner(tmp)
+    if unrewritten is not None:
+        rows.append(("face_landmark (onnxruntime, PRelu as converted)", median_ms(unrewritten, mesh_batch)))
+    reference = litert_runner("face_landmark")
+    if reference is not None:
+        rows.append(("face_landmark (LiteRT, original)", median_ms(reference, mesh_batch)))
+    rows.append(
+        ("mesh step incl. crop + decode (tracking)", median_ms(lambda _: mesh.run(photo, roi), mesh_batch))
+    )
+    print(f"\nModel latency, 1 thread, median of {LATENCY_RUNS} runs")
+    print(f"| {'model':<50} | {'ms':>6} |")
+    print(f"|{'-' * 52}|{'-' * 8}|")
+    for name, ms in rows:
+        print(f"| {name:<50} | {ms:6.2f} |")
+
+
+def analyze_table(tmp: Path, frames: int) -> None:
+    video = smooth_video(tmp / "smooth_640x480.mp4", frames)
+    start = time.perf_counter()
+    result = analyze(video, tmp / "work_640", force=True)
+    wall = time.perf_counter() - start
+    stats = result.manifest["stats"]
+    print(f"\nanalyze, 640 x 480, {frames} frames (smooth motion), 1 thread per model")
+    print("| measure                                   |   value |")
+    print("|-------------------------------------------|---------|")
+    print(f"| frames with a face                        | {int(result.found.sum()):>4}/{frames:<3}|")
+    print(f"| detector runs                             | {stats['detector_runs']:>7} |")
+    print(f"| frame loop fps (decode..write)            | {stats['frames_per_second']:7.1f} |")
+    print(f"| end to end fps (incl. model load, select) | {frames / wall:7.1f} |")
+
+
+def peak_rss_mb(video: Path, work: Path) -> float:
+    code = MEMORY_SCRIPT.format(repo=str(REPO), video=str(video), work=str(work))
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    return int(out.strip().splitlines()[-1]) / 1024.0
+
+
+def memory_table(tmp: Path, lengths: list[int]) -> None:
+    print("\nPeak memory of analyze on 1920 x 1080 video (fresh process, max RSS)")
+    print("| frames | seconds @30 fps | peak RSS MB | workdir MB |")
+    print("|--------|-----------------|-------------|------------|")
+    for count in lengths:
+        video = smooth_video(tmp / f"smooth_1080p_{count}.mp4", count, size=(1920, 1080))
+        work = tmp / f"work_1080_{count}"
+        rss = peak_rss_mb(video, work)
+        disk = sum(f.stat().st_size for f in work.iterdir()) / 2**20
+        print(f"| {count:>6} | {count / 30:>15.1f} | {rss:>11.0f} | {disk:>10.1f} |")
+        video.unlink()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--memory-frames", type=int, nargs="*", default=[120, 360])
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp_name:
+        tmp = Path(tmp_name)
+        latency_table(tmp)
+        analyze_table(tmp, args.frames)
+        if args.memory_frames:
+            memory_table(tmp, args.memory_frames)
+    print(f"\n(bench process max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
