@@ -113,6 +113,11 @@ class FrameSource:
                 if target - position > SEEK_GAP:
                     capture.set(cv2.CAP_PROP_POS_FRAMES, target)
                     position = int(capture.get(cv2.CAP_PROP_POS_FRAMES))
+                    if position > target:
+                        # The seek overshot (some codecs): reopen and grab forward instead.
+                        capture.release()
+                        capture = cv2.VideoCapture(str(self.path))
+                        position = 0
                 while position < target and capture.grab():
                     position += 1
                 ok, bgr = (False, None) if position < target else capture.read()
