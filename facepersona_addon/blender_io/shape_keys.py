@@ -35,6 +35,7 @@ def add_shape_keys(obj: bpy.types.Object, names: Sequence[str], positions: np.nd
         block.data.foreach_set("co", row)
         block.slider_min = 0.0
         block.slider_max = 1.0
+        block.value = 0.0
     mesh.update()
 
 
