@@ -52,3 +52,16 @@ def test_range_matches_python_slices(start, length, step, count):
     spec = parse_frame_spec(f"{start}:{start + length}:{step}")
     assert spec.indices(count) == list(range(count))[start : start + length : step]
     assert all(i in spec for i in spec.indices(count))
+
+
+def test_timeline_markers_to_video_frames():
+    from ml_backend.video.frames import marker_frames_to_indices
+
+    assert marker_frames_to_indices([1, 25, 101, 0], clip_start_frame=1, scene_fps=24, video_fps=24) == [
+        0,
+        24,
+        100,
+    ]
+    assert marker_frames_to_indices([11, 21], clip_start_frame=1, scene_fps=25, video_fps=50) == [20, 40]
+    with pytest.raises(InputError, match="frame rates"):
+        marker_frames_to_indices([1], 1, 0, 30)

@@ -85,11 +85,14 @@ class FaceMesh:
 
     def __init__(self, threads: int = DEFAULT_THREADS) -> None:
         self.model = OnnxModel(MESH_MODEL, threads)
+        self.runs = 0
+        """How many times the model ran (for statistics)."""
 
     def run(self, image_u8: np.ndarray, roi: Roi) -> MeshResult:
         """Landmarks of the face in ``roi`` of an RGB uint8 image (H, W, 3)."""
         batch = mesh_input(image_u8, roi)
         raw_landmarks, raw_presence = self.model.run(batch)
+        self.runs += 1
         return decode_mesh(raw_landmarks, raw_presence, roi)
 
 

@@ -104,3 +104,21 @@ def parse_frame_spec(spec: str | Iterable[int] | None) -> FrameSpec:
             raise InputError(f"--frames {spec!r}: {item!r} selects nothing (stop <= start)")
         ranges.append(FrameRange(start, stop, step))
     return FrameSpec(tuple(ranges), text)
+
+
+def marker_frames_to_indices(
+    marker_frames: Iterable[int], clip_start_frame: int, scene_fps: float, video_fps: float
+) -> list[int]:
+    """Blender timeline-marker frames -> 0-based video frame indices (for ``frames=``).
+
+    ``clip_start_frame`` is the scene frame where the clip's first video frame shows (a movie
+    strip's ``frame_start``); scene and video frame rates may differ (the nearest video frame is
+    taken).  Markers before the clip are dropped; the result is ascending without repeats.
+    """
+    if scene_fps <= 0 or video_fps <= 0:
+        raise InputError(
+            f"frame rates must be positive (scene {scene_fps}, video {video_fps}); check the clip"
+        )
+    ratio = video_fps / scene_fps
+    indices = {round((int(f) - clip_start_frame) * ratio) for f in marker_frames}
+    return sorted(i for i in indices if i >= 0)

@@ -310,5 +310,6 @@ def _run(
         "seconds": round(seconds, 3),
         "frames_per_second": round(count / seconds, 2) if seconds > 0 else None,
         "detector_runs": detections,
+        "mesh_runs": tracker.mesh.runs,
         "warnings": warnings,
     }
