@@ -11,7 +11,15 @@ import pytest
 
 from ml_backend.arkit import ARKIT_52, pascal_case
 from ml_backend.errors import FormatError, InputError
-from ml_backend.retarget import Ambiguity, Preset, load_preset, match_channels, normalize, save_preset
+from ml_backend.retarget import (
+    Ambiguity,
+    Preset,
+    common_prefix,
+    load_preset,
+    match_channels,
+    normalize,
+    save_preset,
+)
 
 SIDED = re.compile(r"^(.*)(Left|Right)$")
 
@@ -154,6 +162,9 @@ def test_character_creator_4():
         lambda n: _sided(pascal_case(n), "{side}_{base}"),  # Left_EyeBlink
         _cc3_arkit,
         lambda n: "facs_bs_" + _sided(pascal_case(n), "{base}_{s}"),  # Daz-style FACS prefix
+        lambda n: f"Head_{n}",  # rig-wide prefix word
+        lambda n: f"Genesis8Female__{pascal_case(n)}",  # rig-wide multi-word prefix
+        lambda n: _sided(n, "{base}_{s}") + "_BS",  # suffix word
     ],
     ids=[
         "glTF",
@@ -167,6 +178,9 @@ def test_character_creator_4():
         "side-word-prefix",
         "CC3-ARKit",
         "facs",
+        "Head_",
+        "Genesis8Female__",
+        "_BS",
     ],
 )
 def test_convention_variants_all_match(rename):
@@ -364,3 +378,27 @@ def test_normalize_keys():
     assert normalize("jawOpen.001").key != normalize("jawOpen").key
     assert normalize("Mouth_Smile_Sharp_L").key != normalize("mouthSmileLeft").key
     assert normalize("L").key == ""
+
+
+def test_common_prefix_only_for_non_face_words():
+    assert common_prefix(ARKIT_52) == ()
+    assert common_prefix(["mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthClose"]) == ()
+    assert common_prefix([f"GEO_face_{n}" for n in ARKIT_52] + ["Basis"]) == ("geo", "face")
+    assert common_prefix(["Head_jawOpen", "Head_mouthClose"]) == ()  # too few names to tell
+
+
+def test_vroid_face_clips():
+    targets = [
+        "Fcl_ALL_Neutral",
+        "Fcl_ALL_Joy",
+        "Fcl_EYE_Close",
+        "Fcl_EYE_Close_L",
+        "Fcl_EYE_Close_R",
+        "Fcl_MTH_A",
+    ]
+    result = match_channels(ARKIT_52, targets)
+    assert {(p.source, p.target, p.rule) for p in result.pairs} == {
+        ("eyeBlinkLeft", "Fcl_EYE_Close_L", "alias"),
+        ("eyeBlinkRight", "Fcl_EYE_Close_R", "alias"),
+    }
+    assert "Fcl_EYE_Close" in result.unmatched_targets

@@ -6,7 +6,7 @@ shape key.  See :mod:`.match` for the rules and ``docs/formats.md`` for presets.
 """
 
 from .match import SPLIT_MERGE_BASES, Ambiguity, ChannelPair, MatchResult, match_channels
-from .names import NormalizedName, normalize
+from .names import NormalizedName, common_prefix, normalize
 from .presets import Preset, PresetTarget, load_preset, save_preset
 
 __all__ = [
@@ -17,6 +17,7 @@ __all__ = [
     "NormalizedName",
     "Preset",
     "PresetTarget",
+    "common_prefix",
     "load_preset",
     "match_channels",
     "normalize",

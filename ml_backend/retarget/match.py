@@ -29,7 +29,7 @@ import numpy as np
 
 from ..arkit import ARKIT_52
 from ..errors import InputError
-from .names import NormalizedName, normalize
+from .names import NormalizedName, common_prefix, normalize
 from .presets import Preset, load_preset
 
 SPLIT_MERGE_BASES: frozenset[str] = frozenset(
@@ -148,7 +148,14 @@ class _Matcher:
         self.owner: dict[str, str] = {}
         self.ambiguities: list[Ambiguity] = []
         self.warnings: list[str] = []
-        self.norm: dict[str, NormalizedName] = {n: normalize(n) for n in (*sources, *targets)}
+        source_prefix, target_prefix = common_prefix(sources), common_prefix(targets)
+        for what, prefix in (("source", source_prefix), ("target", target_prefix)):
+            if prefix:
+                self.warnings.append(
+                    f"note: ignoring the prefix {'_'.join(prefix)!r} shared by most {what} names"
+                )
+        self.source_norm: dict[str, NormalizedName] = {n: normalize(n, source_prefix) for n in sources}
+        self.target_norm: dict[str, NormalizedName] = {n: normalize(n, target_prefix) for n in targets}
 
     def take(self, source: str, target: str, gain: float, rule: str) -> None:
         self.pairs.append(ChannelPair(source, target, gain, rule))
@@ -164,21 +171,21 @@ class _Matcher:
             f"{self.owner[target]!r}; add a preset entry to choose"
         )
 
-    def one_to_one(self, rule: str, key_of: Any) -> None:
-        """Pair free sources and free targets whose ``key_of(name)`` agree, reporting contention."""
+    def one_to_one(self, rule: str, source_key: Any, target_key: Any) -> None:
+        """Pair free sources and free targets whose keys agree, reporting contention."""
         free_by_key: dict[str, list[str]] = defaultdict(list)
         for target in self.free_targets:
-            key = key_of(target)
+            key = target_key(target)
             if key:
                 free_by_key[key].append(target)
         taken_by_key: dict[str, list[str]] = defaultdict(list)
         for target in self.owner:
-            key = key_of(target)
+            key = target_key(target)
             if key:
                 taken_by_key[key].append(target)
         wanted: dict[str, list[str]] = defaultdict(list)
         for source in self.free_sources:
-            key = key_of(source)
+            key = source_key(source)
             if not key:
                 continue
             if key in free_by_key:
@@ -206,7 +213,7 @@ class _Matcher:
                 continue
             source, target = sources[0], targets[0]
             chosen = rule
-            if rule == "normalised" and (self.norm[source].alias or self.norm[target].alias):
+            if rule == "normalised" and (self.source_norm[source].alias or self.target_norm[target].alias):
                 chosen = "alias"
             self.take(source, target, 1.0, chosen)
             self.done_source(source)
@@ -240,11 +247,11 @@ class _Matcher:
     def split(self) -> None:
         halves: dict[str, dict[str, str]] = defaultdict(dict)
         for target in self.free_targets:
-            n = self.norm[target]
+            n = self.target_norm[target]
             if n.key_base in SPLIT_MERGE_BASES and n.key.endswith(("|L", "|R")):
                 halves[n.key_base].setdefault(n.key[-1], target)
         for source in list(self.free_sources):
-            n = self.norm[source]
+            n = self.source_norm[source]
             if n.key == f"{n.key_base}|" and n.key_base in halves:
                 for side in sorted(halves[n.key_base]):
                     self.take(source, halves[n.key_base][side], 1.0, "split")
@@ -254,15 +261,15 @@ class _Matcher:
     def merge(self) -> None:
         sided: dict[str, list[str]] = defaultdict(list)
         for source in self.free_sources:
-            n = self.norm[source]
+            n = self.source_norm[source]
             if n.key_base in SPLIT_MERGE_BASES and n.key.endswith(("|L", "|R")):
                 sided[n.key_base].append(source)
         for target in list(self.free_targets):
-            n = self.norm[target]
+            n = self.target_norm[target]
             group = sided.get(n.key_base, [])
             if n.key != f"{n.key_base}|" or not group:
                 continue
-            if len({self.norm[s].key for s in group}) != len(group):
+            if len({self.source_norm[s].key for s in group}) != len(group):
                 self.warnings.append(
                     f"target {target!r} could merge {', '.join(group)} but two share a side; not driven"
                 )
@@ -276,11 +283,11 @@ class _Matcher:
         """Warn about free targets that normalise like a driven one (likely duplicates)."""
         driven_by_key: dict[str, str] = {}
         for pair in self.pairs:
-            key = self.norm[pair.target].key
+            key = self.target_norm[pair.target].key
             if key:
                 driven_by_key.setdefault(key, pair.target)
         for target in self.free_targets:
-            twin = driven_by_key.get(self.norm[target].key)
+            twin = driven_by_key.get(self.target_norm[target].key)
             if twin is not None:
                 self.warnings.append(
                     f"target {target!r} normalises like {twin!r} (driven by {self.owner[twin]!r}) and was left "
@@ -331,9 +338,11 @@ def match_channels(
     resolved = _preset(preset)
     if resolved is not None:
         matcher.apply_preset(resolved)
-    matcher.one_to_one("exact", lambda name: name)
-    matcher.one_to_one("case", str.lower)
-    matcher.one_to_one("normalised", lambda name: matcher.norm[name].key)
+    matcher.one_to_one("exact", str, str)
+    matcher.one_to_one("case", str.lower, str.lower)
+    matcher.one_to_one(
+        "normalised", lambda name: matcher.source_norm[name].key, lambda name: matcher.target_norm[name].key
+    )
     matcher.split()
     matcher.merge()
     matcher.report_shadowed()

@@ -15,6 +15,8 @@ Sides are the *subject's* (ARKit ``...Left`` = subject's left = CC4 ``_L``).
 from __future__ import annotations
 
 import re
+from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 SIDE_TOKENS: dict[str, str] = {"l": "L", "left": "L", "r": "R", "right": "R"}
@@ -68,6 +70,7 @@ BASE_ALIASES: dict[str, str] = {
     "mouth_roll_in_lower": "mouth_roll_lower",
     # VRM 1.0 / VRM 0.x / VRoid
     "blink": "eye_blink",
+    "eye_close": "eye_blink",
     "fcl_eye_close": "eye_blink",
     "look_up": "eye_look_up",
     "look_down": "eye_look_down",
@@ -156,10 +159,70 @@ _FULL = {
 _BASE = {_compact(k): _compact(v) for k, v in BASE_ALIASES.items()}
 
 
-def normalize(name: str) -> NormalizedName:
-    """Normalise one shape-key or channel name (see the module docstring)."""
+SUFFIX_TOKENS = frozenset({"bs", "blendshape", "shape", "morph", "sk"})
+"""Trailing words dropped (``eyeBlinkLeft_BS``, ``jawOpen_shape``), also before a final side word."""
+
+FACE_WORDS = frozenset(
+    {"eye", "eyes", "eyelid", "eyelids", "eyebrow", "brow", "brows", "jaw", "mouth", "lip", "lips", "cheek",
+     "cheeks", "nose", "nostril", "tongue", "teeth", "chin", "ear", "ears", "forehead", "neck", "blink"}
+)  # fmt: skip
+"""Words that start real shape names, so a rig-wide shared first word from this set is never a prefix."""
+
+COMMON_PREFIX_SHARE = 0.5
+COMMON_PREFIX_MIN_NAMES = 3
+MAX_PREFIX_WORDS = 3
+PREFIX_GROWTH_SHARE = 0.9
+
+
+def _drop_suffixes(tokens: tuple[str, ...]) -> tuple[str, ...]:
+    out = list(tokens)
+    tail = [out.pop()] if len(out) > 1 and out[-1] in SIDE_TOKENS else []
+    while len(out) > 1 and out[-1] in SUFFIX_TOKENS:
+        out.pop()
+    return (*out, *tail)
+
+
+def common_prefix(names: Iterable[str]) -> tuple[str, ...]:
+    """Leading words shared by most of a rig's names (``Head_``, ``GEO_face_``, ``Genesis8Female__``), or ().
+
+    The first word qualifies when at least half of the multi-word names (and at least
+    :data:`COMMON_PREFIX_MIN_NAMES`) start with it and it is not a face word (``mouth``,
+    ``eye``...) or a side; the prefix then grows word by word (up to 3) while at least
+    :data:`PREFIX_GROWTH_SHARE` of those names keep sharing it and the next word is not a face word.
+    """
+    token_lists = [tokenize(strip_decorations(n)) for n in names]
+    longer = [t for t in token_lists if len(t) > 1]
+    if len(longer) < COMMON_PREFIX_MIN_NAMES:
+        return ()
+    (first,), count = Counter(t[:1] for t in longer).most_common(1)[0]
+    if first in FACE_WORDS or first in SIDE_TOKENS:
+        return ()
+    if count < COMMON_PREFIX_MIN_NAMES or count < COMMON_PREFIX_SHARE * len(longer):
+        return ()
+    prefix: tuple[str, ...] = (first,)
+    while len(prefix) < MAX_PREFIX_WORDS:
+        extended = Counter(
+            t[: len(prefix) + 1] for t in longer if t[: len(prefix)] == prefix and len(t) > len(prefix) + 1
+        )
+        if not extended:
+            break
+        candidate, kept = extended.most_common(1)[0]
+        if candidate[-1] in FACE_WORDS or candidate[-1] in SIDE_TOKENS or kept < PREFIX_GROWTH_SHARE * count:
+            break
+        prefix = candidate
+    return prefix
+
+
+def normalize(name: str, prefix: tuple[str, ...] = ()) -> NormalizedName:
+    """Normalise one shape-key or channel name (see the module docstring).
+
+    ``prefix``: leading words to drop when present (a rig's :func:`common_prefix`).
+    """
     stripped = strip_decorations(name)
     tokens = tokenize(stripped)
+    if prefix and tokens[: len(prefix)] == prefix and len(tokens) > len(prefix):
+        tokens = tokens[len(prefix) :]
+    tokens = _drop_suffixes(tokens)
     words, side = _split_side(tokens)
     base = "_".join(words)
     full = _FULL.get("".join(tokens))
