@@ -402,3 +402,9 @@ def test_vroid_face_clips():
         ("eyeBlinkRight", "Fcl_EYE_Close_R", "alias"),
     }
     assert "Fcl_EYE_Close" in result.unmatched_targets
+
+
+def test_merge_needs_both_free_halves():
+    result = match_channels(["cheekPuff_L", "jawOpen"], ["cheekPuff", "jawOpen"])
+    assert [(p.source, p.target) for p in result.pairs] == [("jawOpen", "jawOpen")]
+    assert any("Left/Right source pair" in w for w in result.warnings)

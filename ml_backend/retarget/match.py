@@ -9,8 +9,8 @@ Rules, in priority order; each pairs only what earlier rules left free:
    (side conventions, case styles, prefixes; ``alias`` when the CC4/VRM alias table was used).
 5. ``split``: a central source (``browInnerUp``) drives both halves of a target pair
    (``browInnerUp_L``, ``browInnerUp_R``) at gain 1, when the rig has no central shape.
-6. ``merge``: a source Left/Right pair drives a central target with the mean (gain 1/2 each),
-   when the rig has no halves.  Split/merge apply only to :data:`SPLIT_MERGE_BASES`.
+6. ``merge``: a free source Left/Right pair drives a central target with the mean (gain 1/2
+   each), when the rig has no halves.  Split/merge apply only to :data:`SPLIT_MERGE_BASES`.
 
 Safety: a target is never driven by two sources unless a preset says so (and that is
 warned about).  When two free targets (or two free sources) compete for one key in a
@@ -269,9 +269,11 @@ class _Matcher:
             group = sided.get(n.key_base, [])
             if n.key != f"{n.key_base}|" or not group:
                 continue
-            if len({self.source_norm[s].key for s in group}) != len(group):
+            sides = sorted(self.source_norm[s].key[-1] for s in group)
+            if sides != ["L", "R"]:
                 self.warnings.append(
-                    f"target {target!r} could merge {', '.join(group)} but two share a side; not driven"
+                    f"target {target!r} would merge a Left/Right source pair but the free sources are "
+                    f"{', '.join(group)}; not driven, add a preset entry to choose"
                 )
                 continue
             for source in group:
