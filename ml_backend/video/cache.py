@@ -159,19 +159,23 @@ class NpyAppender:
 
 
 def input_fingerprint(path: Path) -> dict[str, Any]:
-    """Size, mtime and a hash of the first and last MiB of each input file (cache key part)."""
+    """Cache-key part for an input: names, sizes and mtimes; for a single file also a hash of its
+    first and last MiB (a folder's images are not read, so keying a long image sequence is cheap)."""
     files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
-    digest = hashlib.sha256()
     entries = []
     for file in files:
         stat = file.stat()
         entries.append([file.name, stat.st_size, stat.st_mtime_ns])
-        with open(file, "rb") as handle:
+    key: dict[str, Any] = {"path": str(path.resolve()), "files": entries}
+    if not path.is_dir():
+        digest = hashlib.sha256()
+        with open(path, "rb") as handle:
             digest.update(handle.read(FINGERPRINT_CHUNK))
-            if stat.st_size > 2 * FINGERPRINT_CHUNK:
+            if entries[0][1] > 2 * FINGERPRINT_CHUNK:
                 handle.seek(-FINGERPRINT_CHUNK, os.SEEK_END)
                 digest.update(handle.read(FINGERPRINT_CHUNK))
-    return {"path": str(path.resolve()), "files": entries, "sha256_ends": digest.hexdigest()}
+        key["sha256_ends"] = digest.hexdigest()
+    return key
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:

@@ -131,7 +131,7 @@ class _Collector:
 
 
 def _options_key(spec: FrameSpec, mirrored: bool, select: int | Sequence[int]) -> dict[str, object]:
-    chosen: object = int(select) if isinstance(select, int) else sorted(int(f) for f in select)
+    chosen: object = int(select) if isinstance(select, int | np.integer) else sorted(int(f) for f in select)
     return {"frames": spec.text, "mirrored": bool(mirrored), "select": chosen}
 
 
@@ -140,8 +140,8 @@ def _choose(
 ) -> tuple[np.ndarray, list[str]]:
     """Selected source frame numbers and any warnings (explicit list or automatic)."""
     indices, found = arrays["frame_indices"], arrays["found"]
-    if isinstance(select, int):
-        positions = select_frames(crop_landmarks, arrays["quality"], found, select)
+    if isinstance(select, int | np.integer):
+        positions = select_frames(crop_landmarks, arrays["quality"], found, int(select))
         return indices[positions], []
     wanted = sorted({int(f) for f in select})
     usable = set(indices[found].tolist())
