@@ -55,6 +55,21 @@ def test_euler_is_blender_xyz():
     np.testing.assert_allclose(M.matrix_to_euler_xyz(expected), angles, atol=1e-12)
 
 
+@pytest.mark.blender
+def test_euler_matches_blender_object_rotation():
+    bpy = pytest.importorskip("bpy")
+    rng = np.random.default_rng(11)
+    obj = bpy.data.objects.new("euler_probe", None)
+    try:
+        obj.rotation_mode = "XYZ"
+        for angles in rng.uniform(-3.0, 3.0, (20, 3)):
+            obj.rotation_euler = tuple(angles)
+            blender = np.array(obj.matrix_basis)[:3, :3]
+            np.testing.assert_allclose(M.euler_xyz_to_matrix(angles), blender, atol=1e-6)
+    finally:
+        bpy.data.objects.remove(obj)
+
+
 def test_euler_axes_in_template_frame():
     forward, up = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0])
     pitch = M.euler_xyz_to_matrix(np.array([0.2, 0, 0])) @ forward
