@@ -101,7 +101,13 @@ def eye_blink(ctx: RigContext) -> np.ndarray:
     """eyeBlinkLeft: the upper lid closes onto the lower-lid line; lids meet with no gap."""
     lids = Lids(ctx)
     upper, lower = lids.close_toward(1.0 - BLINK_MEET, BLINK_MEET)
-    return ctx.full(lids.wrap_lids(lids.spread(upper, lower)))
+    skin = lids.wrap_lids(lids.spread(upper, lower))
+    # Wrapping keeps each margin at its own rest radius; seal the paired margins at their mean.
+    p = ctx.skin_positions
+    meet = 0.5 * (p[lids.upper] + skin[lids.upper] + p[lids.lower] + skin[lids.lower])
+    skin[lids.upper] = meet - p[lids.upper]
+    skin[lids.lower] = meet - p[lids.lower]
+    return ctx.full(skin)
 
 
 def eye_squint(ctx: RigContext) -> np.ndarray:
