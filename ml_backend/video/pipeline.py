@@ -211,12 +211,28 @@ def analyze(
     except BaseException:
         collector.abort()
         raise
-    warnings = list(source.warnings) + stats.pop("warnings")
     arrays["selected"] = selected
-    warnings += notes
+    warnings = list(source.warnings) + stats.pop("warnings") + notes
     cache.write_arrays(workdir, arrays)
     collector.close()
-    manifest = {
+    manifest = _manifest(key, source, input_path, arrays, warnings, stats)
+    cache.write_json_atomic(workdir / cache.MANIFEST_NAME, manifest)
+    for message in notes:
+        log.warning("%s", message)
+    progress(1.0, f"{manifest['frames']['with_face']}/{manifest['frames']['analyzed']} frames with a face")
+    return cache.load_analysis(workdir)
+
+
+def _manifest(
+    key: dict[str, object],
+    source: FrameSource,
+    input_path: Path,
+    arrays: dict[str, np.ndarray],
+    warnings: list[str],
+    stats: dict[str, object],
+) -> dict[str, object]:
+    """The analysis.json payload (see docs/video.md)."""
+    return {
         "format": cache.ANALYSIS_FORMAT,
         "version": cache.ANALYSIS_VERSION,
         "key": key,
@@ -229,16 +245,11 @@ def analyze(
         },
         "options": key["options"],
         "frames": {"analyzed": len(arrays["found"]), "with_face": int(arrays["found"].sum())},
-        "selected": selected.tolist(),
+        "selected": arrays["selected"].tolist(),
         "warnings": warnings,
         "stats": stats,
         "files": [cache.ARRAYS_NAME, *(f"{name}.npy" for name in cache.STREAMED)],
     }
-    cache.write_json_atomic(workdir / cache.MANIFEST_NAME, manifest)
-    for message in notes:
-        log.warning("%s", message)
-    progress(1.0, f"{manifest['frames']['with_face']}/{manifest['frames']['analyzed']} frames with a face")
-    return cache.load_analysis(workdir)
 
 
 def _run(
