@@ -10,7 +10,7 @@ and ``np.asarray`` (which fills the zeros) all work.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -121,13 +121,15 @@ class DynamicAlbedo:
         dense = self.to_dense()
         return dense if dtype is None else dense.astype(dtype)
 
-    def pruned(self, masks: np.ndarray, tolerance: float) -> DynamicAlbedo:
+    def pruned(self, mask_at: Callable[[int], np.ndarray], tolerance: float) -> DynamicAlbedo:
         """Drop maps whose effective contribution ``max |A_i * Delta_i|`` is at most ``tolerance``.
 
-        ``masks``: ``(K, H, W)`` attention masks already at the albedo resolution.
+        ``mask_at(i)``: attention mask ``A_i`` as ``(H, W)`` at the albedo resolution.
         """
         kept = {
-            i: a for i, a in self._maps.items() if float(np.max(np.abs(a * masks[i][..., None]))) > tolerance
+            i: a
+            for i, a in self._maps.items()
+            if float(np.max(np.abs(a * mask_at(i)[..., None]))) > tolerance
         }
         return DynamicAlbedo(self._shape[0], self._shape[1], self._shape[2], kept)
 

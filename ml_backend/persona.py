@@ -262,6 +262,12 @@ class Persona:
         deltas.flags.writeable = False
         return deltas
 
+    def mask_at_albedo_size(self, index: int) -> np.ndarray:
+        """Mask ``A_index`` upsampled to ``(H, W)`` float32 by pixel repetition."""
+        height, width = self.albedo.shape[:2]
+        mask = self.masks[index]
+        return np.repeat(np.repeat(mask, height // mask.shape[0], axis=0), width // mask.shape[1], axis=1)
+
     @functools.cached_property
     def masks_full(self) -> np.ndarray:
         """``(K, H, W)`` float32 masks upsampled to the albedo resolution by pixel repetition."""
@@ -299,10 +305,9 @@ class Persona:
         if w.ndim != 1:
             raise InputError(f"albedo_at takes one weight vector (K,), got shape {w.shape}")
         out = np.array(self.albedo, dtype=np.float32, copy=True)
-        masks = self.masks_full
         for index, correction in self.albedo_dynamic.items():
             if w[index] != 0.0:
-                out += w[index] * masks[index][..., None] * correction
+                out += w[index] * self.mask_at_albedo_size(index)[..., None] * correction
         return np.clip(out, 0.0, 1.0) if clip else out
 
 
@@ -330,7 +335,7 @@ def save(
         isinstance(prune_tolerance, int | float) and math.isfinite(prune_tolerance) and prune_tolerance >= 0
     ):
         raise InputError(f"prune_tolerance must be a finite number >= 0, got {prune_tolerance!r}")
-    dynamic = persona.albedo_dynamic.pruned(persona.masks_full, float(prune_tolerance))
+    dynamic = persona.albedo_dynamic.pruned(persona.mask_at_albedo_size, float(prune_tolerance))
     stored = list(dynamic.stored_indices)
     height, width = persona.albedo.shape[:2]
     packed = np.zeros((len(stored), height, width, 3), dtype=dynamic_dtype)
