@@ -143,9 +143,15 @@ def test_smile_pulls_the_corner_up_and_back_pucker_pushes_lips_forward(tpl):
 def test_no_shape_is_a_linear_combination_of_the_others(tpl):
     basis = tpl.deltas.reshape(len(tpl.names), -1).astype(np.float64)
     assert np.linalg.matrix_rank(basis) == len(tpl.names)
-    for i, name in enumerate(tpl.names):
-        others = np.delete(basis, i, axis=0)
-        coef, *_ = np.linalg.lstsq(others.T, basis[i], rcond=None)
-        residual = np.linalg.norm(others.T @ coef - basis[i]) / np.linalg.norm(basis[i])
+    # Least-squares residual of shape i on all the others, from the Gram matrix G = B B^T:
+    # |r_i|^2 = 1 / (G^-1)_ii, so the relative residual is 1 / sqrt(G_ii (G^-1)_ii).
+    gram = basis @ basis.T
+    relative = 1.0 / np.sqrt(np.diag(gram) * np.diag(np.linalg.inv(gram)))
+    i = tpl.index("mouthLeft")
+    others = np.delete(basis, i, axis=0)
+    coef, *_ = np.linalg.lstsq(others.T, basis[i], rcond=None)
+    direct = np.linalg.norm(others.T @ coef - basis[i]) / np.linalg.norm(basis[i])
+    assert np.isclose(direct, relative[i], rtol=1e-6), "the Gram formula agrees with an explicit lstsq"
+    for name, residual in zip(tpl.names, relative, strict=True):
         bound = MIN_EXTRA_RESIDUAL if name not in ARKIT_52 else MIN_RELATIVE_RESIDUAL
         assert residual > bound, f"{name} is nearly a combination of the others ({residual:.3f})"
