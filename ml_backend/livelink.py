@@ -140,6 +140,40 @@ def _infer_rate(seconds: np.ndarray, frames: np.ndarray, warnings: list[str]) ->
     return float(candidates[0]) if candidates else float(top + 1)
 
 
+def _strictly_increasing(values: np.ndarray) -> bool:
+    return bool(np.all(np.diff(values) > 0))
+
+
+def _frames_from_timecode(
+    seconds: np.ndarray, in_second: np.ndarray, rate: float, infer: bool, warnings: list[str]
+) -> tuple[np.ndarray, float]:
+    """Frame indices relative to the first row, and the capture rate.
+
+    Whole timecode frames are used first (sub-frames ignored, so writers that put other
+    things after the dot cannot shift frames).  When whole frames repeat, the timecode runs
+    slower than the capture and the sub-frames tell the rows apart: the capture rate is then
+    ``rate * m`` with ``m = round(1 / sub-frame step)`` (when inferring the rate).
+    """
+    timecode_rate = round(rate)
+    whole = seconds * timecode_rate + np.floor(in_second)
+    if _strictly_increasing(whole):
+        return (whole - whole[0]).astype(np.int64), rate
+    exact = seconds * timecode_rate + in_second
+    steps = np.diff(exact)
+    positive = steps[steps > 1e-6]
+    if infer and positive.size and np.any(in_second % 1.0 > 0):
+        multiplier = round(1.0 / float(np.median(positive)))
+        scaled = np.round((exact - exact[0]) * multiplier)
+        if multiplier >= 2 and _strictly_increasing(scaled):
+            warnings.append(
+                f"timecode runs at {timecode_rate} fps with sub-frames; reading the take as "
+                f"{timecode_rate * multiplier} fps (pass fps= to override)"
+            )
+            return scaled.astype(np.int64), float(timecode_rate * multiplier)
+    warnings.append("timecodes are not strictly increasing at this rate; frames numbered by row instead")
+    return np.arange(len(seconds), dtype=np.int64), rate
+
+
 def _read_rows(path: Path) -> list[list[str]]:
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -253,17 +287,12 @@ def read_csv(
         warnings.append(f"Timecode holds plain frame numbers; assuming {rate:g} fps (pass fps= to override)")
     else:
         rate = _infer_rate(seconds, in_second, warnings)
-    timecode_rate = round(rate)
-    if not plain and in_second.size and in_second.max() >= timecode_rate:
+    if not plain and in_second.size and in_second.max() >= round(rate):
         raise FormatError(
             f"{label}: timecode frame {int(in_second.max())} does not exist at {rate:g} fps; "
             "pass the take's real capture rate as fps"
         )
-    absolute = seconds * timecode_rate + in_second
-    frames = np.round(absolute - absolute[0]).astype(np.int64)
-    if np.any(np.diff(frames) <= 0):
-        warnings.append("timecodes are not strictly increasing at this rate; frames numbered by row instead")
-        frames = np.arange(len(body), dtype=np.int64)
+    frames, rate = _frames_from_timecode(seconds, in_second, rate, fps is None, warnings)
 
     for message in warnings:
         logger.warning("%s: %s", label, message)

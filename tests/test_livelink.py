@@ -215,3 +215,28 @@ def test_fuzzed_csv_raises_only_format_errors(tmp_path: Path, content):
         assert str(error)
     else:
         assert isinstance(motion, Motion) and motion.num_frames >= 1
+
+
+def _timecode_take(tmp_path: Path, timecodes: list[str]) -> Path:
+    path = tmp_path / "take.csv"
+    rows = [f"{tc},61,{(i % 10) / 10:.1f}" for i, tc in enumerate(timecodes)]
+    path.write_text("Timecode,BlendShapeCount,JawOpen\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_text_after_the_dot_never_shifts_frames(tmp_path: Path):
+    # Some third-party writers put a running frame count (mod 1000) after the dot.
+    timecodes = [f"00:00:{i // 60:02d}:{i % 60:02d}.{i % 1000:03d}" for i in range(700)]
+    motion = livelink.read_csv(_timecode_take(tmp_path, timecodes))
+    assert motion.fps == 60.0
+    np.testing.assert_array_equal(motion.frames, np.arange(700))
+
+
+def test_subframes_of_a_slower_timecode_give_the_capture_rate(tmp_path: Path):
+    # 60 fps capture stamped with a 30 fps timecode: rows alternate sub-frame .000 / .500.
+    timecodes = [f"01:02:{3 + i // 60:02d}:{(i // 2) % 30:02d}.{500 * (i % 2):03d}" for i in range(150)]
+    warnings: list[str] = []
+    motion = livelink.read_csv(_timecode_take(tmp_path, timecodes), warnings_out=warnings)
+    assert motion.fps == 60.0
+    np.testing.assert_array_equal(motion.frames, np.arange(150))
+    assert any("sub-frames" in w for w in warnings)
