@@ -14,6 +14,7 @@ Usage: ``python bench/bench_analyze.py [--frames 300] [--memory-frames 120 360]`
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import subprocess
 import sys
@@ -156,12 +157,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--memory-frames", type=int, nargs="*", default=[120, 360])
     args = parser.parse_args(argv)
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp_name:
         tmp = Path(tmp_name)
         latency_table(tmp)
         analyze_table(tmp, args.frames)
         if args.memory_frames:
             memory_table(tmp, args.memory_frames)
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(f"\n(bench process max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB)")
     return 0
 

@@ -233,3 +233,18 @@ def test_tiny_and_huge_frames(tmp_path, monkeypatch):
     monkeypatch.setattr(sources, "MAX_FRAME_PIXELS", 1000 * 1000)
     with pytest.raises(InputError, match=r"big\.jpg.*too large.*downscale"):
         analyze(tmp_path / "big.jpg", tmp_path / "w_huge")
+
+
+def test_truncated_video_keeps_the_decodable_frames(tmp_path):
+    rng = np.random.default_rng(0)
+    photo = astronaut_rgb()
+    path = tmp_path / "full.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (WIDTH, HEIGHT))
+    for _ in range(16):
+        writer.write(cv2.cvtColor(render_frame(photo, jitter_matrix(rng, 3.0)), cv2.COLOR_RGB2BGR))
+    writer.release()
+    truncated = tmp_path / "cut.avi"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    result = analyze(truncated, tmp_path / "work", select=2)
+    assert 4 <= len(result.found) < 16 and result.found.all()
+    assert any("cut.avi: decoding stopped" in w and "truncated" in w for w in result.warnings)
