@@ -74,8 +74,8 @@ class _Collector:
         for name, stream in self.streams.items():
             stream.append(self.missing_items[name])
 
-    def add_found(self, index: int, observation: Observation, frame: np.ndarray, mirrored: bool) -> float:
-        """Crop, parse and store one frame with a face; returns the face extent in px."""
+    def add_found(self, index: int, observation: Observation, frame: np.ndarray, mirrored: bool) -> None:
+        """Crop, parse and store one frame with a face."""
         points = observation.landmarks
         matrix = crop_transform(points[:, :2])
         crop = apply_crop(frame, matrix)
@@ -91,7 +91,6 @@ class _Collector:
         self.streams["crop_landmarks"].append(crop_points)
         self.streams["crops"].append(crop)
         self.streams["parsing"].append(parsing_map(crop_points))
-        return face_frame(points[:, :2])[2]
 
     def _add(
         self, index: int, found: bool, observation: Observation, matrix: np.ndarray, blur: float
@@ -128,6 +127,16 @@ class _Collector:
     def abort(self) -> None:
         for stream in self.streams.values():
             stream.abort()
+
+
+def _face_extent(observation: Observation) -> float | None:
+    """The face extent in px (crops.face_frame), or None when there is no usable face."""
+    if not observation.found or not np.isfinite(observation.landmarks).all():
+        return None
+    try:
+        return face_frame(observation.landmarks[:, :2])[2]
+    except InputError:
+        return None
 
 
 def _options_key(spec: FrameSpec, mirrored: bool, select: int | Sequence[int]) -> dict[str, object]:
@@ -283,11 +292,13 @@ def _run(
         detections += observation.detected
         if observation.faces_detected > 1:
             several.append(index)
-        if observation.found:
-            extent = collector.add_found(index, observation, frame, mirrored)
+        extent = _face_extent(observation)
+        if extent is not None:
+            collector.add_found(index, observation, frame, mirrored)
             if extent < TINY_FACE_PX:
                 tiny.append(index)
         else:
+            tracker.reset()
             collector.add_missing(index, observation)
             missing.append(index)
         if count % PROGRESS_EVERY == 0:
