@@ -72,3 +72,24 @@ def test_to_rgb_u8_handles_gray_16bit_and_alpha():
 def test_missing_path():
     with pytest.raises(InputError, match="no such file"):
         open_source("/nonexistent/clip.mp4")
+
+
+def test_background_consumer_keeps_order_and_reraises():
+    from ml_backend.video.background import BackgroundConsumer
+
+    seen: list[int] = []
+    worker = BackgroundConsumer(seen.append, depth=2)
+    for i in range(50):
+        worker.submit(i)
+    worker.close()
+    assert seen == list(range(50))
+
+    def fail(item: int) -> None:
+        if item == 3:
+            raise InputError("bad frame 3")
+
+    worker = BackgroundConsumer(fail, depth=1)
+    with pytest.raises(InputError, match="frame 3"):
+        for i in range(100):
+            worker.submit(i)
+        worker.close()

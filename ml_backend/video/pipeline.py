@@ -22,6 +22,7 @@ from ..runtime.face_detector import FaceDetector
 from ..runtime.face_mesh import FaceMesh
 from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
 from . import cache
+from .background import BackgroundConsumer
 from .crops import apply_crop, compose, crop_transform, face_frame, mirror_matrix, transform_points
 from .frames import FrameSpec, parse_frame_spec
 from .parsing import parsing_map
@@ -68,6 +69,13 @@ class _Collector:
         for name in ("landmarks", "landmarks_z", "crop_landmarks"):
             self.missing_items[name][:] = np.nan
         self.found_landmarks: list[np.ndarray] = []
+
+    def add(self, index: int, observation: Observation, frame: np.ndarray | None, mirrored: bool) -> None:
+        """Store one frame: with a face when ``frame`` is given, else marked as missing."""
+        if frame is None:
+            self.add_missing(index, observation)
+        else:
+            self.add_found(index, observation, frame, mirrored)
 
     def add_missing(self, index: int, observation: Observation) -> None:
         self._add(index, False, observation, np.full((2, 3), np.nan), 0.0)
@@ -278,31 +286,33 @@ def _run(
     detections = 0
     count = 0
     start = time.perf_counter()
-    for index, frame in prefetch(source.frames(spec)):
-        check_cancel(cancel)
-        count += 1
-        if frame is None:
-            tracker.reset()
-            collector.add_missing(index, Observation(None, 0.0, float("nan"), 0, False))
-            missing.append(index)
-            continue
-        if mirrored:
-            frame = cv2.flip(frame, 1)
-        observation = tracker.observe(frame)
-        detections += observation.detected
-        if observation.faces_detected > 1:
-            several.append(index)
-        extent = _face_extent(observation)
-        if extent is not None:
-            collector.add_found(index, observation, frame, mirrored)
-            if extent < TINY_FACE_PX:
+    finisher = BackgroundConsumer(lambda item: collector.add(*item, mirrored=mirrored), name="crop")
+    try:
+        for index, frame in prefetch(source.frames(spec)):
+            check_cancel(cancel)
+            count += 1
+            if frame is None:
+                tracker.reset()
+                finisher.submit((index, Observation(None, 0.0, float("nan"), 0, False), None))
+                missing.append(index)
+                continue
+            if mirrored:
+                frame = cv2.flip(frame, 1)
+            observation = tracker.observe(frame)
+            detections += observation.detected
+            if observation.faces_detected > 1:
+                several.append(index)
+            extent = _face_extent(observation)
+            if extent is None:
+                tracker.reset()
+                missing.append(index)
+            elif extent < TINY_FACE_PX:
                 tiny.append(index)
-        else:
-            tracker.reset()
-            collector.add_missing(index, observation)
-            missing.append(index)
-        if count % PROGRESS_EVERY == 0:
-            progress(min(count / expected, 0.99), f"frame {index}")
+            finisher.submit((index, observation, frame if extent is not None else None))
+            if count % PROGRESS_EVERY == 0:
+                progress(min(count / expected, 0.99), f"frame {index}")
+    finally:
+        finisher.close()
     seconds = time.perf_counter() - start
     where = source.path
     if count == 0:
