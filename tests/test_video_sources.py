@@ -48,7 +48,7 @@ def test_past_the_end_warns(numbered):
     source = open_source(numbered)
     frames = [i for i, _ in source.frames(parse_frame_spec("295:310"))]
     assert frames == [295, 296, 297, 298, 299]
-    assert any("decoding stopped" in w for w in source.warnings)
+    assert any("past the video's end" in w for w in source.warnings)
 
 
 def test_prefetch_reraises_decoder_errors():

@@ -131,6 +131,12 @@ class FrameSource:
             capture.release()
 
     def _warn_short(self, position: int, target: int) -> None:
+        if target >= self.frame_count:
+            self.warn(
+                f"{self.path}: --frames asks for frame {target} and later, past the video's end "
+                f"({self.frame_count} frames); those frames are skipped"
+            )
+            return
         self.warn(
             f"{self.path}: decoding stopped at frame {position} (wanted frame {target}, the header "
             f"says {self.frame_count} frames); the file may be truncated or corrupt"
