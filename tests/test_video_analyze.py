@@ -248,3 +248,22 @@ def test_truncated_video_keeps_the_decodable_frames(tmp_path):
     result = analyze(truncated, tmp_path / "work", select=2)
     assert 4 <= len(result.found) < 16 and result.found.all()
     assert any("cut.avi: decoding stopped" in w and "truncated" in w for w in result.warnings)
+
+
+def test_tracking_follows_a_full_roll(tmp_path):
+    """The face turns 360 degrees in the image plane, 6 degrees a frame: tracked, never lost."""
+    photo = astronaut_rgb()
+    frames, matrices = [], []
+    for t in range(60):
+        angle = np.radians(6.0 * t)
+        linear = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+        offset = np.array([WIDTH / 2, HEIGHT / 2]) - linear @ np.array([225.0, 135.0])
+        matrices.append(np.hstack([linear, offset[:, None]]))
+        frames.append(render_frame(photo, matrices[-1]))
+    result = analyze(write_video(tmp_path / "roll.mp4", frames), tmp_path / "work", select=4)
+    assert result.found.all() and result.manifest["stats"]["detector_runs"] == 1
+    back = np.stack([transform_points(result.landmarks[t], invert_crop(matrices[t])) for t in range(60)])
+    assert np.median(np.linalg.norm(back - np.median(back, axis=0), axis=2), axis=1).max() < 2.0
+    # Crops stay upright: the eye line is horizontal in every crop.
+    eyes = result.crop_landmarks[:, [33, 263]]
+    assert np.abs(eyes[:, 1, 1] - eyes[:, 0, 1]).max() < 3.0 and (eyes[:, 1, 0] > eyes[:, 0, 0]).all()
