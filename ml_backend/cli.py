@@ -21,6 +21,8 @@ VERB_MODULES: tuple[str, ...] = (
     "ml_backend.template.cli",
     "ml_backend.video.cli",
     "ml_backend.blender_bridge",
+    "ml_backend.train.cli",
+    "ml_backend.engine_cli",
 )
 """Modules that register verbs, in the order ``--help`` lists them."""
 

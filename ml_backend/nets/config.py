@@ -170,8 +170,9 @@ class CorpusConfig:
     """Crop center jitter as a fraction of the crop side."""
     crop_jitter_scale: float = 0.06
     """Crop scale jitter (relative SD)."""
-    source_px: int = 224
-    """Side of the rendered source frame the crop is cut from."""
+    source_px: int = 160
+    """Side of the rendered source frame the crop is cut from: the crop then scales the face by
+    ~0.8 (a mild downsampling, like real video), at half the render cost of 224 px."""
 
 
 @dataclass(frozen=True)
@@ -192,6 +193,9 @@ class OptimConfig:
     grad_clip_norm: float = 10.0
     """Clip the global gradient norm: the renderer's gradients spike when the face leaves the
     crop early in training."""
+    gradient_loss_blendshapes: int = 14
+    """Blendshapes per step on which eq. 7 is evaluated (a random subset, different each step):
+    an unbiased estimate of its mean at a quarter of the cost of all 56."""
     checkpoint_every: int = 200
     log_every: int = 10
     bf16_autocast: bool = True

@@ -1,0 +1,321 @@
+"""ONNX export of ModelNet (per-frame encoder + decoder on the averaged feature) and TrackNet.
+
+Files (``ml_backend/models/``):
+
+* ``modelnet_encoder.onnx``: ``images (F, 3, P, P)`` in [0, 1] -> ``feature0 .. feature4``
+  (F, C_l, P / 2^(l+1), P / 2^(l+1)).  The runtime averages every feature over a person's
+  frames (any number of them) and feeds the means to the decoder.
+* ``modelnet_decoder.onnx``: ``feature0 .. feature4`` (B, ...) -> ``shape_identity_uv`` (B, 3, U, U)
+  Delta_0^S in meters; ``shape_blendshapes_uv`` (B, K, 3, U, U) A_i Delta_i^S in meters (attention
+  masks applied); ``albedo_uv`` (B, 3, U, U) static albedo R_0^t + Delta_0^R; ``albedo_dynamic_uv``
+  (B, K, 3, U, U) A_i Delta_i^R.  UV maps have row 0 at the top (v = 1); F (``ml_backend.uvmap``)
+  brings them to the vertices, then eq. 1 and eq. 2 apply.  Corrections switched off by the
+  training's ablation row are exported as zeros.
+* ``tracknet.onnx``: ``images (F, 3, P, P)`` -> ``weights (F, K)``, ``euler_rad (F, 3)`` (Blender
+  'XYZ'), ``translation_m (F, 3)`` (OpenCV camera frame), ``sh (F, 27)``.
+* ``facepersona_nets.json``: format/version, template id, shapes and names of every input and
+  output, blendshape names, the training configuration and the training record, sha256 of
+  each ONNX file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..errors import FormatError
+from .config import CONFIG_VERSION, TrainingConfig
+from .modelnet import ModelNet
+from .tracknet import TrackNet
+
+MODELS_FORMAT = "facepersona.nets"
+MODELS_VERSION = 1
+ENCODER_FILE = "modelnet_encoder.onnx"
+DECODER_FILE = "modelnet_decoder.onnx"
+TRACKNET_FILE = "tracknet.onnx"
+METADATA_FILE = "facepersona_nets.json"
+OPSET = 17
+"""ONNX opset: supported by onnxruntime >= 1.14 (the extension bundles 1.32)."""
+TRACK_OUTPUTS = ("weights", "euler_rad", "translation_m", "sh")
+DECODER_OUTPUTS = ("shape_identity_uv", "shape_blendshapes_uv", "albedo_uv", "albedo_dynamic_uv")
+PARITY_ATOL = 1e-4
+"""Largest tolerated |onnxruntime - torch| on any output (the issue's parity bound)."""
+
+
+def feature_names(levels: int) -> tuple[str, ...]:
+    """``feature0`` .. ``feature{levels-1}``."""
+    return tuple(f"feature{i}" for i in range(levels))
+
+
+class EncoderForExport(nn.Module):
+    """E^model alone: images -> per-level features."""
+
+    def __init__(self, modelnet: ModelNet) -> None:
+        super().__init__()
+        self.encoder = modelnet.encoder
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return self.encoder(images)
+
+
+class DecoderForExport(nn.Module):
+    """D_S and D_R on averaged features, with attention masks, R_0^t and ablation applied."""
+
+    def __init__(self, modelnet: ModelNet, masks: torch.Tensor, shape_on: bool, albedo_on: bool) -> None:
+        super().__init__()
+        self.decoder = modelnet.decoder
+        self.mean_albedo = modelnet.mean_albedo
+        self.register_buffer("masks", masks.float()[None, :, None])  # (1, K, 1, U, U)
+        self.shape_gain = 1.0 if shape_on else 0.0
+        self.albedo_gain = 1.0 if albedo_on else 0.0
+
+    def forward(self, *features: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        out = self.decoder(tuple(features))
+        return (
+            out.shape0 * self.shape_gain,
+            out.shape * self.masks * self.shape_gain,
+            self.mean_albedo.unsqueeze(0) + out.albedo0 * self.albedo_gain,
+            out.albedo * self.masks * self.albedo_gain,
+        )
+
+
+class TrackNetForExport(nn.Module):
+    """TrackNet with a tuple output."""
+
+    def __init__(self, tracknet: TrackNet) -> None:
+        super().__init__()
+        self.tracknet = tracknet
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        p = self.tracknet(images)
+        return p.weights, p.euler_rad, p.translation_m, p.sh
+
+
+def _export(
+    module: nn.Module,
+    args: tuple[torch.Tensor, ...],
+    path: Path,
+    inputs: tuple[str, ...],
+    outputs: tuple[str, ...],
+    batch_axis: str,
+) -> None:
+    axes = {name: {0: batch_axis} for name in (*inputs, *outputs)}
+    fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=path.parent)
+    os.close(fd)
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            torch.onnx.export(
+                module,
+                args,
+                tmp,
+                input_names=list(inputs),
+                output_names=list(outputs),
+                dynamic_axes=axes,
+                opset_version=OPSET,
+                dynamo=False,
+                do_constant_folding=True,
+            )
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def export_models(
+    modelnet: ModelNet,
+    tracknet: TrackNet,
+    masks: np.ndarray,
+    config: TrainingConfig,
+    out_dir: Path,
+    *,
+    template_id: str,
+    blendshape_names: tuple[str, ...],
+    record: dict[str, Any],
+) -> Path:
+    """Write the three ONNX files and their JSON into ``out_dir``; returns the JSON path.
+
+    Args:
+        modelnet, tracknet: trained nets (exported in eval mode, on the CPU, float32).
+        masks: (K, U, U) template attention masks A_i.
+        config: the training configuration (its ablation row decides what is exported).
+        template_id: ``Template.template_id`` the nets were trained on.
+        blendshape_names: the K names, in output order.
+        record: the training record (command, seed, duration, final losses).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dims = config.dims
+    modelnet = modelnet.cpu().eval().float()
+    tracknet = tracknet.cpu().eval().float()
+    images = torch.rand(2, 3, dims.image_px, dims.image_px, generator=torch.Generator().manual_seed(0))
+    names = feature_names(len(dims.model_channels))
+    encoder = EncoderForExport(modelnet).eval()
+    decoder = DecoderForExport(
+        modelnet,
+        torch.as_tensor(np.array(masks)),
+        config.ablation.shape_corrections,
+        config.ablation.albedo_corrections,
+    ).eval()
+    track = TrackNetForExport(tracknet).eval()
+    with torch.no_grad():
+        features = encoder(images)
+    _export(encoder, (images,), out_dir / ENCODER_FILE, ("images",), names, "frames")
+    _export(
+        decoder,
+        tuple(f.mean(0, keepdim=True).repeat(2, 1, 1, 1) for f in features),
+        out_dir / DECODER_FILE,
+        names,
+        DECODER_OUTPUTS,
+        "identities",
+    )
+    _export(track, (images,), out_dir / TRACKNET_FILE, ("images",), TRACK_OUTPUTS, "frames")
+    p, u, k = dims.image_px, dims.uv_size, dims.num_blendshapes
+    feature_shapes = {
+        name: ["N", c, p // 2 ** (i + 1), p // 2 ** (i + 1)]
+        for i, (name, c) in enumerate(zip(names, dims.model_channels, strict=True))
+    }
+    metadata = {
+        "format": MODELS_FORMAT,
+        "version": MODELS_VERSION,
+        "config_version": CONFIG_VERSION,
+        "template_id": template_id,
+        "image_px": p,
+        "uv_size": u,
+        "num_blendshapes": k,
+        "blendshape_names": list(blendshape_names),
+        "image_range": [0.0, 1.0],
+        "files": {
+            "modelnet_encoder": {
+                "file": ENCODER_FILE,
+                "inputs": {"images": ["F", 3, p, p]},
+                "outputs": feature_shapes,
+            },
+            "modelnet_decoder": {
+                "file": DECODER_FILE,
+                "inputs": {name: ["B", *shape[1:]] for name, shape in feature_shapes.items()},
+                "outputs": {
+                    "shape_identity_uv": ["B", 3, u, u],
+                    "shape_blendshapes_uv": ["B", k, 3, u, u],
+                    "albedo_uv": ["B", 3, u, u],
+                    "albedo_dynamic_uv": ["B", k, 3, u, u],
+                },
+            },
+            "tracknet": {
+                "file": TRACKNET_FILE,
+                "inputs": {"images": ["F", 3, p, p]},
+                "outputs": {
+                    "weights": ["F", k],
+                    "euler_rad": ["F", 3],
+                    "translation_m": ["F", 3],
+                    "sh": ["F", 27],
+                },
+            },
+        },
+        "units": {
+            "shape_identity_uv": "meters, Blender frame",
+            "shape_blendshapes_uv": "meters, masks applied",
+            "albedo_uv": "albedo [0, 1]",
+            "albedo_dynamic_uv": "albedo units, masks applied",
+            "euler_rad": "Blender XYZ Euler, radians",
+            "translation_m": "OpenCV camera frame, meters",
+            "sh": "channel-major 3 x 9 SH",
+            "weights": "[0, 1]",
+        },
+        "sha256": {name: _sha256(out_dir / name) for name in (ENCODER_FILE, DECODER_FILE, TRACKNET_FILE)},
+        "config": config.to_dict(),
+        "training": record,
+    }
+    path = out_dir / METADATA_FILE
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(metadata, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def read_metadata(models_dir: Path) -> dict[str, Any]:
+    """The validated ``facepersona_nets.json`` of a models folder (hashes checked)."""
+    path = Path(models_dir) / METADATA_FILE
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError as error:
+        raise FormatError(
+            f"{path} is missing; export the nets with `facepersona export` or `make train`"
+        ) from error
+    except json.JSONDecodeError as error:
+        raise FormatError(f"{path} is not valid JSON ({error}); re-export the nets") from error
+    if data.get("format") != MODELS_FORMAT or data.get("version") != MODELS_VERSION:
+        raise FormatError(
+            f"{path}: format {data.get('format')!r} version {data.get('version')!r}, expected "
+            f"{MODELS_FORMAT!r} {MODELS_VERSION}; re-export the nets with this FacePersona"
+        )
+    for name, digest in data.get("sha256", {}).items():
+        file = path.parent / name
+        if not file.exists() or _sha256(file) != digest:
+            raise FormatError(f"{file} is missing or does not match {METADATA_FILE}; re-export the nets")
+    return data
+
+
+def parity(
+    modelnet: ModelNet,
+    tracknet: TrackNet,
+    masks: np.ndarray,
+    config: TrainingConfig,
+    models_dir: Path,
+    images: torch.Tensor,
+    frames_per_identity: int,
+) -> dict[str, float]:
+    """Max |onnxruntime - torch| per output for ``images`` (F, 3, P, P) grouped in identities.
+
+    The encoder runs per frame in ONNX, the features are averaged per identity in numpy, and
+    the decoder runs on the means: the same path as the runtime.
+    """
+    import onnxruntime as ort
+
+    from .modelnet import average_over_frames
+
+    modelnet = modelnet.cpu().eval()
+    tracknet = tracknet.cpu().eval()
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+
+    def session(name: str) -> Any:
+        return ort.InferenceSession(str(models_dir / name), options, providers=["CPUExecutionProvider"])
+
+    x = images.numpy().astype(np.float32)
+    diffs: dict[str, float] = {}
+    with torch.no_grad():
+        feats = EncoderForExport(modelnet)(images)
+        means = average_over_frames(feats, frames_per_identity)
+        decoder = DecoderForExport(
+            modelnet,
+            torch.as_tensor(np.array(masks)),
+            config.ablation.shape_corrections,
+            config.ablation.albedo_corrections,
+        )
+        ref_dec = decoder(*means)
+        ref_track = TrackNetForExport(tracknet)(images)
+    names = feature_names(len(feats))
+    onnx_feats = session(ENCODER_FILE).run(list(names), {"images": x})
+    for name, a, b in zip(names, onnx_feats, feats, strict=True):
+        diffs[name] = float(np.abs(a - b.numpy()).max())
+    onnx_means = [f.reshape(-1, frames_per_identity, *f.shape[1:]).mean(1) for f in onnx_feats]
+    dec = session(DECODER_FILE).run(list(DECODER_OUTPUTS), dict(zip(names, onnx_means, strict=True)))
+    for name, a, b in zip(DECODER_OUTPUTS, dec, ref_dec, strict=True):
+        diffs[name] = float(np.abs(a - b.numpy()).max())
+    track = session(TRACKNET_FILE).run(list(TRACK_OUTPUTS), {"images": x})
+    for name, a, b in zip(TRACK_OUTPUTS, track, ref_track, strict=True):
+        diffs[name] = float(np.abs(a - b.numpy()).max())
+    return diffs

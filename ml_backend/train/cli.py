@@ -1,0 +1,106 @@
+"""CLI verbs ``facepersona train`` (two-stage training, then ONNX export) and ``facepersona export``.
+
+torch is imported inside the verbs, so building the parser stays torch-free.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+from ..nets.config import ABLATION_ROWS, TrainingConfig
+
+DEFAULT_OUT = Path("out/train")
+DEFAULT_MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``train`` and ``export``."""
+    train = subparsers.add_parser(
+        "train", help="train ModelNet + TrackNet on the synthetic corpus, export ONNX"
+    )
+    train.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help="checkpoint / log folder (resumes if present)"
+    )
+    train.add_argument("--models", type=Path, default=DEFAULT_MODELS, help="where the ONNX files go")
+    train.add_argument("--no-export", action="store_true", help="skip the ONNX export at the end")
+    train.add_argument("--ablation", choices=sorted(ABLATION_ROWS), default="final", help="Table 1 row")
+    train.add_argument("--stage1-steps", type=int, help="override OptimConfig.stage1_steps")
+    train.add_argument("--stage2-steps", type=int, help="override OptimConfig.stage2_steps")
+    train.add_argument("--identities-per-step", type=int, help="override OptimConfig.identities_per_step")
+    train.add_argument("--seed", type=int, help="training corpus seed (default TrainingConfig.seed)")
+    train.add_argument(
+        "--time-budget-min", type=float, help="stop (with a checkpoint) after this many minutes"
+    )
+    train.add_argument("--threads", type=int, help="torch CPU threads")
+    train.add_argument("--no-bf16", action="store_true", help="disable bf16 autocast")
+    train.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
+    train.set_defaults(func=run_train)
+    export = subparsers.add_parser("export", help="export a training checkpoint to ONNX (+ parity check)")
+    export.add_argument("checkpoint", type=Path)
+    export.add_argument("--models", type=Path, default=DEFAULT_MODELS)
+    export.set_defaults(func=run_export)
+
+
+def config_from_args(args: argparse.Namespace) -> TrainingConfig:
+    """The default :class:`TrainingConfig` with the command-line overrides applied."""
+    config = TrainingConfig(ablation=ABLATION_ROWS[args.ablation])
+    optim = config.optim
+    overrides = {
+        "stage1_steps": args.stage1_steps,
+        "stage2_steps": args.stage2_steps,
+        "identities_per_step": args.identities_per_step,
+    }
+    optim = dataclasses.replace(optim, **{k: v for k, v in overrides.items() if v is not None})
+    if args.no_bf16:
+        optim = dataclasses.replace(optim, bf16_autocast=False)
+    config = dataclasses.replace(config, optim=optim)
+    if args.seed is not None:
+        config = dataclasses.replace(config, seed=args.seed)
+    return config
+
+
+def run_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from ..progress import JsonLinesProgress, TerminalBar
+    from ..template import load
+    from .loop import CHECKPOINT_NAME, setup_distributed, train
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    config = config_from_args(args)
+    env = setup_distributed()
+    progress = JsonLinesProgress() if args.progress_json else TerminalBar("train")
+    template = load()
+    budget = None if args.time_budget_min is None else args.time_budget_min * 60.0
+    command = " ".join(shlex.quote(a) for a in ["facepersona", *sys.argv[1:]])
+    state = train(
+        config,
+        template,
+        args.out,
+        device=torch.device("cpu"),
+        progress=progress if env.main else None,
+        time_budget_s=budget,
+        command=command,
+    )
+    print(f"trained {state.step} steps in {state.elapsed_s / 60:.1f} min; losses {state.losses}")
+    if env.main and not args.no_export:
+        # A fresh process: torch's TorchScript ONNX exporter, run in the process that trained,
+        # deduplicated distinct initializers into Identity nodes (caught by the parity check).
+        export = [sys.executable, "-m", "ml_backend.cli", "export", str(args.out / CHECKPOINT_NAME)]
+        subprocess.run([*export, "--models", str(args.models)], check=True)
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from ..template import load
+    from .publish import publish
+
+    diffs = publish(args.checkpoint, load(), args.models)
+    print(f"exported to {args.models}; max |onnx - torch| = {max(diffs.values()):.2e}")
+    return 0

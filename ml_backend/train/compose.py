@@ -1,0 +1,297 @@
+"""Nets + template + renderer -> reconstructions and the loss terms of eq. 3 (torch).
+
+:class:`FaceModelTensors` holds the template as (non-persistent) buffers and the training
+renderer.  :func:`personalize` turns ModelNet's UV corrections into a personalized model
+(eq. 1 and eq. 2 parts, attention masks applied, Table 1 ablation switches honoured);
+:func:`frame_shapes` / :func:`frame_albedo` evaluate eq. 1 / eq. 2 per frame with TrackNet's
+weights; :class:`JointModel` runs everything for one batch and returns the loss terms, so
+DistributedDataParallel can wrap it as one module.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..errors import InputError
+from ..nets.config import Ablation, LossWeights, NetDims
+from ..nets.modelnet import Corrections, ModelNet
+from ..nets.tracknet import TrackNet, TrackParams
+from ..render.pose import pose_to_camera
+from ..render.renderer import FaceRenderer, RenderOutput
+from ..template import SKIN, Template
+from ..template.topology import unique_edges
+from ..uvmap import bilinear_stencil
+from . import losses
+from .corpus import Batch
+from .geometry import corner_frames, deformation_gradients, rest_frame_inverse
+
+
+class FaceModelTensors(nn.Module):
+    """The template as torch buffers plus the training renderer (nothing here is trained).
+
+    Buffers: neutral (V, 3) m; deltas (K, V, 3) m; masks (K, 1, U, U); edges (E, 2);
+    faces (F, 3); rest_inverse (F, 3, 3) of S_0.  F of eq. 1 is a sparse (V, U*U) matrix
+    built from ``ml_backend.uvmap.bilinear_stencil``.  For eq. 7, ``support_faces[k]`` lists the
+    triangles touched by A_k (elsewhere F(A_k Delta_k) = 0, so G is unchanged there) and
+    ``support_gradients[k]`` their template gradients G_{S0 -> S_k}.
+    """
+
+    def __init__(self, template: Template, dims: NetDims, device: torch.device) -> None:
+        super().__init__()
+        if template.num_blendshapes != dims.num_blendshapes or template.masks.shape[-1] != dims.uv_size:
+            raise InputError(
+                f"template ({template.num_blendshapes} blendshapes, UV {template.masks.shape[-1]}) does not "
+                f"match NetDims ({dims.num_blendshapes}, {dims.uv_size}); set the dims from the template"
+            )
+        self.template_id = template.template_id
+        self.uv_size = dims.uv_size
+
+        def buffer(name: str, value: np.ndarray, dtype: torch.dtype = torch.float32) -> None:
+            tensor = torch.as_tensor(np.array(value), dtype=dtype, device=device)
+            self.register_buffer(name, tensor, persistent=False)
+
+        buffer("neutral", template.neutral)
+        buffer("deltas", template.deltas)
+        buffer("masks", template.masks[:, None])
+        buffer("edges", unique_edges(template.faces), torch.int64)
+        buffer("faces", template.faces, torch.int64)
+        index, weight = bilinear_stencil(template.uv, dims.uv_size, dims.uv_size)
+        v = index.shape[0]
+        rows = np.repeat(np.arange(v), index.shape[1])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # torch's "sparse is beta" notice
+            self.uv_matrix = torch.sparse_coo_tensor(
+                torch.as_tensor(np.stack([rows, index.reshape(-1)])),
+                torch.as_tensor(weight.reshape(-1), dtype=torch.float32),
+                (v, dims.uv_size * dims.uv_size),
+                device=device,
+            ).coalesce()
+        self.register_buffer("rest_inverse", rest_frame_inverse(self.neutral, self.faces), persistent=False)
+        vertex_support = (self.to_vertices(self.masks.permute(1, 0, 2, 3))[0] > 0).T  # (K, V)
+        face_support = vertex_support[:, self.faces].any(-1)  # (K, F)
+        self.support_faces = [torch.nonzero(row).squeeze(1) for row in face_support]
+        with torch.no_grad():
+            self.support_gradients = [
+                deformation_gradients(self.neutral + self.deltas[k], self.faces[f], self.rest_inverse[f])
+                for k, f in enumerate(self.support_faces)
+            ]
+        self.renderer = FaceRenderer(
+            template.faces,
+            template.uv,
+            mask_faces=template.face_part == SKIN,
+            parsing_uv=template.parsing_uv,
+            landmarks68=template.landmarks68,
+            landmarks468=template.landmarks468,
+            size_px=dims.image_px,
+            device=device,
+        )
+
+    def to_vertices(self, maps: torch.Tensor) -> torch.Tensor:
+        """F of eq. 1: UV maps (B, C, U, U) -> per-vertex values (B, V, C), bilinear."""
+        b, c = maps.shape[:2]
+        flat = maps.float().reshape(b * c, -1).T  # (U*U, B*C)
+        return torch.sparse.mm(self.uv_matrix, flat).T.reshape(b, c, -1).transpose(1, 2)
+
+
+@dataclass(frozen=True)
+class Personalized:
+    """B personalized face models (eq. 1 and eq. 2 before the weights are applied).
+
+    delta0: (B, V, 3) m, F(Delta_0^S); neutral: (B, V, 3) m, S_0 + F(Delta_0^S);
+    offsets: (B, K, V, 3) m, S_i - S_0 + F(A_i Delta_i^S); corrected: (B, K, V, 3) m,
+    S_i + F(A_i Delta_i^S) (the corrected blendshapes of eq. 7);
+    albedo: (B, 3, U, U) static R_0^t + Delta_0^R; dynamic: (B, K, 3, U, U) A_i Delta_i^R.
+    """
+
+    delta0: torch.Tensor
+    neutral: torch.Tensor
+    offsets: torch.Tensor
+    corrected: torch.Tensor
+    albedo: torch.Tensor
+    dynamic: torch.Tensor
+
+
+def personalize(
+    corrections: Corrections | None,
+    mean_albedo: torch.Tensor,
+    face: FaceModelTensors,
+    ablation: Ablation,
+    batch: int,
+) -> Personalized:
+    """Assemble B personalized models; switched-off corrections (Table 1 rows) are zero.
+
+    Args:
+        corrections: ModelNet outputs for B identities (None: the prior, row A).
+        mean_albedo: (3, U, U) trainable R_0^t.
+        face: template buffers.
+        ablation: which corrections are on.
+        batch: B (used when ``corrections`` is None).
+    """
+    k, v = face.deltas.shape[:2]
+    uv = mean_albedo.shape[-1]
+    zeros_v = face.neutral.new_zeros(batch, v, 3)
+    if corrections is not None and ablation.shape_corrections:
+        delta0 = face.to_vertices(corrections.shape0)
+        masked = (corrections.shape * face.masks.unsqueeze(0)).reshape(batch, k * 3, uv, uv)
+        local = face.to_vertices(masked).reshape(batch, v, k, 3).transpose(1, 2)
+    else:
+        delta0 = zeros_v
+        local = face.neutral.new_zeros(batch, k, v, 3)
+    offsets = face.deltas.unsqueeze(0) + local
+    albedo = mean_albedo.unsqueeze(0).expand(batch, -1, -1, -1)
+    if corrections is not None and ablation.albedo_corrections:
+        albedo = albedo + corrections.albedo0
+        dynamic = corrections.albedo * face.masks.unsqueeze(0)
+    else:
+        dynamic = mean_albedo.new_zeros(batch, k, 3, uv, uv)
+    return Personalized(
+        delta0=delta0,
+        neutral=face.neutral.unsqueeze(0) + delta0,
+        offsets=offsets,
+        corrected=face.neutral[None, None] + offsets,
+        albedo=albedo,
+        dynamic=dynamic,
+    )
+
+
+def frame_shapes(model: Personalized, weights: torch.Tensor) -> torch.Tensor:
+    """Eq. 1 per frame: ``S = S_0 + F(D_0) + sum_i w_i [S_i - S_0 + F(A_i D_i)]`` (w_0 = 1 - sum w_i).
+
+    Args:
+        model: B personalized models; weights: (B, N, K) in [0, 1].
+
+    Returns:
+        (B * N, V, 3) unposed shapes in meters (Blender frame), identity-major.
+    """
+    shapes = model.neutral.unsqueeze(1) + torch.einsum("bnk,bkvc->bnvc", weights, model.offsets)
+    return shapes.reshape(-1, *shapes.shape[2:])
+
+
+def frame_albedo(model: Personalized, weights: torch.Tensor) -> torch.Tensor:
+    """Eq. 2 per frame: ``R = R_0^t + D_0^R + sum_i w_i A_i D_i^R`` -> (B * N, 3, U, U)."""
+    albedo = model.albedo.unsqueeze(1) + torch.einsum("bnk,bkchw->bnchw", weights, model.dynamic)
+    return albedo.reshape(-1, *albedo.shape[2:])
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """One batch's predictions: the personalized models, per-frame parameters and renders."""
+
+    model: Personalized
+    track: TrackParams
+    shapes: torch.Tensor
+    render: RenderOutput
+
+
+class JointModel(nn.Module):
+    """ModelNet + TrackNet + template + renderer; ``forward(batch)`` returns the eq. 3 terms."""
+
+    def __init__(
+        self,
+        modelnet: ModelNet,
+        tracknet: TrackNet,
+        face: FaceModelTensors,
+        ablation: Ablation,
+        weights: LossWeights,
+    ) -> None:
+        super().__init__()
+        self.lambda_gamma = weights.lighting_gamma
+        self.modelnet = modelnet
+        self.tracknet = tracknet
+        self.face = face
+        self.ablation = ablation
+        self.uses_corrections = ablation.shape_corrections or ablation.albedo_corrections
+
+    def reconstruct(self, images: torch.Tensor, autocast: bool = False) -> Reconstruction:
+        """images (B, N, 3, P, P) in [0, 1] -> :class:`Reconstruction` (renders at P px)."""
+        b, n = images.shape[:2]
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            corrections = self.modelnet(images) if self.uses_corrections else None
+            track = self.tracknet(images.reshape(b * n, *images.shape[2:]))
+        if corrections is not None:
+            corrections = Corrections(
+                *(
+                    t.float()
+                    for t in (corrections.shape0, corrections.shape, corrections.albedo0, corrections.albedo)
+                )
+            )
+        model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
+        weights = track.weights.reshape(b, n, -1)
+        shapes = frame_shapes(model, weights)
+        cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
+        render = self.face.renderer(cam, frame_albedo(model, weights), track.sh)
+        return Reconstruction(model, track, shapes, render)
+
+    def forward(
+        self, batch: Batch, gradient_blendshapes: list[int] | None = None, autocast: bool = False
+    ) -> dict[str, torch.Tensor]:
+        """The eq. 3 terms of one batch; eq. 7 on ``gradient_blendshapes`` (None: all K)."""
+        rec = self.reconstruct(batch.images, autocast)
+        return loss_terms(rec, batch, self.face, self.ablation, self.lambda_gamma, gradient_blendshapes)
+
+
+def loss_terms(
+    rec: Reconstruction,
+    batch: Batch,
+    face: FaceModelTensors,
+    ablation: Ablation,
+    lambda_gamma: float,
+    gradient_blendshapes: list[int] | None = None,
+) -> dict[str, torch.Tensor]:
+    """Every loss term of eq. 3 that the ablation row needs (unweighted; see :func:`losses.total_loss`).
+
+    ``lambda_gamma`` is the weight inside eq. 8 (``LossWeights.lighting_gamma``).  Eq. 7 is
+    evaluated on the mask-support triangles of ``gradient_blendshapes`` (None: all K); a random
+    subset per step is an unbiased estimate of its mean at a fraction of the cost.
+    """
+    images = batch.images.reshape(-1, *batch.images.shape[2:])
+    render = rec.render
+    size = images.shape[-1]
+    terms = {
+        "photometric": losses.photometric_l21(render.image, images, render.mask),
+        "image_gradient": losses.image_gradient_l21(render.image, images, render.mask),
+        "landmark": losses.landmark_l2(render.landmarks68, batch.landmarks68.reshape(-1, 68, 2), size),
+        "weights_l1": losses.weights_l1(rec.track.weights),
+        "lighting": losses.lighting_regularizer(rec.track.sh, lambda_gamma),
+    }
+    if ablation.parsing_loss:
+        terms["parsing"] = losses.parsing_loss(
+            render.parsing, batch.parsing.reshape(-1, *batch.parsing.shape[2:])
+        )
+    if ablation.shape_corrections:
+        terms["laplacian"] = losses.laplacian_smoothness(rec.model.delta0, face.edges)
+        if ablation.gradient_loss:
+            terms["blendshape_gradient"] = support_gradient_loss(
+                rec.model.corrected, face, gradient_blendshapes
+            )
+    return terms
+
+
+def support_gradient_loss(
+    corrected: torch.Tensor, face: FaceModelTensors, blendshapes: list[int] | None = None
+) -> torch.Tensor:
+    """Eq. 7 on the attention-mask support of the chosen blendshapes.
+
+    Args:
+        corrected: (B, K, V, 3) corrected blendshapes S_i + F(A_i Delta_i^S), meters.
+        face: template buffers (support lists, rest frames).
+        blendshapes: indices i to evaluate (None: all).
+
+    Returns:
+        :func:`losses.blendshape_gradient_loss` averaged over the evaluated triangles.
+    """
+    chosen = range(corrected.shape[1]) if blendshapes is None else blendshapes
+    chosen = [k for k in chosen if face.support_faces[k].numel()]
+    if not chosen:
+        return corrected.new_zeros(())
+    fp = torch.cat([face.support_faces[k] for k in chosen])
+    kp = torch.cat([torch.full_like(face.support_faces[k], k) for k in chosen])
+    corners = corrected[:, kp[:, None], face.faces[fp]]  # (B, P, 3 corners, 3)
+    grads = corner_frames(corners) @ face.rest_inverse[fp]
+    template = torch.cat([face.support_gradients[k] for k in chosen])
+    return losses.blendshape_gradient_loss(grads.unsqueeze(1), template.unsqueeze(0))
