@@ -121,6 +121,18 @@ def test_mesh_onnx_matches_litert_and_tracks_the_face():
         assert x0 < ours.landmarks[1, 0] < x1 and y0 < ours.landmarks[1, 1] < y1
 
 
+def test_detection_tiles_overlap_and_cover_the_frame():
+    from ml_backend.runtime.face_detector import TILE_OVERLAP, detection_tiles
+
+    tiles = detection_tiles(640, 480)
+    assert len(tiles) == 4
+    assert min(t[0] for t in tiles) == 0 and max(t[2] for t in tiles) == 640
+    assert min(t[1] for t in tiles) == 0 and max(t[3] for t in tiles) == 480
+    (x0, _, x1, _), (x2, _, _, _) = tiles[0], tiles[1]
+    assert x1 - x2 >= TILE_OVERLAP * (x1 - x0) - 1
+    assert detection_tiles(200, 150) == [], "no tiles smaller than the detector input"
+
+
 def test_no_face_in_noise():
     rng = np.random.default_rng(0)
     noise = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)

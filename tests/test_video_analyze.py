@@ -220,7 +220,7 @@ def test_load_analysis_validates(analysis, tmp_path):
 
 def test_tiny_and_huge_frames(tmp_path, monkeypatch):
     photo = astronaut_rgb()
-    scale = 0.45
+    scale = 0.3  # face extent about 26 px: found only by the tiled second look
     tiny = render_frame(photo, np.array([[scale, 0, 320 - 225 * scale], [0, scale, 240 - 135 * scale]]))
     cv2.imwrite(str(tmp_path / "tiny.png"), cv2.cvtColor(tiny, cv2.COLOR_RGB2BGR))
     result = analyze(tmp_path / "tiny.png", tmp_path / "w_tiny", select=1)

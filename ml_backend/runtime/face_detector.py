@@ -173,10 +173,13 @@ def letterbox(image_u8: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
 class FaceDetector:
     """BlazeFace short and full range together (the detector runs only when tracking is lost)."""
 
-    def __init__(self, threads: int = DEFAULT_THREADS, use_full_range: bool = True) -> None:
+    def __init__(
+        self, threads: int = DEFAULT_THREADS, use_full_range: bool = True, tile: bool = True
+    ) -> None:
         self.variants = [SHORT_RANGE, FULL_RANGE] if use_full_range else [SHORT_RANGE]
         self.models = {v.model: OnnxModel(v.model, threads) for v in self.variants}
         self.anchors = {v.model: ssd_anchors(v) for v in self.variants}
+        self.tile = tile
 
     def detect_with(self, image_u8: np.ndarray, options: DetectorOptions) -> list[Detection]:
         """Faces found by one variant in an RGB uint8 image (H, W, 3), best first."""
@@ -188,15 +191,52 @@ class FaceDetector:
         """Faces in an RGB uint8 image (H, W, 3), best first.
 
         Runs every variant (short range, then full range for small and distant faces) and keeps
-        a later variant's face only where no earlier one overlaps it (IoU <= nms_iou).
+        a later variant's face only where no earlier one overlaps it (IoU <= nms_iou).  When
+        none is found and ``tile`` is on, the last variant looks again at overlapping tiles
+        (:func:`detection_tiles`), which finds faces down to about half the size.
         """
         found: list[Detection] = []
         for options in self.variants:
-            for detection in self.detect_with(image_u8, options):
-                boxes = np.array([d.box for d in found]).reshape(-1, 4)
-                if not len(found) or _iou(detection.box, boxes).max() <= options.nms_iou:
-                    found.append(detection)
+            _merge(found, self.detect_with(image_u8, options), options.nms_iou)
+        if not found and self.tile:
+            options = self.variants[-1]
+            for x0, y0, x1, y1 in detection_tiles(image_u8.shape[1], image_u8.shape[0]):
+                tile = np.ascontiguousarray(image_u8[y0:y1, x0:x1])
+                shifted = [_shift(d, x0, y0) for d in self.detect_with(tile, options)]
+                _merge(found, shifted, options.nms_iou)
         return sorted(found, key=lambda d: -d.score)
+
+
+TILE_GRID = 2
+"""Tiles per side when looking again for small faces."""
+TILE_OVERLAP = 0.25
+"""Fraction of a tile shared with its neighbour, so a face on a seam is whole in one tile."""
+MIN_TILE_PX = 192
+"""No tiling for frames whose tiles would be smaller than the full-range input."""
+
+
+def detection_tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """Overlapping (x0, y0, x1, y1) tiles covering a width x height frame, TILE_GRID per side."""
+    tile_w = int(np.ceil(width / (TILE_GRID - (TILE_GRID - 1) * TILE_OVERLAP)))
+    tile_h = int(np.ceil(height / (TILE_GRID - (TILE_GRID - 1) * TILE_OVERLAP)))
+    if min(tile_w, tile_h) < MIN_TILE_PX:
+        return []
+    xs = np.linspace(0, width - tile_w, TILE_GRID).round().astype(int)
+    ys = np.linspace(0, height - tile_h, TILE_GRID).round().astype(int)
+    return [(int(x), int(y), int(x) + tile_w, int(y) + tile_h) for y in ys for x in xs]
+
+
+def _shift(detection: Detection, dx: float, dy: float) -> Detection:
+    offset = np.array([dx, dy])
+    return Detection(detection.box + np.tile(offset, 2), detection.keypoints + offset, detection.score)
+
+
+def _merge(found: list[Detection], new: list[Detection], iou_threshold: float) -> None:
+    """Append each new detection that overlaps none already found (IoU <= threshold)."""
+    for detection in new:
+        boxes = np.array([d.box for d in found]).reshape(-1, 4)
+        if not found or _iou(detection.box, boxes).max() <= iou_threshold:
+            found.append(detection)
 
 
 def detector_input(image_u8: np.ndarray, options: DetectorOptions) -> tuple[np.ndarray, np.ndarray]:

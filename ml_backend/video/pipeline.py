@@ -322,7 +322,7 @@ def _run(
     if len(missing) == count:
         raise NoFaceError(
             f"{where}: no face found in any of the {count} analyzed frames ({_ranges(missing)}); "
-            "use footage where the face is visible and spans at least ~1/20 of the frame width"
+            "use footage where the face is visible and spans at least ~1/30 of the frame width"
         )
     warnings = []
     if missing:
