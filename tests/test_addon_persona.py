@@ -86,3 +86,75 @@ def test_build_persona_reports_a_bad_file_and_adds_nothing(
     with pytest.raises(RuntimeError, match="persona"):
         bpy.ops.facepersona.build_persona(filepath=str(bad))
     assert not bpy.data.objects and not bpy.data.meshes and not bpy.data.images
+
+
+def render_cycles(path, size: int = 96) -> np.ndarray:
+    """A small, deterministic Cycles CPU render of the scene as (H, W, 3) float."""
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = 16
+    scene.cycles.use_denoising = False
+    scene.cycles.seed = 0
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    pixels = images.read_image(image)[..., :3]
+    bpy.data.images.remove(image)
+    return pixels
+
+
+def test_render_shows_the_smile_albedo_only_where_its_mask_is(
+    empty_scene, installed_extension, tmp_path
+) -> None:
+    """Cycles render at smile 0 and 1 of a persona whose smile moves no vertex: only the albedo changes."""
+    tpl = template_module.load()
+    flat = template_persona(smile_tint=-0.35)
+    blendshapes = np.array(flat.blendshapes)
+    blendshapes[tpl.index(SMILE)] = tpl.neutral
+    still = persona_format.Persona(
+        **{
+            **{
+                f: getattr(flat, f)
+                for f in (
+                    "template_id",
+                    "blendshape_names",
+                    "neutral",
+                    "faces",
+                    "uv",
+                    "albedo",
+                    "albedo_dynamic",
+                    "masks",
+                )
+            },
+            "blendshapes": blendshapes,
+        }
+    )
+    path = tmp_path / "p.fpersona"
+    persona_format.save(still, path)
+    bpy.ops.facepersona.build_persona(filepath=str(path))
+    obj = bpy.context.active_object
+    scene = bpy.context.scene
+    world = bpy.data.worlds.new("white")
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    scene.world = world
+    camera = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(camera)
+    camera.location = (0.0, -0.6, 0.0)
+    camera.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    camera.data.lens = 85
+    scene.camera = camera
+    neutral = render_cycles(tmp_path / "neutral.exr")
+    obj.data.shape_keys.key_blocks[SMILE].value = 1.0
+    smiling = render_cycles(tmp_path / "smile.exr")
+    darker = (neutral - smiling).mean(axis=2)
+    face = neutral.mean(axis=2) > 0
+    assert darker.max() > 0.05, "the smile map does not show in the render"
+    changed = darker > 0.01
+    assert changed.sum() > 10
+    # the change stays low on the subject's left (the image's right), where the smile mask is
+    rows, cols = np.nonzero(changed)
+    assert rows.mean() > neutral.shape[0] / 2 and cols.mean() > neutral.shape[1] / 2
+    assert np.abs(darker[~changed & face]).mean() < 0.005
