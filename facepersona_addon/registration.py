@@ -9,7 +9,9 @@ import bpy
 
 from . import preferences, props
 from .animation import ops as animation_ops
+from .capture import ops as capture_ops
 from .persona import ops as persona_ops
+from .transfer import ops as transfer_ops
 from .ui import panel
 
 log = logging.getLogger(__name__)
@@ -20,8 +22,10 @@ CLI_COMMAND = "facepersona"
 CLASSES: tuple[type, ...] = (
     preferences.FacePersonaPreferences,
     props.FacePersonaScenePropertyGroup,
+    *capture_ops.CLASSES,
     *persona_ops.CLASSES,
     *animation_ops.CLASSES,
+    *transfer_ops.CLASSES,
     *panel.CLASSES,
 )
 

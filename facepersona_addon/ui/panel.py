@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import bpy
 
+from ..transfer.panel import draw_transfer
+
 CATEGORY = "FacePersona"
 
 
@@ -52,6 +54,7 @@ class FACEPERSONA_PT_source(_Section, bpy.types.Panel):
             row.prop(props, "frame_step")
         layout.prop(props, "mirrored")
         layout.prop(props, "workdir")
+        layout.operator("facepersona.analyze", icon="VIEWZOOM")
 
 
 class FACEPERSONA_PT_persona(_Section, bpy.types.Panel):
@@ -62,8 +65,12 @@ class FACEPERSONA_PT_persona(_Section, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         props = settings(context)
         layout = self.layout
+        row = layout.row(align=True)
+        row.operator("facepersona.personalize", icon="USER")
+        row.operator("facepersona.train_personalization", icon="MOD_DYNAMICPAINT")
+        layout.separator()
         layout.prop(props, "persona_path")
-        op = layout.operator("facepersona.build_persona", icon="USER")
+        op = layout.operator("facepersona.build_persona", icon="IMPORT")
         op.filepath = props.persona_path
 
 
@@ -75,6 +82,9 @@ class FACEPERSONA_PT_animation(_Section, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         props = settings(context)
         layout = self.layout
+        op = layout.operator("facepersona.track", icon="TRACKER")
+        op.head_bone = props.head_bone
+        layout.separator()
         layout.prop(props, "motion_path")
         layout.prop(props, "head_bone")
         op = layout.operator("facepersona.apply_motion", icon="ACTION")
@@ -104,6 +114,7 @@ class FACEPERSONA_PT_retarget(_Section, bpy.types.Panel):
             op.target_name = props.retarget_target.name
         op.preset_path = props.preset_path
         op.head_bone = props.head_bone
+        draw_transfer(layout, context)
 
 
 CLASSES: tuple[type, ...] = (

@@ -1,0 +1,212 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Analyze, Personalize, Train Personalization and Track, as background jobs with progress and Esc to cancel."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import bpy
+
+from .. import preferences
+from ..animation import motion_io
+from ..jobs import BackgroundJobOperator, Job, ProcessJob, ThreadJob
+from ..persona import build
+from . import sources
+
+DEFAULT_TRAIN_SECONDS = 180
+
+
+def _select_only(context: bpy.types.Context, obj: bpy.types.Object) -> None:
+    for other in context.selected_objects:
+        other.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+
+
+def _build_from_file(context: bpy.types.Context, path: Path, name: str) -> bpy.types.Object:
+    from ml_backend import persona as persona_format
+
+    persona = persona_format.load(path)
+    obj = build.build_persona_object(context, persona, name)
+    obj[sources.PERSONA_PATH_PROP] = str(path)
+    _select_only(context, obj)
+    return obj
+
+
+class FACEPERSONA_OT_analyze(BackgroundJobOperator, bpy.types.Operator):
+    """Find the face in every chosen frame: landmarks, aligned crops, parsing maps, frame choice"""
+
+    bl_idname = "facepersona.analyze"
+    bl_label = "Analyze"
+    bl_options = {"REGISTER"}
+
+    force: bpy.props.BoolProperty(name="Redo", description="Ignore a cached analysis", default=False)  # type: ignore[valid-type]
+
+    def make_job(self, context: bpy.types.Context) -> Job:
+        from ml_backend import video
+
+        settings = sources.capture_settings(context)
+        force = self.force
+
+        def work(progress: Any, cancel: Any) -> Any:
+            return video.analyze(
+                settings.source,
+                settings.workdir,
+                frames=settings.frames,
+                mirrored=settings.mirrored,
+                select=settings.select,
+                progress=progress,
+                cancel=cancel,
+                force=force,
+            )
+
+        self.report({"INFO"}, f"Analyzing {settings.source.name} into {settings.workdir}")
+        return ThreadJob("analyze", work)
+
+    def finish(self, context: bpy.types.Context, result: Any) -> list[str]:
+        found = int(result.found.sum())
+        self.report(
+            {"INFO"}, f"Face found in {found}/{len(result.found)} frames; analysis in {result.workdir}"
+        )
+        return list(getattr(result, "warnings", ()))
+
+
+class FACEPERSONA_OT_personalize(BackgroundJobOperator, bpy.types.Operator):
+    """Predict this person's face model from the analyzed frames (feed-forward ModelNet) and build it"""
+
+    bl_idname = "facepersona.personalize"
+    bl_label = "Personalize"
+    bl_options = {"REGISTER", "UNDO"}
+
+    object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
+
+    def make_job(self, context: bpy.types.Context) -> Job:
+        from ml_backend import persona as persona_format
+        from ml_backend.personalize import personalize
+
+        workdir = sources.existing_workdir(context)
+
+        def work(progress: Any, cancel: Any) -> Path:
+            persona = personalize(workdir, progress=progress)
+            path = workdir / sources.PERSONA_FILE
+            persona_format.save(persona, path)
+            return path
+
+        return ThreadJob("personalize", work)
+
+    def finish(self, context: bpy.types.Context, result: Path) -> list[str]:
+        obj = _build_from_file(context, result, self.object_name)
+        self.report({"INFO"}, f"Built {obj.name} from {result}")
+        return []
+
+
+def backend_python(context: bpy.types.Context) -> str:
+    """The Python that runs training: preferences, $FACEPERSONA_BACKEND_PYTHON, a project .venv."""
+    from ml_backend.errors import MissingDependencyError
+
+    prefs = preferences.get(context)
+    chosen = (prefs.backend_python if prefs is not None else "") or preferences.find_backend_python()
+    chosen = bpy.path.abspath(chosen) if chosen else ""
+    if not chosen or not (Path(chosen).is_file() or shutil.which(chosen)):
+        raise MissingDependencyError(
+            "no backend Python for training: run `make setup` in the FacePersona project and set "
+            "Preferences > Add-ons > FacePersona > Backend Python to its .venv/bin/python"
+        )
+    return chosen
+
+
+class FACEPERSONA_OT_train_personalization(BackgroundJobOperator, bpy.types.Operator):
+    """Fine-tune the personalization on the chosen frames in the backend Python (torch), then build it"""
+
+    bl_idname = "facepersona.train_personalization"
+    bl_label = "Train Personalization"
+    bl_options = {"REGISTER", "UNDO"}
+
+    max_seconds: bpy.props.IntProperty(
+        name="Time Budget (s)", default=DEFAULT_TRAIN_SECONDS, min=10, max=3600
+    )  # type: ignore[valid-type]
+    object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
+
+    def make_job(self, context: bpy.types.Context) -> Job:
+        workdir = sources.existing_workdir(context)
+        python = backend_python(context)
+        prefs = preferences.get(context)
+        command = [
+            python, "-m", "ml_backend.cli", "train-personalization", str(workdir),
+            "--max-seconds", str(self.max_seconds), "--progress-json",
+        ]  # fmt: skip
+        env = {"OMP_NUM_THREADS": str(prefs.threads)} if prefs is not None and prefs.threads else {}
+        env["PYTHONUNBUFFERED"] = "1"
+        return ProcessJob("train personalization", command, env)
+
+    def finish(self, context: bpy.types.Context, result: Any) -> list[str]:
+        from ml_backend.errors import FacePersonaError
+
+        path = Path(result["persona"]) if isinstance(result, dict) and "persona" in result else None
+        if path is None or not path.is_file():
+            raise FacePersonaError(f"training finished without a persona file (result: {result!r})")
+        obj = _build_from_file(context, path, self.object_name)
+        self.report({"INFO"}, f"Built {obj.name} from the fine-tuned {path}")
+        return []
+
+
+class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
+    """Track the analyzed video into shape-key animation (and head rotation) on the target"""
+
+    bl_idname = "facepersona.track"
+    bl_label = "Track"
+    bl_options = {"REGISTER", "UNDO"}
+
+    target_name: bpy.props.StringProperty(
+        name="Target", description="Object to animate (default: the active one)"
+    )  # type: ignore[valid-type]
+    head_bone: bpy.props.StringProperty(name="Head Bone")  # type: ignore[valid-type]
+    action_name: bpy.props.StringProperty(name="Action", default="FacePersonaTrack")  # type: ignore[valid-type]
+
+    def make_job(self, context: bpy.types.Context) -> Job:
+        from ml_backend import motion as motion_format
+        from ml_backend import persona as persona_format
+        from ml_backend.errors import InputError
+        from ml_backend.track import track
+
+        workdir = sources.existing_workdir(context)
+        target = bpy.data.objects.get(self.target_name) if self.target_name else context.active_object
+        if target is None or not motion_io.shape_key_names(target):
+            raise InputError("no target with shape keys: select the persona (or a rig) to animate")
+        self.target_name = target.name
+        persona_file = target.get(sources.PERSONA_PATH_PROP) or str(workdir / sources.PERSONA_FILE)
+        persona = persona_format.load(persona_file) if os.path.isfile(persona_file) else None
+
+        def work(progress: Any, cancel: Any) -> Path:
+            motion = track(workdir, persona=persona, progress=progress, cancel=cancel)
+            path = workdir / sources.MOTION_FILE
+            motion_format.save(motion, path)
+            return path
+
+        return ThreadJob("track", work)
+
+    def finish(self, context: bpy.types.Context, result: Path) -> list[str]:
+        from ml_backend import motion as motion_format
+
+        target = bpy.data.objects.get(self.target_name)
+        if target is None:
+            from ml_backend.errors import InputError
+
+            raise InputError(f"{self.target_name!r} was removed while tracking; the motion is in {result}")
+        motion = motion_format.load(result)
+        applied = motion_io.apply_motion(
+            context, target, motion, self.action_name, head_bone=self.head_bone or None
+        )
+        self.report({"INFO"}, f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result})")
+        return [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
+
+
+CLASSES: tuple[type, ...] = (
+    FACEPERSONA_OT_analyze,
+    FACEPERSONA_OT_personalize,
+    FACEPERSONA_OT_train_personalization,
+    FACEPERSONA_OT_track,
+)
