@@ -144,12 +144,7 @@ def motion_from_object(obj: bpy.types.Object, fps: float | None = None) -> objec
 
 
 def _rotation(action: bpy.types.Action, slot: bpy.types.ActionSlot, frames: np.ndarray) -> np.ndarray:
-    channelbag = action.layers[0].strips[0].channelbag(slot) if action.layers else None
-    out = np.zeros((len(frames), 3), np.float32)
-    if channelbag is None:
-        return out
-    for axis in range(3):
-        fcurve = channelbag.fcurves.find("rotation_euler", index=axis)
-        if fcurve is not None:
-            out[:, axis] = [fcurve.evaluate(float(f)) for f in frames]
-    return out
+    columns = [
+        actions.sample_fcurves(action, slot, ["rotation_euler"], frames, index=axis) for axis in range(3)
+    ]
+    return np.concatenate(columns, axis=1)

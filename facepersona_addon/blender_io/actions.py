@@ -117,14 +117,33 @@ def write_rotation_action(
     return action
 
 
+def fcurve_values(fcurve: bpy.types.FCurve, frames: np.ndarray) -> np.ndarray:
+    """(T,) values of an F-curve at ``frames``: read straight from the keys when they sit on those frames."""
+    count = len(fcurve.keyframe_points)
+    if count == len(frames):
+        co = np.empty(2 * count, dtype=np.float32)
+        fcurve.keyframe_points.foreach_get("co", co)
+        if np.array_equal(co[0::2], np.asarray(frames, dtype=np.float32)):
+            return co[1::2]
+    return np.array([fcurve.evaluate(float(f)) for f in frames], dtype=np.float32)
+
+
 def sample_fcurves(
-    action: bpy.types.Action, slot: bpy.types.ActionSlot, data_paths: Sequence[str], frames: np.ndarray
+    action: bpy.types.Action,
+    slot: bpy.types.ActionSlot,
+    data_paths: Sequence[str],
+    frames: np.ndarray,
+    index: int = 0,
 ) -> np.ndarray:
     """(T, len(data_paths)) values of the action's F-curves evaluated at ``frames`` (0 where absent)."""
-    channelbag = action.layers[0].strips[0].channelbag(slot)
+    channelbag = (
+        action.layers[0].strips[0].channelbag(slot) if action.layers and action.layers[0].strips else None
+    )
     out = np.zeros((len(frames), len(data_paths)), dtype=np.float32)
+    if channelbag is None:
+        return out
     for column, path in enumerate(data_paths):
-        fcurve = channelbag.fcurves.find(path) if channelbag else None
+        fcurve = channelbag.fcurves.find(path, index=index)
         if fcurve is not None:
-            out[:, column] = [fcurve.evaluate(float(f)) for f in frames]
+            out[:, column] = fcurve_values(fcurve, frames)
     return out
