@@ -1,7 +1,7 @@
 """Render all template blendshapes at weight 1 into one labeled contact sheet (needs bpy).
 
-Workbench, textured with the display albedo, from a front three-quarter view; one tile per
-shape plus the neutral.  Writes ``docs/template_blendshapes.png`` by default.
+Workbench, textured with the display albedo, from a front three-quarter view (the subject's
+left side toward the camera); one tile per shape, plus the neutral and ``jawOpen+mouthClose``.  Writes ``docs/template_blendshapes.png`` by default.
 
 Usage: ``python tools/render_contact_sheet.py [--out PATH] [--tile PX] [--names a,b,...]``
 """
@@ -32,6 +32,8 @@ CAMERA_LENS_MM = 85.0
 FACE_CENTER = (0.0, -0.02, -0.004)
 LABEL_HEIGHT_PX = 22
 BACKGROUND_RGB = (0.18, 0.19, 0.21)
+COMBINATIONS = ("jawOpen+mouthClose",)
+"""Extra tiles: mouthClose is meant on top of jawOpen (lips closed over an open jaw)."""
 
 
 def build_scene(tpl: template.Template, names: list[str], tile: int):
@@ -69,6 +71,7 @@ def build_scene(tpl: template.Template, names: list[str], tile: int):
     nodes = material.node_tree.nodes
     tex = nodes.new("ShaderNodeTexImage")
     tex.image = image
+    tex.interpolation = "Cubic"
     material.node_tree.links.new(tex.outputs["Color"], nodes["Principled BSDF"].inputs["Base Color"])
     mesh.materials.append(material)
 
@@ -96,16 +99,19 @@ def build_scene(tpl: template.Template, names: list[str], tile: int):
 
 
 def render_tiles(tpl: template.Template, names: list[str], tile: int) -> list[tuple[str, np.ndarray]]:
-    """One RGB tile ``(tile, tile, 3)`` uint8 per name (and the neutral first)."""
+    """One RGB tile ``(tile, tile, 3)`` uint8 per name (the neutral first, :data:`COMBINATIONS` last)."""
     import bpy
 
     scene, obj = build_scene(tpl, names, tile)
     keys = obj.data.shape_keys.key_blocks
     tiles = []
     with tempfile.TemporaryDirectory() as tmp:
-        for label in ["neutral", *names]:
+        for label in ["neutral", *names, *COMBINATIONS]:
+            active = set(label.split("+"))
+            if not active <= {"neutral", *names}:
+                continue
             for name in names:
-                keys[name].value = 1.0 if name == label else 0.0
+                keys[name].value = 1.0 if name in active else 0.0
             path = Path(tmp) / "tile.png"
             scene.render.filepath = str(path)
             bpy.ops.render.render(write_still=True)

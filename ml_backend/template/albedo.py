@@ -13,7 +13,7 @@ import numpy as np
 
 from ..regions import Region
 from ..uvmap import texel_uv
-from .parsing_uv import parsing_map
+from .parsing_uv import PART_DISK_MARGIN, parsing_map
 from .parts import (
     CAVITY_UV_CENTER,
     CAVITY_UV_RADIUS,
@@ -25,7 +25,7 @@ from .parts import (
     TONGUE_UV_CENTER,
     TONGUE_UV_RADIUS,
 )
-from .uv_raster import disk_mask, gaussian_blur
+from .uv_raster import disk_mask, gaussian_blur, soft_disk
 
 SKIN_RGB = np.array([0.80, 0.60, 0.50])
 LIP_RGB = np.array([0.72, 0.40, 0.40])
@@ -40,6 +40,7 @@ CAVITY_RGB = np.array([0.30, 0.08, 0.09])
 TONGUE_RGB = np.array([0.70, 0.34, 0.36])
 IRIS_RADIUS_M = 0.0060
 PUPIL_RADIUS_M = 0.0022
+IRIS_FEATHER_PX = 1.5
 TINT_BLUR_FRACTION = 0.012
 """Blur of region tints, as a fraction of the map size."""
 CHEEK_LANDMARKS = (425, 205)
@@ -87,9 +88,10 @@ def mean_albedo(landmark_uv: np.ndarray, size: int) -> np.ndarray:
         rgb = rgb * (1 - weight) + colour * weight
     rgb = rgb * _mottle(size)[..., None]
     for center in (EYE_UV_CENTER_LEFT, EYE_UV_CENTER_RIGHT):
-        rgb[disk_mask(center, EYE_UV_RADIUS * 1.15, size, size)] = SCLERA_RGB
-        rgb[disk_mask(center, _iris_uv_radius(IRIS_RADIUS_M), size, size)] = IRIS_RGB
-        rgb[disk_mask(center, _iris_uv_radius(PUPIL_RADIUS_M), size, size)] = PUPIL_RGB
-    rgb[disk_mask(CAVITY_UV_CENTER, CAVITY_UV_RADIUS * 1.15, size, size)] = CAVITY_RGB
-    rgb[disk_mask(TONGUE_UV_CENTER, TONGUE_UV_RADIUS * 1.15, size, size)] = TONGUE_RGB
+        rgb[disk_mask(center, EYE_UV_RADIUS * PART_DISK_MARGIN, size, size)] = SCLERA_RGB
+        for radius_m, colour in ((IRIS_RADIUS_M, IRIS_RGB), (PUPIL_RADIUS_M, PUPIL_RGB)):
+            cover = soft_disk(center, _iris_uv_radius(radius_m), size, size, IRIS_FEATHER_PX)[..., None]
+            rgb = rgb * (1.0 - cover) + colour * cover
+    rgb[disk_mask(CAVITY_UV_CENTER, CAVITY_UV_RADIUS * PART_DISK_MARGIN, size, size)] = CAVITY_RGB
+    rgb[disk_mask(TONGUE_UV_CENTER, TONGUE_UV_RADIUS * PART_DISK_MARGIN, size, size)] = TONGUE_RGB
     return np.clip(rgb, 0.0, 1.0).astype(np.float32)

@@ -7,21 +7,36 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import FormatError
 from ..progress import ProgressCallback, null_progress
-from ..uvmap import build_uv_operator
+from ..uvmap import build_uv_operator, rasterize_barycentric
 from .albedo import mean_albedo
 from .asset import ALBEDO_HIRES_SIZE, NUM_MEDIAPIPE_LANDMARKS, UV_SIZE
 from .geometry import build_geometry
+from .labels import SKIN
 from .landmarks68 import ibug68
 from .masks import MASK_THRESHOLD_M, attention_mask_uv
 from .mediapipe_geometry import CanonicalMesh
-from .parsing_uv import parsing_map
+from .parsing_uv import PART_DISK_MARGIN, PART_DISKS, parsing_map
 from .rig.build import build_blendshapes
 from .skin import SUBDIVISION_LEVELS
+from .uv_raster import disk_mask
 
 TEMPLATE_ID = f"facepersona-mediapipe468-butterfly{SUBDIVISION_LEVELS}-v1"
 U8_MAX = 255.0
 NO_EYE = -1
+
+
+def check_part_disks_free(uv: np.ndarray, skin_faces: np.ndarray, size: int) -> None:
+    """Raise :class:`FormatError` if a part's UV disk (eyeballs, cavity, tongue) overlaps skin texels."""
+    _, _, face_map = rasterize_barycentric(uv, skin_faces, size, size)
+    skin = face_map >= 0
+    for center, radius in PART_DISKS:
+        overlap = int((skin & disk_mask(center, radius * PART_DISK_MARGIN, size, size)).sum())
+        if overlap:
+            raise FormatError(
+                f"template UV: the part disk at {center} overlaps {overlap} skin texels; move it."
+            )
 
 
 def build_template_arrays(
@@ -38,6 +53,7 @@ def build_template_arrays(
     report(0.6, "attention masks")
     operator = build_uv_operator(geometry.uv, geometry.faces, UV_SIZE)
     masks = np.stack([attention_mask_uv(d, operator) for d in deltas])
+    check_part_disks_free(geometry.uv, geometry.faces[geometry.face_part == SKIN], ALBEDO_HIRES_SIZE)
     report(0.8, "albedo and parsing map")
     landmark_uv = geometry.uv[:NUM_MEDIAPIPE_LANDMARKS]
     eye_side = np.full(len(geometry.positions), NO_EYE, dtype=np.int32)

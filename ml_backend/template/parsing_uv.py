@@ -26,6 +26,14 @@ from .uv_raster import disk_mask, polygon_mask
 
 PART_DISK_MARGIN = 1.15
 """Label the part disks a little wider than their UV extent, so border texels agree."""
+PART_DISKS = (
+    (EYE_UV_CENTER_LEFT, EYE_UV_RADIUS),
+    (EYE_UV_CENTER_RIGHT, EYE_UV_RADIUS),
+    (CAVITY_UV_CENTER, CAVITY_UV_RADIUS),
+    (TONGUE_UV_CENTER, TONGUE_UV_RADIUS),
+)
+"""UV disks (center, radius) of the non-skin parts, in :data:`PART_REGIONS` order."""
+PART_REGIONS = (Region.EYES, Region.EYES, Region.MOUTH_INTERIOR, Region.MOUTH_INTERIOR)
 
 
 def parsing_map(landmark_uv: np.ndarray, size: int) -> np.ndarray:
@@ -34,11 +42,6 @@ def parsing_map(landmark_uv: np.ndarray, size: int) -> np.ndarray:
     for region, polygons in region_polygons().items():
         for polygon in polygons:
             out[polygon_mask(landmark_uv[polygon], size, size)] = region
-    for center, radius, region in (
-        (EYE_UV_CENTER_LEFT, EYE_UV_RADIUS, Region.EYES),
-        (EYE_UV_CENTER_RIGHT, EYE_UV_RADIUS, Region.EYES),
-        (CAVITY_UV_CENTER, CAVITY_UV_RADIUS, Region.MOUTH_INTERIOR),
-        (TONGUE_UV_CENTER, TONGUE_UV_RADIUS, Region.MOUTH_INTERIOR),
-    ):
+    for (center, radius), region in zip(PART_DISKS, PART_REGIONS, strict=True):
         out[disk_mask(center, radius * PART_DISK_MARGIN, size, size)] = region
     return out

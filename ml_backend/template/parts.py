@@ -19,12 +19,12 @@ EYEBALL_RADIUS_M = 0.0120
 EYEBALL_LID_CLEARANCE_M = 0.0008
 """How far the eyeball surface sits behind the lid contour."""
 EYE_CAP_MAX_POLAR = np.deg2rad(140.0)
-EYE_CAP_RINGS = 12
-CAP_SEGMENTS = 24
+EYE_CAP_RINGS = 16
+CAP_SEGMENTS = 32
 """Azimuth steps of every cap (even, so the mirror of a segment is a segment)."""
-EYE_UV_RADIUS = 0.055
-EYE_UV_CENTER_LEFT = (0.935, 0.935)
-EYE_UV_CENTER_RIGHT = (0.065, 0.935)
+EYE_UV_RADIUS = 0.080
+EYE_UV_CENTER_LEFT = (0.905, 0.905)
+EYE_UV_CENTER_RIGHT = (0.095, 0.905)
 CAVITY_DEPTH_M = 0.030
 """How far the mouth cavity reaches behind the inner-lip contour."""
 CAVITY_HALF_HEIGHT_M = 0.014

@@ -11,7 +11,8 @@ Steps (build time):
    the mouth corners 78/308, so removing the slit triangles lets the lips separate.
 3. :func:`~ml_backend.template.subdivision.subdivide` (butterfly, :data:`SUBDIVISION_LEVELS`)
    keeps the 468 landmarks as vertices 0..467.
-4. :func:`symmetrize` makes the surface exactly mirror-symmetric through the mirror map.
+4. :func:`~ml_backend.template.lip_seal.seal_lips` closes the canonical face's 5.5 mm lip gap.
+5. :func:`symmetrize` makes the surface exactly mirror-symmetric through the mirror map.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..parsing_regions import order_edges
+from .lip_seal import seal_lips
 from .mediapipe_geometry import CanonicalMesh
 from .subdivision import subdivide
 from .topology import boundary_loops
@@ -155,10 +157,11 @@ def build_skin(canonical: CanonicalMesh, connections: dict[str, list[list[int]]]
     ]
     faces = cut_contour_faces(canonical.faces, contours)
     mesh = subdivide(positions, uv, faces, mirror, SUBDIVISION_LEVELS)
-    skin_positions = symmetrize(mesh.positions, mesh.mirror)
     loops = boundary_loops(mesh.faces)
     mouth = _loop_containing(loops, UPPER_INNER_LIP_MID)
     upper, lower = split_contour(mouth, MOUTH_INNER_RIGHT, MOUTH_INNER_LEFT, UPPER_INNER_LIP_MID)
+    sealed = seal_lips(symmetrize(mesh.positions, mesh.mirror), mesh.faces, upper, lower)
+    skin_positions = symmetrize(sealed, mesh.mirror)
     lids: dict[tuple[str, str], np.ndarray] = {}
     for side, inner, outer, upper_mid in (
         ("L", LEFT_EYE_INNER, LEFT_EYE_OUTER, LEFT_UPPER_LID_MID),

@@ -29,6 +29,15 @@ def disk_mask(center: tuple[float, float], radius: float, height: int, width: in
     return np.hypot(grid[..., 0] - center[0], grid[..., 1] - center[1]) <= radius
 
 
+def soft_disk(
+    center: tuple[float, float], radius: float, height: int, width: int, feather_px: float
+) -> np.ndarray:
+    """Coverage ``(H, W)`` in [0, 1] of a disk with an anti-aliased edge ``feather_px`` texels wide."""
+    grid = texel_uv(height, width)
+    distance_px = (np.hypot(grid[..., 0] - center[0], grid[..., 1] - center[1]) - radius) * width
+    return np.clip(0.5 - distance_px / max(feather_px, 1e-6), 0.0, 1.0)
+
+
 def gaussian_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
     """Separable Gaussian blur of ``(H, W)`` or ``(H, W, C)`` with edge replication."""
     if sigma_px <= 0:

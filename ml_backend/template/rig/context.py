@@ -11,6 +11,7 @@ from functools import cached_property
 import numpy as np
 
 from ..geometry import TemplateGeometry
+from ..topology import unique_edges
 from .fields import EdgeGraph, falloff, rotation_matrix, smoothstep, vertex_normals
 
 MIDLINE_BLEND_M = 0.012
@@ -26,6 +27,8 @@ JAW_BLEND_ABOVE_M = 0.010
 JAW_LIP_ZONE_M = 0.016
 """Geodesic distance from the inner lips within which the lip ratio decides the jaw weight."""
 JAW_RATIO_LOW, JAW_RATIO_HIGH = 0.30, 0.70
+REGION_SMOOTHING_STEPS = 3
+LID_GUARD_M = 0.008
 
 MOUTH_CORNER_OUTER_L, MOUTH_CORNER_OUTER_R = 291, 61
 MOUTH_CORNER_INNER_L, MOUTH_CORNER_INNER_R = 308, 78
@@ -87,8 +90,38 @@ class RigContext:
     def region(
         self, landmarks: tuple[int, ...] | np.ndarray, radius: float, plateau: float = 0.0
     ) -> np.ndarray:
-        """Falloff ``(Vs,)`` of the geodesic distance from ``landmarks`` over ``radius`` meters."""
-        return falloff(self.geodesic(landmarks), radius, plateau)
+        """Falloff ``(Vs,)`` of the geodesic distance from ``landmarks`` over ``radius`` meters,
+        relaxed by :data:`REGION_SMOOTHING_STEPS` neighbour averages (the distance to several
+        sources has creases where the nearest source changes)."""
+        return self.relax(falloff(self.geodesic(landmarks), radius, plateau), REGION_SMOOTHING_STEPS)
+
+    def relax(self, field: np.ndarray, steps: int) -> np.ndarray:
+        """``steps`` rounds of replacing each value ``(Vs,)`` by the mean of itself and its neighbours."""
+        out = np.asarray(field, dtype=np.float64)
+        count = np.bincount(self._edge_src, minlength=self.num_skin) + 1.0
+        for _ in range(steps):
+            total = out.copy()
+            np.add.at(total, self._edge_src, out[self._edge_dst])
+            out = total / count
+        return out
+
+    @cached_property
+    def _edges(self) -> np.ndarray:
+        return unique_edges(self.geometry.skin.faces)
+
+    @cached_property
+    def _edge_src(self) -> np.ndarray:
+        return np.concatenate([self._edges[:, 0], self._edges[:, 1]])
+
+    @cached_property
+    def _edge_dst(self) -> np.ndarray:
+        return np.concatenate([self._edges[:, 1], self._edges[:, 0]])
+
+    def away_from_lids(self, side: str) -> np.ndarray:
+        """``(Vs,)``: 0 on the ``side`` eye's lid margins, 1 beyond :data:`LID_GUARD_M`, so brow
+        and cheek motions do not drag the lid margins into the eyeball."""
+        lids = np.concatenate([self.skin.lids[(side, "upper")], self.skin.lids[(side, "lower")]])
+        return smoothstep(0.0, LID_GUARD_M, self.geodesic(lids))
 
     # -- lips ----------------------------------------------------------------------------
     @cached_property

@@ -45,6 +45,8 @@ LIP_RED_RADIUS_M = 0.010
 LIP_ZONE_RADIUS_M = 0.024
 PRESS_LIP = 0.0018
 PRESS_BACK = 0.0012
+PRESS_SLIT_BAND_M = 0.004
+"""The lips thin toward the slit; the slit itself (lips already touching) stays."""
 LOWER_DOWN = np.array([0.0005, -0.001, -0.0055])
 UPPER_UP = np.array([0.0, -0.001, 0.0055])
 LIP_PART_RADIUS_M = 0.020
@@ -56,18 +58,16 @@ FUNNEL_OPEN_M = 0.0035
 FUNNEL_NARROW_M = 0.004
 PUCKER_FORWARD_M = 0.011
 PUCKER_NARROW_M = 0.009
-PUCKER_SEAL_M = 0.0012
 CORNER_NARROW_RADIUS_M = 0.025
 ROLL_BACK_M = 0.0045
 ROLL_TURN_M = 0.0025
 SHRUG_LOWER = np.array([0.0, -0.0015, 0.0045])
 SHRUG_LOWER_RADIUS_M = 0.032
+SHRUG_CARRY_RADIUS_M = 0.008
 CHIN_AND_LOWER_LIP = (CHIN_BOSS, 18, 200, 17, 16, 175)
 SHRUG_UPPER = np.array([0.0, -0.002, 0.0035])
 UPPER_LIP_CENTER = (0, 37, 267, 164, 11)
 LIPS_PART_M = 0.003
-NEUTRAL_SEAL_FRACTION = 0.5
-"""mouthClose also seals the neutral's own lip gap, half from each lip."""
 
 
 def lip_select(ctx: RigContext) -> tuple[np.ndarray, np.ndarray]:
@@ -134,15 +134,15 @@ def jaw_left(ctx: RigContext) -> np.ndarray:
 
 
 def mouth_close(ctx: RigContext) -> np.ndarray:
-    """mouthClose: the lips close against an open jaw (undoes jawOpen on the lips, seals them)."""
-    upper_side, lower_side = lip_select(ctx)
+    """mouthClose: the lips close against an open jaw (undoes jawOpen on the lips).
+
+    ARKit's mouthClose is "lips closed independent of jaw position": jawOpen + mouthClose at
+    weight 1 is an open jaw with closed lips.  Alone, it pushes the lower lip up into the upper.
+    """
+    _upper_side, lower_side = lip_select(ctx)
     open_skin = ctx.jaw_weight[:, None] * ctx.jaw_motion(ctx.skin_positions, open_angle=jaw_open_angle(ctx))
     lips = ctx.region(np.concatenate([ctx.inner_upper, ctx.inner_lower]), LIP_ZONE_RADIUS_M, plateau=0.3)
     skin = -(lips * lower_side)[:, None] * open_skin
-    seal_gap = ctx.skin_positions[13, 2] - ctx.skin_positions[14, 2]
-    red = ctx.region(np.concatenate([ctx.inner_upper, ctx.inner_lower]), LIP_RED_RADIUS_M, plateau=0.2)
-    profile = midline_profile(ctx)
-    skin[:, 2] += NEUTRAL_SEAL_FRACTION * seal_gap * red * profile * (lower_side - upper_side)
     return ctx.full(skin)
 
 
@@ -164,12 +164,10 @@ def mouth_funnel(ctx: RigContext) -> np.ndarray:
 
 def mouth_pucker(ctx: RigContext) -> np.ndarray:
     """mouthPucker: lips pushed forward and gathered narrow, closed (a kiss)."""
-    upper_side, lower_side = lip_select(ctx)
     lips = ctx.region(np.concatenate([ctx.inner_upper, ctx.inner_lower]), LIP_ZONE_RADIUS_M, plateau=0.35)
     red = ctx.region(np.concatenate([ctx.inner_upper, ctx.inner_lower]), LIP_RED_RADIUS_M, plateau=0.3)
     skin = np.zeros((ctx.num_skin, 3))
     skin[:, 1] -= PUCKER_FORWARD_M * lips * (0.6 + 0.4 * red)
-    skin[:, 2] += PUCKER_SEAL_M * red * (lower_side - upper_side)
     corners = np.maximum(
         corner_region(ctx, CORNER_NARROW_RADIUS_M),
         ctx.region((MOUTH_CORNER_OUTER_R, MOUTH_CORNER_INNER_R), CORNER_NARROW_RADIUS_M, 0.1),
@@ -213,9 +211,11 @@ def mouth_stretch(ctx: RigContext) -> np.ndarray:
 def mouth_press(ctx: RigContext) -> np.ndarray:
     """mouthPressLeft: the left halves of the lips press together and back."""
     upper_side, lower_side = lip_select(ctx)
-    red = ctx.region(np.concatenate([ctx.inner_upper, ctx.inner_lower]), LIP_RED_RADIUS_M, plateau=0.3)
+    distance = ctx.geodesic(np.concatenate([ctx.inner_upper, ctx.inner_lower]))
+    red = falloff(distance, LIP_RED_RADIUS_M, plateau=0.3)
+    band = red * smoothstep(0.0, PRESS_SLIT_BAND_M, distance)
     skin = np.zeros((ctx.num_skin, 3))
-    skin[:, 2] = PRESS_LIP * red * (lower_side - upper_side)
+    skin[:, 2] = PRESS_LIP * band * (lower_side - upper_side)
     skin[:, 1] = PRESS_BACK * red
     return ctx.full(skin * ctx.left_side()[:, None])
 
@@ -254,9 +254,14 @@ def mouth_roll_upper(ctx: RigContext) -> np.ndarray:
 
 def mouth_shrug_lower(ctx: RigContext) -> np.ndarray:
     """mouthShrugLower: the chin boss and lower lip push up (mentalis)."""
-    _, lower_side = lip_select(ctx)
+    upper_side, lower_side = lip_select(ctx)
     region = ctx.region(CHIN_AND_LOWER_LIP, SHRUG_LOWER_RADIUS_M, 0.3) * lower_side
-    return ctx.full(region[:, None] * SHRUG_LOWER)
+    skin = region[:, None] * SHRUG_LOWER
+    # The closed lips touch: the upper lip's margin is pushed up with the lower lip.
+    slit_lift = float(region[ctx.inner_lower].max())
+    carried = ctx.region(ctx.inner_upper, SHRUG_CARRY_RADIUS_M, 0.2) * upper_side * midline_profile(ctx)
+    skin += (slit_lift * carried)[:, None] * SHRUG_LOWER
+    return ctx.full(skin)
 
 
 def mouth_shrug_upper(ctx: RigContext) -> np.ndarray:

@@ -40,6 +40,8 @@ CHEEK_SUCK_RADIUS_M = 0.026
 CHEEK_SUCK_LIPS_FORWARD_M = 0.0025
 CHEEK_SQUINT = np.array([0.0, -0.001, 0.0045])
 CHEEK_SQUINT_RADIUS_M = 0.022
+CHEEK_SQUINT_LID_SHARE = 0.35
+"""The lower lid rises with the cheek, but by only this share of the cheek's lift."""
 SNEER_ALA = np.array([0.0008, -0.0005, 0.0042])
 SNEER_RADIUS_M = 0.016
 SNEER_LIP_UP_M = 0.0018
@@ -54,27 +56,33 @@ def _both(ctx: RigContext, landmarks: tuple[int, ...]) -> tuple[int, ...]:
     return tuple(landmarks) + tuple(int(mirror[i]) for i in landmarks)
 
 
+def _away_from_both_lids(ctx: RigContext) -> np.ndarray:
+    return ctx.away_from_lids("L") * ctx.away_from_lids("R")
+
+
 def brow_down(ctx: RigContext) -> np.ndarray:
     """browDownLeft: the left brow lowers and draws in."""
-    region = ctx.region(BROW_L, BROW_RADIUS_M, 0.35) * ctx.left_side()
+    region = ctx.region(BROW_L, BROW_RADIUS_M, 0.35) * ctx.left_side() * ctx.away_from_lids("L")
     return ctx.full(region[:, None] * BROW_DOWN)
 
 
 def brow_inner_up(ctx: RigContext) -> np.ndarray:
     """browInnerUp: the inner ends of both brows rise (frontalis, medial)."""
-    region = ctx.region(_both(ctx, BROW_INNER_L), BROW_INNER_RADIUS_M, 0.3)
+    region = ctx.region(_both(ctx, BROW_INNER_L), BROW_INNER_RADIUS_M, 0.3) * _away_from_both_lids(ctx)
     return ctx.full(region[:, None] * BROW_INNER_UP)
 
 
 def brow_outer_up(ctx: RigContext) -> np.ndarray:
     """browOuterUpLeft: the outer end of the left brow rises."""
-    region = ctx.region(BROW_OUTER_L, BROW_OUTER_RADIUS_M, 0.3) * ctx.left_side()
+    region = ctx.region(BROW_OUTER_L, BROW_OUTER_RADIUS_M, 0.3) * ctx.left_side() * ctx.away_from_lids("L")
     return ctx.full(region[:, None] * BROW_OUTER_UP)
 
 
 def brow_squeeze(ctx: RigContext) -> np.ndarray:
     """browSqueeze (extra; corrugator, FACS AU4 medial part): inner brows pull together and a little down."""
-    region = ctx.region(_both(ctx, BROW_INNER_L) + GLABELLA, BROW_SQUEEZE_RADIUS_M, 0.3)
+    region = ctx.region(
+        _both(ctx, BROW_INNER_L) + GLABELLA, BROW_SQUEEZE_RADIUS_M, 0.3
+    ) * _away_from_both_lids(ctx)
     skin = region[:, None] * toward_midline(ctx, BROW_SQUEEZE_M)
     skin[:, 2] -= BROW_SQUEEZE_DOWN_M * region
     return ctx.full(skin)
@@ -112,6 +120,7 @@ def cheek_suck(ctx: RigContext) -> np.ndarray:
 def cheek_squint(ctx: RigContext) -> np.ndarray:
     """cheekSquintLeft: the left cheek below the eye lifts (orbicularis oculi, outer part)."""
     region = ctx.region(CHEEK_UPPER_L, CHEEK_SQUINT_RADIUS_M, 0.25) * ctx.left_side()
+    region = region * np.maximum(ctx.away_from_lids("L"), CHEEK_SQUINT_LID_SHARE)
     return ctx.full(region[:, None] * CHEEK_SQUINT)
 
 
