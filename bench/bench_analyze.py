@@ -44,15 +44,17 @@ print(next(l.split()[1] for l in open("/proc/self/status") if l.startswith("VmHW
 """
 
 
-def median_ms(run, batch: np.ndarray, runs: int = LATENCY_RUNS) -> float:
+def median_ms(run, batch: np.ndarray, runs: int = LATENCY_RUNS) -> tuple[float, float]:
+    """Median wall-clock and median CPU time (this thread) of ``run(batch)``, in ms."""
     for _ in range(10):
         run(batch)
-    times = []
+    wall, cpu = [], []
     for _ in range(runs):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         run(batch)
-        times.append(time.perf_counter() - start)
-    return float(np.median(times) * 1e3)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.thread_time() - start_cpu)
+    return float(np.median(wall) * 1e3), float(np.median(cpu) * 1e3)
 
 
 def litert_runner(name: str):
@@ -111,18 +113,18 @@ def latency_table(tmp: Path) -> None:
     rows.append(
         ("mesh step incl. crop + decode (tracking)", median_ms(lambda _: mesh.run(photo, roi), mesh_batch))
     )
-    print(f"\nModel latency, 1 thread, median of {LATENCY_RUNS} runs")
-    print(f"| {'model':<50} | {'ms':>6} |")
-    print(f"|{'-' * 52}|{'-' * 8}|")
-    for name, ms in rows:
-        print(f"| {name:<50} | {ms:6.2f} |")
+    print(f"\nModel latency, 1 thread, median of {LATENCY_RUNS} runs (CPU ms = this thread's CPU time)")
+    print(f"| {'model':<50} | {'wall ms':>7} | {'CPU ms':>6} |")
+    print(f"|{'-' * 52}|{'-' * 9}|{'-' * 8}|")
+    for name, (wall, cpu) in rows:
+        print(f"| {name:<50} | {wall:7.2f} | {cpu:6.2f} |")
 
 
 def analyze_table(tmp: Path, frames: int) -> None:
     video = smooth_video(tmp / "smooth_640x480.mp4", frames)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     result = analyze(video, tmp / "work_640", force=True)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
     stats = result.manifest["stats"]
     print(f"\nanalyze, 640 x 480, {frames} frames (smooth motion), 1 thread per model")
     print("| measure                                   |   value |")
@@ -131,6 +133,8 @@ def analyze_table(tmp: Path, frames: int) -> None:
     print(f"| detector runs                             | {stats['detector_runs']:>7} |")
     print(f"| frame loop fps (decode..write)            | {stats['frames_per_second']:7.1f} |")
     print(f"| end to end fps (incl. model load, select) | {frames / wall:7.1f} |")
+    print(f"| CPU ms per frame (all threads)            | {cpu / frames * 1e3:7.2f} |")
+    print(f"| fps if one core were free (frames / CPU s) | {frames / cpu:6.1f} |")
 
 
 def peak_rss_mb(video: Path, work: Path) -> float:

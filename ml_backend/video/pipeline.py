@@ -298,6 +298,8 @@ def _run(
                 continue
             if mirrored:
                 frame = cv2.flip(frame, 1)
+            if source.kind != "video":
+                tracker.reset()  # images in a folder may be unrelated photos: detect each one
             observation = tracker.observe(frame)
             detections += observation.detected
             if observation.faces_detected > 1:

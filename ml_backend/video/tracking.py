@@ -4,7 +4,9 @@ Per frame: if a face was tracked, run the mesh on the ROI from the previous land
 face-presence score stays above ``MIN_PRESENCE`` the face is tracked.  Otherwise (first frame,
 or the face was lost) run the detector (short range, then full range for small faces), take
 the largest face, run the mesh on its ROI and once more on the ROI of those landmarks (the
-detector's box is coarse; the second pass settles the mesh as tracking would).
+detector's box is coarse; the second pass settles the mesh as tracking would).  When the face
+moved fast (the landmarks' own ROI differs from the one used by more than the SETTLE_*
+tolerances), the mesh runs again on the new ROI, at most MAX_SETTLE_RUNS times.
 """
 
 from __future__ import annotations
