@@ -1,0 +1,273 @@
+"""CLI verbs ``personalize``, ``track`` and ``export-motion`` (the engine an artist's request runs through).
+
+``export`` (checkpoint -> ONNX) belongs to the training verbs, so motion / persona export is
+``export-motion``.  Heavy modules are imported inside the verbs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import signal
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import InputError
+from .progress import JsonLinesProgress, ProgressCallback, TerminalBar
+
+MOTION_NAME = "motion.npz"
+"""Default motion file inside a work directory."""
+
+
+@contextlib.contextmanager
+def cancel_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT / SIGTERM while the block runs (previous handlers restored after).
+
+    Jobs check it between steps and raise ``CancelledError``; files are written atomically, so
+    the last good result stays in place.
+    """
+    event = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield event
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        event.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield event
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def progress_for(args: argparse.Namespace, label: str) -> ProgressCallback:
+    """A JSON-lines reporter with ``--progress-json``, else a terminal bar on stderr."""
+    return JsonLinesProgress() if getattr(args, "progress_json", False) else TerminalBar(label)
+
+
+def emit_result(args: argparse.Namespace, payload: dict[str, object], text: str) -> None:
+    """Print the final result: one JSON line with ``--progress-json``, else ``text``."""
+    if getattr(args, "progress_json", False):
+        print(json.dumps({"progress": 1.0, "message": "done", **payload}), flush=True)
+    else:
+        print(text)
+
+
+def parse_frames(text: str | None) -> list[int] | None:
+    """``"3,10,25"`` -> [3, 10, 25]; None stays None."""
+    if text is None:
+        return None
+    try:
+        frames = [int(part) for part in text.replace(" ", "").split(",") if part]
+    except ValueError as error:
+        raise InputError(
+            f"--frames must be comma-separated frame numbers like 3,10,25, got {text!r}"
+        ) from error
+    if not frames:
+        raise InputError("--frames is empty; list frame numbers like 3,10,25 or leave it out")
+    return frames
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``personalize``, ``track`` and ``export-motion``."""
+    from .runtime.nets import MODELS_DIR
+
+    p = subparsers.add_parser(
+        "personalize",
+        help="ModelNet over selected frames -> a persona (feed-forward)",
+        description="Run ModelNet (onnxruntime) on the analysis's selected frames (or --frames) and write a "
+        "persona: personalized neutral, 56 blendshapes, static and dynamic albedo.",
+    )
+    p.add_argument("workdir", type=Path, help="analysis work directory (facepersona analyze)")
+    p.add_argument("--frames", help="source frame numbers to use, e.g. 3,10,25 (default: the selection)")
+    p.add_argument("--out", type=Path, help="persona file to write (default: WORKDIR/persona.persona)")
+    p.add_argument("--models", type=Path, default=MODELS_DIR, help="folder with the ModelNet ONNX files")
+    p.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    p.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
+    p.set_defaults(func=run_personalize)
+
+    t = subparsers.add_parser(
+        "track",
+        help="TrackNet + landmark refinement over a whole video -> a motion",
+        description="Track every analyzed frame: TrackNet, landmark refinement where it is unsure, gaze from "
+        "the iris, One-Euro smoothing, optional neutral calibration. Writes a motion (.npz) and optionally "
+        "a Live Link Face CSV.",
+    )
+    t.add_argument("workdir", type=Path, help="analysis work directory")
+    t.add_argument(
+        "--persona", type=Path, help="persona (default: WORKDIR/persona.persona, else the template)"
+    )
+    t.add_argument("--out", type=Path, help="motion file (default: WORKDIR/motion.npz)")
+    t.add_argument("--csv", type=Path, help="also write a Live Link Face CSV here")
+    t.add_argument("--models", type=Path, default=MODELS_DIR, help="folder with tracknet.onnx")
+    t.add_argument("--min-cutoff", type=float, default=1.5, help="One-Euro min cutoff in Hz (default 1.5)")
+    t.add_argument("--beta", type=float, default=0.3, help="One-Euro speed coefficient (default 0.3)")
+    t.add_argument("--no-smooth", action="store_true", help="no temporal smoothing")
+    t.add_argument("--neutral", help="neutral calibration: 'auto' or a source frame number")
+    t.add_argument(
+        "--calibrate-head", action="store_true", help="also make the neutral frame's head pose the rest"
+    )
+    t.add_argument(
+        "--refine", choices=("auto", "always", "never"), default="auto", help="landmark refinement"
+    )
+    t.add_argument("--no-gaze", action="store_true", help="do not estimate eyeLook channels")
+    t.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    t.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
+    t.set_defaults(func=run_track)
+
+    e = subparsers.add_parser(
+        "export-motion",
+        help="motion -> Live Link Face CSV; persona -> OBJ (+ albedo PNG)",
+        description="Convert FacePersona files for other tools: a motion to a Live Link Face CSV, a persona "
+        "to a neutral OBJ with its albedo as PNG (and optionally one OBJ per blendshape).",
+    )
+    e.add_argument("--motion", type=Path, help="motion (.npz) to export")
+    e.add_argument("--csv", type=Path, help="Live Link Face CSV to write")
+    e.add_argument("--start-frame", type=int, default=0, help="timecode of the first frame (frames)")
+    e.add_argument("--persona", type=Path, help="persona to export")
+    e.add_argument("--obj", type=Path, help="neutral OBJ to write (albedo PNG next to it)")
+    e.add_argument(
+        "--blendshapes", action="store_true", help="also write one OBJ per blendshape next to --obj"
+    )
+    e.set_defaults(func=run_export)
+
+
+def run_personalize(args: argparse.Namespace) -> int:
+    from . import persona as persona_format
+    from .personalize import PERSONA_NAME, personalize
+
+    progress = progress_for(args, "personalize")
+    result = personalize(
+        args.workdir, parse_frames(args.frames), progress, models_dir=args.models, threads=args.threads
+    )
+    out = args.out or args.workdir / PERSONA_NAME
+    persona_format.save(result, out)
+    frames = list(result.metadata["frames_used"])
+    emit_result(
+        args,
+        {"persona": str(out), "frames_used": frames, "model": result.metadata["model"]},
+        f"persona from {len(frames)} frames ({result.metadata['model']}) -> {out}",
+    )
+    return 0
+
+
+def parse_neutral(text: str | None) -> int | str | None:
+    """``--neutral``: None, 'auto' or a frame number."""
+    if text is None or text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError as error:
+        raise InputError(f"--neutral must be 'auto' or a frame number, got {text!r}") from error
+
+
+def run_track(args: argparse.Namespace) -> int:
+    from . import livelink
+    from . import motion as motion_format
+    from .persona import load as load_persona
+    from .track import OneEuroSettings, TrackOptions, track_with_report
+
+    options = TrackOptions(
+        smoothing=OneEuroSettings(min_cutoff_hz=args.min_cutoff, beta=args.beta),
+        smooth=not args.no_smooth,
+        neutral_frame=parse_neutral(args.neutral),
+        calibrate_head=args.calibrate_head,
+        refine=args.refine,
+        gaze=not args.no_gaze,
+        models_dir=args.models,
+        threads=args.threads,
+    )
+    persona = load_persona(args.persona) if args.persona else None
+    with cancel_on_signals() as cancel:
+        motion, report = track_with_report(
+            args.workdir, persona, options, progress_for(args, "track"), cancel
+        )
+    out = args.out or args.workdir / MOTION_NAME
+    motion_format.save(motion, out)
+    payload: dict[str, object] = {
+        "motion": str(out),
+        "frames": motion.num_frames,
+        "nme": round(float(report.nme_source.mean()), 4),
+        "refined_frames": int(report.refined.sum()),
+        "notes": report.notes,
+    }
+    if args.csv:
+        payload["warnings"] = livelink.write_csv(motion, args.csv)
+        payload["csv"] = str(args.csv)
+    text = (
+        f"tracked {motion.num_frames} frames at {motion.fps:g} fps, landmark NME {report.nme_source.mean():.4f} "
+        f"({int(report.refined.sum())} refined) -> {out}" + (f", {args.csv}" if args.csv else "")
+    )
+    for note in report.notes:
+        text += f"\n  note: {note}"
+    emit_result(args, payload, text)
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    if not ((args.motion and args.csv) or (args.persona and args.obj)):
+        raise InputError("give --motion with --csv, and/or --persona with --obj")
+    if bool(args.motion) != bool(args.csv) or bool(args.persona) != bool(args.obj):
+        raise InputError("--motion needs --csv and --persona needs --obj (and the other way round)")
+    lines: list[str] = []
+    if args.motion:
+        lines += export_csv(args.motion, args.csv, args.start_frame)
+    if args.persona:
+        lines += export_obj(args.persona, args.obj, args.blendshapes)
+    print("\n".join(lines))
+    return 0
+
+
+def export_csv(motion_path: Path, csv_path: Path, start_frame: int = 0) -> list[str]:
+    """Motion file -> Live Link Face CSV; raises when no channel is an ARKit name."""
+    from . import livelink
+    from .arkit import ARKIT_52
+    from .motion import load as load_motion
+
+    motion = load_motion(motion_path)
+    known = {name.lower() for name in ARKIT_52}
+    if not any(name.lower() in known for name in motion.names):
+        raise InputError(
+            f"{motion_path}: none of its {len(motion.names)} channels ({', '.join(motion.names[:5])}...) is an "
+            "ARKit blendshape name, so a Live Link CSV would be empty; retarget or rename the channels first"
+        )
+    warnings = livelink.write_csv(motion, csv_path, start_frame=start_frame)
+    return [f"wrote {csv_path} ({motion.num_frames} frames)", *(f"  warning: {w}" for w in warnings)]
+
+
+def export_obj(persona_path: Path, obj_path: Path, blendshapes: bool) -> list[str]:
+    """Persona -> neutral OBJ + static albedo PNG (+ one OBJ per blendshape)."""
+    import cv2
+    import numpy as np
+
+    from .persona import load as load_persona
+    from .template.obj import write_obj
+    from .video.cache import write_json_atomic
+
+    persona = load_persona(persona_path)
+    write_obj(
+        obj_path,
+        persona.neutral,
+        persona.uv,
+        persona.faces,
+        comment=f"FacePersona neutral of {persona_path.name}",
+    )
+    png = obj_path.with_suffix(".albedo.png")
+    bgr = cv2.cvtColor((np.clip(persona.albedo, 0, 1) * 255 + 0.5).astype(np.uint8), cv2.COLOR_RGB2BGR)
+    tmp = png.with_suffix(".tmp.png")
+    if not cv2.imwrite(str(tmp), bgr):
+        raise InputError(f"cannot write {png}; check the folder is writable")
+    tmp.replace(png)
+    lines = [f"wrote {obj_path} and {png}"]
+    if blendshapes:
+        folder = obj_path.with_suffix("")
+        folder = folder.parent / f"{folder.name}_blendshapes"
+        for name, shape in zip(persona.blendshape_names, persona.blendshapes, strict=True):
+            write_obj(folder / f"{name}.obj", shape, persona.uv, persona.faces, comment=name)
+        write_json_atomic(folder / "names.json", {"blendshapes": list(persona.blendshape_names)})
+        lines.append(f"wrote {len(persona.blendshape_names)} blendshape OBJs to {folder}")
+    return lines

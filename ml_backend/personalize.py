@@ -1,0 +1,167 @@
+"""``personalize``: ModelNet on onnxruntime over N frames -> a :class:`~ml_backend.persona.Persona`.
+
+The paper's test phase (section 3.3): the encoder runs on each selected crop, the features
+are averaged over the N frames (any N >= 1), the decoders give the UV corrections, and F
+(``ml_backend.uvmap``) plus eq. 1 / eq. 2 (``ml_backend.facemodel_np``) turn them into a
+personalized neutral ``S_0 + F(Delta_0^S)``, K absolute blendshapes ``S_i + F(A_i Delta_i^S)
++ F(Delta_0^S)`` (linear-rig form), a static albedo and K dynamic albedo corrections.
+
+No torch here.  When the models folder holds no ModelNet the persona is the template prior,
+and its metadata says so (``"model": "template prior"``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError, NoFaceError
+from .facemodel_np import personalized_blendshapes
+from .persona import Persona
+from .progress import ProgressCallback, null_progress
+from .runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
+from .template import Template
+from .template import load as load_template
+from .uvmap import sample_uv_map
+
+LOG = logging.getLogger(__name__)
+
+MIN_FRAMES = 1
+"""ModelNet averages features, so one frame already works; more frames give a better model."""
+MASK_DIVIDE_FLOOR = 1e-3
+"""The decoder outputs A_i Delta_i^R; the persona stores Delta_i, recovered where A_i > this."""
+PERSONA_NAME = "persona.persona"
+"""Default persona file name inside a work directory."""
+
+
+def usable_positions(analysis: Any, frames: Sequence[int] | None) -> np.ndarray:
+    """Positions (in the analysis arrays) of ``frames`` (source indices; None: the selection).
+
+    Raises :class:`InputError` for frames the analysis does not have and :class:`NoFaceError`
+    when fewer than :data:`MIN_FRAMES` of them have a face.
+    """
+    wanted = analysis.selected if frames is None else np.asarray(list(frames), dtype=np.int64)
+    if wanted.size == 0:
+        wanted = analysis.frame_indices[analysis.found]
+    positions = np.searchsorted(analysis.frame_indices, wanted)
+    positions = np.clip(positions, 0, len(analysis.frame_indices) - 1)
+    missing = wanted[analysis.frame_indices[positions] != wanted]
+    if missing.size:
+        raise InputError(
+            f"frames {missing.tolist()[:10]} were not analyzed; pick frames from the analysis "
+            f"(analyzed: {int(analysis.frame_indices[0])}..{int(analysis.frame_indices[-1])}) or re-run analyze"
+        )
+    positions = positions[analysis.found[positions]]
+    if positions.size < MIN_FRAMES:
+        raise NoFaceError(
+            "none of the chosen frames has a face; choose frames where the face is visible "
+            "(`facepersona analyze --select`) or use a clearer video"
+        )
+    return np.unique(positions)
+
+
+def persona_from_output(template: Template, output: ModelOutput | None, metadata: dict[str, Any]) -> Persona:
+    """Assemble a :class:`Persona` from ModelNet's UV maps (None: the template prior).
+
+    ``output`` maps are ``(U, U, C)``; the template's masks must be U x U.
+    """
+    k = template.num_blendshapes
+    if output is None:
+        neutral, blendshapes = np.array(template.neutral), np.array(template.blendshapes)
+        albedo = np.array(template.albedo)
+        dynamic = np.zeros((k, *albedo.shape), np.float32)
+    else:
+        if (
+            output.shape_blendshapes.shape[0] != k
+            or output.shape_identity.shape[:2] != template.masks.shape[1:]
+        ):
+            raise InputError(
+                f"ModelNet outputs {output.shape_blendshapes.shape} do not match the template "
+                f"({k} blendshapes, UV {template.masks.shape[1:]}); use nets exported for this template"
+            )
+        identity = sample_uv_map(output.shape_identity, template.uv)
+        u = output.shape_identity.shape[0]
+        stacked = output.shape_blendshapes.transpose(1, 2, 0, 3).reshape(u, u, k * 3)
+        local = sample_uv_map(stacked, template.uv).reshape(-1, k, 3).transpose(1, 0, 2)
+        neutral, blendshapes = personalized_blendshapes(
+            template.neutral, template.blendshapes, identity, local
+        )
+        albedo = np.clip(output.albedo, 0.0, 1.0)
+        masks = template.masks[..., None]
+        safe = np.where(masks > MASK_DIVIDE_FLOOR, masks, 1.0)
+        dynamic = np.where(masks > MASK_DIVIDE_FLOOR, output.albedo_dynamic / safe, 0.0)
+        dynamic = np.clip(dynamic, -1.0, 1.0).astype(np.float32)
+    return Persona(
+        template_id=template.template_id,
+        blendshape_names=template.names,
+        neutral=neutral.astype(np.float32),
+        blendshapes=blendshapes.astype(np.float32),
+        faces=template.faces,
+        uv=template.uv,
+        albedo=albedo.astype(np.float32),
+        albedo_dynamic=dynamic,
+        masks=template.masks,
+        vertex_part=template.vertex_part,
+        face_part=template.face_part,
+        metadata=metadata,
+    )
+
+
+def personalize(
+    workdir: str | Path,
+    frames: Sequence[int] | None = None,
+    progress: ProgressCallback | None = None,
+    *,
+    models_dir: str | Path = MODELS_DIR,
+    threads: int = DEFAULT_THREADS,
+) -> Persona:
+    """ModelNet over the chosen frames of an analysis -> a personalized :class:`Persona`.
+
+    Args:
+        workdir: an analysis work directory (``facepersona analyze``).
+        frames: source frame indices to use (None: the analysis's selection).
+        progress: ``(fraction, message)`` callback.
+        models_dir: folder with ``facepersona_nets.json`` and the ONNX files; without them
+            the persona is the template prior (said in ``metadata["model"]``).
+        threads: onnxruntime intra-op threads.
+    """
+    from .video import load_analysis
+
+    progress = progress or null_progress
+    analysis = load_analysis(workdir)
+    positions = usable_positions(analysis, frames)
+    template = load_template()
+    used = [int(f) for f in analysis.frame_indices[positions]]
+    metadata: dict[str, Any] = {
+        "source": str(analysis.manifest.get("key", {}).get("input", analysis.workdir)),
+        "frames_used": used,
+        "software_version": __version__,
+        "mirrored": analysis.mirrored,
+    }
+    progress(0.05, f"{len(used)} frames")
+    if not has_nets(models_dir):
+        LOG.warning("no ModelNet in %s: the persona is the template prior", models_dir)
+        metadata["model"] = "template prior (no ModelNet ONNX found)"
+        progress(1.0, "template prior")
+        return persona_from_output(template, None, metadata)
+    nets = FaceNets(models_dir, threads)
+    if nets.info.template_id != template.template_id:
+        raise InputError(
+            f"the nets in {models_dir} were trained on template {nets.info.template_id!r}, this FacePersona "
+            f"ships {template.template_id!r}; re-export the nets for this template"
+        )
+    images = prepare_images(np.asarray(analysis.crops[positions]), nets.info.image_px)
+    progress(0.2, "encoding frames")
+    features = nets.encode_mean(images)
+    progress(0.6, "decoding corrections")
+    output = nets.decode(features)
+    metadata["model"] = nets.info.describe()
+    metadata["models_dir"] = str(nets.info.models_dir)
+    persona = persona_from_output(template, output, metadata)
+    progress(1.0, "persona ready")
+    return persona

@@ -1,0 +1,307 @@
+"""``track``: TrackNet over a whole analysis, landmark refinement, gaze, smoothing, calibration -> Motion.
+
+Steps per tracked frame (frames without a face are skipped and reported):
+
+1. TrackNet (onnxruntime) on the analysis crop: weights, crop-camera pose, SH lighting.
+   Without TrackNet ONNX files every frame starts from the neutral frontal face.
+2. Confidence: the persona posed by TrackNet is projected and compared with FaceMesh's 468
+   landmarks; where the NME (per inter-ocular distance) exceeds ``refine_nme`` (or always /
+   never, ``TrackOptions.refine``), :func:`.fitting.fit_frame` refines weights + pose, warm-
+   started from whichever of TrackNet's estimate and the previous frame fits better.
+3. Gaze from the iris in the crop (:mod:`.gaze`) -> eyeLook* channels and eye rotations.
+4. One-Euro smoothing over time (:mod:`.smoothing`) of the weights, gaze and the crop-camera
+   pose; the head pose to the source camera (:mod:`.pose`); optional neutral calibration
+   (:mod:`.calibration`).
+
+The Motion's channels are the persona's blendshape names; ``frames`` are source frame indices,
+``fps`` the analysis's (``DEFAULT_FPS`` for image folders).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, NoFaceError
+from ..motion import Motion
+from ..persona import Persona
+from ..persona import load as load_persona
+from ..progress import ProgressCallback, check_cancel, null_progress, sub_progress
+from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, has_nets, prepare_images
+from ..template import load as load_template
+from . import calibration, gaze, pose, smoothing
+from . import refine as fitting
+
+LOG = logging.getLogger(__name__)
+
+DEFAULT_FPS = 30.0
+"""Frame rate given to motions tracked from image folders (which have none)."""
+REFINE_MODES = ("auto", "always", "never")
+NEUTRAL_SH = np.concatenate([[0.8] + [0.0] * 8] * 3).astype(np.float32)
+"""Ambient-only light (the renderer's AMBIENT_INIT) used when there is no TrackNet."""
+INITIAL_TRANSLATION_M = (0.0, 0.0, 1.2)
+"""Crop-camera translation of a face framed by the front end (``camera.DEFAULT_DISTANCE_M``)."""
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """Everything ``track`` can be told (plain data, built by the CLI or the extension)."""
+
+    smoothing: smoothing.OneEuroSettings = field(default_factory=smoothing.OneEuroSettings)
+    smooth: bool = True
+    """Apply the One-Euro filter to weights, head pose and gaze."""
+    neutral_frame: int | str | None = None
+    """None: no calibration; "auto": the most relaxed frame; an int: that source frame."""
+    calibrate_head: bool = False
+    """With a neutral frame, also make its head rotation the rest pose."""
+    refine: str = "auto"
+    """"auto": refine frames whose TrackNet NME exceeds ``refine_nme``; "always"; "never"."""
+    refine_nme: float = 0.04
+    """NME (per inter-ocular distance) above which TrackNet is not trusted: 4 % is about 2.5 px
+    on a 224 px crop, where errors become visible on the lips and lids."""
+    refine_iterations: int = fitting.MAX_ITERATIONS
+    gaze: bool = True
+    """Estimate eyeLook* channels and eye rotations from the iris."""
+    models_dir: Path = MODELS_DIR
+    threads: int = DEFAULT_THREADS
+
+    def __post_init__(self) -> None:
+        if self.refine not in REFINE_MODES:
+            raise InputError(f"refine must be one of {REFINE_MODES}, got {self.refine!r}")
+        if not (np.isfinite(self.refine_nme) and self.refine_nme >= 0):
+            raise InputError(f"refine_nme must be >= 0, got {self.refine_nme}")
+
+
+@dataclass(frozen=True)
+class TrackReport:
+    """Diagnostics of one run: per tracked frame ``nme_tracknet``, ``nme_final`` (crop space,
+    after refinement), ``nme_source`` (the smoothed motion, before calibration, projected into the source frames),
+    ``refined`` flags; ``skipped`` source frames without a face; ``notes`` for the user."""
+
+    frames: np.ndarray
+    nme_tracknet: np.ndarray
+    nme_final: np.ndarray
+    nme_source: np.ndarray
+    refined: np.ndarray
+    skipped: list[int]
+    notes: list[str]
+
+
+def _persona_for(workdir: Path, persona: Persona | None) -> Persona:
+    if persona is not None:
+        return persona
+    from ..personalize import PERSONA_NAME, persona_from_output
+
+    path = workdir / PERSONA_NAME
+    if path.exists():
+        return load_persona(path)
+    return persona_from_output(load_template(), None, {"model": "template prior"})
+
+
+def _check_topology(persona: Persona) -> np.ndarray:
+    template = load_template()
+    if persona.num_vertices != template.num_vertices or persona.template_id != template.template_id:
+        raise InputError(
+            f"the persona has {persona.num_vertices} vertices of template {persona.template_id!r}; tracking "
+            f"needs the {template.template_id!r} topology ({template.num_vertices} vertices): run personalize again"
+        )
+    return template.landmarks468
+
+
+def track_with_report(
+    workdir: str | Path,
+    persona: Persona | None = None,
+    options: TrackOptions | None = None,
+    progress: ProgressCallback | None = None,
+    cancel: threading.Event | None = None,
+) -> tuple[Motion, TrackReport]:
+    """:func:`track` plus its :class:`TrackReport`."""
+    from ..video import load_analysis
+
+    options = options or TrackOptions()
+    progress = progress or null_progress
+    workdir = Path(workdir)
+    analysis = load_analysis(workdir)
+    persona = _persona_for(workdir, persona)
+    landmark_vertices = _check_topology(persona)
+    names = persona.blendshape_names
+    k = len(names)
+    positions = np.flatnonzero(analysis.found)
+    if positions.size == 0:
+        raise NoFaceError("no analyzed frame has a face; re-run analyze on a video where the face is visible")
+    frames = analysis.frame_indices[positions].astype(np.int64)
+    skipped = [int(f) for f in analysis.frame_indices[~analysis.found]]
+    notes: list[str] = []
+    if skipped:
+        notes.append(f"{len(skipped)} frames without a face were skipped")
+    fps = analysis.fps if analysis.fps > 0 else DEFAULT_FPS
+    if analysis.fps <= 0:
+        notes.append(f"the input has no frame rate (image folder): using {DEFAULT_FPS} fps")
+    t = len(positions)
+
+    # 1. TrackNet.
+    weights = np.zeros((t, k))
+    euler = np.zeros((t, 3))
+    translation = np.tile(np.asarray(INITIAL_TRANSLATION_M), (t, 1))
+    sh = np.tile(NEUTRAL_SH, (t, 1)).astype(np.float64)
+    if has_nets(options.models_dir):
+        nets = FaceNets(options.models_dir, options.threads)
+        if tuple(nets.info.blendshape_names) != tuple(names):
+            raise InputError(
+                "TrackNet's channels differ from the persona's blendshapes; use a persona made with the "
+                f"same nets ({options.models_dir})"
+            )
+        notes.append(f"TrackNet: {nets.info.describe()}")
+        step = 32
+        for start in range(0, t, step):
+            check_cancel(cancel)
+            chunk = positions[start : start + step]
+            out = nets.track(prepare_images(np.asarray(analysis.crops[chunk]), nets.info.image_px))
+            end = start + len(chunk)
+            weights[start:end], euler[start:end] = out.weights, out.euler_rad
+            translation[start:end], sh[start:end] = out.translation_m, out.sh
+            progress(0.3 * end / t, f"TrackNet {end}/{t}")
+    else:
+        notes.append(f"no TrackNet ONNX in {options.models_dir}: tracking by landmark fitting alone")
+        if options.refine == "never":
+            notes.append("refine='never' without TrackNet gives a static neutral face")
+
+    # 2. Confidence and refinement.
+    model = fitting.FitModel.from_persona(persona.neutral, persona.blendshapes, landmark_vertices, names)
+    targets = np.asarray(analysis.crop_landmarks[positions], np.float64)
+    nme_tracknet = np.array(
+        [
+            fitting.nme(fitting.project_landmarks(model, weights[i], euler[i], translation[i]), targets[i])
+            for i in range(t)
+        ]
+    )
+    nme_final = nme_tracknet.copy()
+    refined = np.zeros(t, bool)
+    refine_progress = sub_progress(progress, 0.3, 0.85)
+    previous: fitting.Fit | None = None
+    for i in range(t):
+        if i % 8 == 0:
+            check_cancel(cancel)
+            refine_progress(i / t, f"refining {i}/{t}")
+        wanted = options.refine == "always" or (
+            options.refine == "auto" and nme_tracknet[i] > options.refine_nme
+        )
+        if not wanted:
+            previous = None
+            continue
+        start_w, start_e, start_t = weights[i], euler[i], translation[i]
+        if previous is not None:
+            prev_nme = fitting.nme(
+                fitting.project_landmarks(model, previous.weights, previous.euler, previous.translation),
+                targets[i],
+            )
+            if prev_nme < nme_tracknet[i]:
+                start_w, start_e, start_t = previous.weights, previous.euler, previous.translation
+        fit = fitting.fit_frame(
+            model,
+            targets[i],
+            start_w,
+            start_e,
+            start_t,
+            weight_prior=weights[i],
+            iterations=options.refine_iterations,
+        )
+        weights[i], euler[i], translation[i] = fit.weights, fit.euler, fit.translation
+        nme_final[i], refined[i] = fit.nme, True
+        previous = fit
+    progress(0.85, "gaze and head pose")
+
+    # 3. Gaze.
+    eye_angles = None
+    if options.gaze:
+        angles = np.stack(
+            [gaze.gaze_angles(np.asarray(analysis.crops[p]), targets[j]) for j, p in enumerate(positions)]
+        )
+        eye_angles = gaze.fill_gaps(angles)
+
+    # 4. Smoothing in the crop camera (the crop follows FaceMesh frame by frame, so fast head
+    # motion lives in the crop matrices and is not lagged), then the pose to the source camera.
+    times = frames / fps
+    euler = np.unwrap(euler, axis=0)
+    if options.smooth and t > 1:
+        settings = options.smoothing
+        weights = np.clip(smoothing.one_euro(weights, times, settings), 0.0, 1.0)
+        euler = smoothing.one_euro(euler, times, settings)
+        translation = smoothing.one_euro(translation, times, settings)
+        if eye_angles is not None:
+            eye_angles = smoothing.one_euro(eye_angles.reshape(t, -1), times, settings).reshape(t, 2, 2)
+    source_size = analysis.source_size
+    anchor = model.neutral.mean(axis=0)  # the face's landmark centroid, carried exactly
+    rotation = np.zeros((t, 3))
+    location = np.zeros((t, 3))
+    for i, p in enumerate(positions):
+        rotation[i], location[i] = pose.to_source(
+            euler[i], translation[i], analysis.crop_matrices[p], source_size, anchor
+        )
+    rotation = np.unwrap(rotation, axis=0)
+
+    # Tracking accuracy: the smoothed (not yet calibrated) model projected into the source frames.
+    source_landmarks = np.asarray(analysis.landmarks[positions], np.float64)
+    nme_source = np.empty(t)
+    for i in range(t):
+        points = model.neutral + np.einsum("k,kvc->vc", weights[i], model.deltas)
+        projected = pose.project_source(points, rotation[i], location[i], source_size)
+        nme_source[i] = fitting.nme(projected, source_landmarks[i])
+
+    if options.neutral_frame is not None:
+        n = calibration.neutral_position(weights, frames, options.neutral_frame)
+        notes.append(f"neutral calibration on frame {int(frames[n])}")
+        weights = calibration.calibrate_weights(weights, weights[n])
+        if eye_angles is not None:
+            eye_angles = eye_angles - eye_angles[n][None]
+        if options.calibrate_head:
+            from ..motion import euler_xyz_to_matrix, matrix_to_euler_xyz
+
+            rest_inv = euler_xyz_to_matrix(rotation[n]).T
+            rotation = np.unwrap(
+                np.stack([matrix_to_euler_xyz(euler_xyz_to_matrix(r) @ rest_inv) for r in rotation]), axis=0
+            )
+
+    eye_rotation = None
+    if eye_angles is not None:
+        for name, values in gaze.look_channels(eye_angles).items():
+            if name in names:
+                weights[:, names.index(name)] = values
+        eye_rotation = gaze.eye_rotation(eye_angles)
+
+    motion = Motion(
+        names=names,
+        weights=np.clip(weights, 0.0, 1.0).astype(np.float32),
+        rotation=rotation.astype(np.float32),
+        translation=location.astype(np.float32),
+        sh=sh.astype(np.float32),
+        fps=fps,
+        frames=frames,
+        eye_rotation=eye_rotation,
+    )
+    progress(1.0, f"{t} frames tracked")
+    report = TrackReport(frames, nme_tracknet, nme_final, nme_source, refined, skipped, notes)
+    return motion, report
+
+
+def track(
+    workdir: str | Path,
+    persona: Persona | None = None,
+    options: TrackOptions | None = None,
+    progress: ProgressCallback | None = None,
+    cancel: threading.Event | None = None,
+) -> Motion:
+    """Track every analyzed frame of ``workdir`` with ``persona`` -> :class:`~ml_backend.motion.Motion`.
+
+    Args:
+        workdir: an analysis work directory.
+        persona: the persona to fit (None: ``WORKDIR/persona.persona`` if present, else the
+            template prior).
+        options: :class:`TrackOptions` (smoothing, calibration, refinement, gaze, models).
+        progress: ``(fraction, message)`` callback; cancel: set to stop (raises CancelledError).
+    """
+    return track_with_report(workdir, persona, options, progress, cancel)[0]

@@ -1,0 +1,175 @@
+"""Fit weights + head pose of a persona to the 468 FaceMesh landmarks (numpy Levenberg-Marquardt).
+
+Where TrackNet is not confident, a few damped Gauss-Newton steps refine its estimate.
+Model (crop camera, ``ml_backend.camera``): the persona's landmark vertices
+``X(w) = N + sum_k w_k D_k`` (template frame, meters) are posed as ``P = C R(e) X + t`` (C =
+``BLENDER_TO_CAMERA``, R Blender 'XYZ' Euler, t camera-frame meters) and projected with the
+crop intrinsics.  Residuals: projected minus FaceMesh crop pixels, plus a weight prior
+``sqrt(lambda) (w - w_prior)``.  Weights stay in [0, 1] (projected steps); channels the
+landmarks cannot see (gaze, tongue) are not fitted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics
+from ..motion import euler_xyz_to_matrix
+
+UNFITTED_PREFIXES = ("eyeLook", "tongueOut")
+"""Channels invisible to the 468 FaceMesh points (the iris is not among them)."""
+WEIGHT_PRIOR = 400.0
+"""lambda of the weight prior, px^2 per unit weight^2.  A full expression moves dozens of
+landmarks by several pixels (a cost change of ~1000 px^2), a persona/identity mismatch
+shifts many by a pixel or two; 400 keeps real expressions and stops channels from soaking up
+identity (measured on the astronaut: 30 saturated cheekPuff and noseNostrilDilate at 1)."""
+MAX_ITERATIONS = 8
+INITIAL_DAMPING = 1e-3
+"""Levenberg-Marquardt damping relative to the diagonal of J^T J."""
+ROTATION_STEP = 1e-6
+"""Finite-difference step of the rotation Jacobian (radians)."""
+CONVERGED_REL = 1e-5
+"""Stop when the cost improves by less than this fraction."""
+EYE_CORNERS = (33, 263)
+"""Outer eye corners: the NME normaliser (inter-ocular distance)."""
+
+
+@dataclass(frozen=True)
+class FitModel:
+    """The persona at the 468 landmark vertices: ``neutral (468, 3)``, ``deltas (K, 468, 3)`` m."""
+
+    neutral: np.ndarray
+    deltas: np.ndarray
+    fitted: np.ndarray
+
+    @classmethod
+    def from_persona(
+        cls, neutral: np.ndarray, blendshapes: np.ndarray, landmark_vertices: np.ndarray, names: Sequence[str]
+    ) -> FitModel:
+        """From a persona's (V, 3) neutral, (K, V, 3) absolute blendshapes and the 468 vertex ids."""
+        n = np.asarray(neutral, np.float64)[landmark_vertices]
+        d = np.asarray(blendshapes, np.float64)[:, landmark_vertices] - n[None]
+        fitted = np.array([not name.startswith(UNFITTED_PREFIXES) for name in names])
+        return cls(n, d, fitted)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One frame's parameters: weights (K,), euler (3,) rad, translation (3,) m, final cost, NME."""
+
+    weights: np.ndarray
+    euler: np.ndarray
+    translation: np.ndarray
+    cost: float
+    nme: float
+
+
+def project_landmarks(
+    model: FitModel, weights: np.ndarray, euler: np.ndarray, translation: np.ndarray
+) -> np.ndarray:
+    """Crop pixels ``(468, 2)`` of the model with these parameters."""
+    x = model.neutral + np.einsum("k,kvc->vc", weights, model.deltas)
+    p = x @ (BLENDER_TO_CAMERA @ euler_xyz_to_matrix(euler)).T + translation
+    k = intrinsics(CROP_SIZE)
+    return p[:, :2] / p[:, 2:3] * k[0, 0] + k[:2, 2]
+
+
+def nme(predicted: np.ndarray, target: np.ndarray) -> float:
+    """Mean landmark distance / inter-ocular (outer corner) distance, for (468, 2) pixel arrays."""
+    iod = float(np.linalg.norm(target[EYE_CORNERS[0]] - target[EYE_CORNERS[1]]))
+    return float(np.linalg.norm(predicted - target, axis=1).mean() / max(iod, 1e-6))
+
+
+def _residual_and_jacobian(
+    model: FitModel, w: np.ndarray, e: np.ndarray, t: np.ndarray, target: np.ndarray, free: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    kmat = intrinsics(CROP_SIZE)
+    f, c = kmat[0, 0], kmat[:2, 2]
+    x = model.neutral + np.einsum("k,kvc->vc", w, model.deltas)
+    r = BLENDER_TO_CAMERA @ euler_xyz_to_matrix(e)
+    p = x @ r.T + t
+    z = p[:, 2:3]
+    residual = (p[:, :2] / z * f + c - target).reshape(-1)
+    # d(pixel)/dP: (V, 2, 3)
+    dproj = np.zeros((len(p), 2, 3))
+    dproj[:, 0, 0] = f / z[:, 0]
+    dproj[:, 1, 1] = f / z[:, 0]
+    dproj[:, :, 2] = -f * p[:, :2] / (z * z)
+    columns = []
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = ROTATION_STEP
+        dr = (BLENDER_TO_CAMERA @ euler_xyz_to_matrix(e + step) - r) / ROTATION_STEP
+        columns.append(np.einsum("vij,vj->vi", dproj, x @ dr.T).reshape(-1))
+    for axis in range(3):
+        columns.append(dproj[:, :, axis].reshape(-1))
+    pose_jac = np.stack(columns, axis=1)  # (2V, 6)
+    dw = np.einsum("vij,kvj->vik", dproj, model.deltas @ r.T)[:, :, free].reshape(len(p) * 2, -1)
+    return residual, np.concatenate([pose_jac, dw], axis=1)
+
+
+def fit_frame(
+    model: FitModel,
+    target_px: np.ndarray,
+    weights: np.ndarray,
+    euler: np.ndarray,
+    translation: np.ndarray,
+    weight_prior: np.ndarray | None = None,
+    iterations: int = MAX_ITERATIONS,
+    prior_strength: float | None = None,
+) -> Fit:
+    """Refine one frame from an initial estimate; returns the fitted parameters.
+
+    Args:
+        model: :class:`FitModel` of the persona.
+        target_px: (468, 2) FaceMesh crop landmarks.
+        weights, euler, translation: initial (K,), (3,) rad, (3,) camera-frame m.
+        weight_prior: (K,) the prior mean of the weights (default: the initial weights).
+    """
+    prior_strength = WEIGHT_PRIOR if prior_strength is None else prior_strength
+    free = model.fitted
+    w = np.clip(np.asarray(weights, np.float64), 0.0, 1.0)
+    e = np.asarray(euler, np.float64).copy()
+    t = np.asarray(translation, np.float64).copy()
+    prior = w.copy() if weight_prior is None else np.clip(np.asarray(weight_prior, np.float64), 0.0, 1.0)
+    sqrt_lambda = np.sqrt(prior_strength)
+
+    def cost_of(res: np.ndarray, w_now: np.ndarray) -> float:
+        return float(res @ res + prior_strength * np.sum((w_now[free] - prior[free]) ** 2))
+
+    residual, jac = _residual_and_jacobian(model, w, e, t, target_px, free)
+    cost = cost_of(residual, w)
+    damping = INITIAL_DAMPING
+    n_free = int(free.sum())
+    for _ in range(iterations):
+        prior_res = sqrt_lambda * (w[free] - prior[free])
+        jtj = jac.T @ jac
+        jtj[6:, 6:] += prior_strength * np.eye(n_free)
+        grad = jac.T @ residual
+        grad[6:] += sqrt_lambda * prior_res
+        improved = False
+        for _attempt in range(4):
+            lhs = jtj + damping * np.diag(np.diag(jtj) + 1e-9)
+            step = np.linalg.solve(lhs, -grad)
+            e_new, t_new = e + step[:3], t + step[3:6]
+            w_new = w.copy()
+            w_new[free] = np.clip(w[free] + step[6:], 0.0, 1.0)
+            if t_new[2] <= 0.1:
+                damping *= 10.0
+                continue
+            res_new, jac_new = _residual_and_jacobian(model, w_new, e_new, t_new, target_px, free)
+            new_cost = cost_of(res_new, w_new)
+            if new_cost < cost:
+                gain = (cost - new_cost) / max(cost, 1e-12)
+                w, e, t, residual, jac, cost = w_new, e_new, t_new, res_new, jac_new, new_cost
+                damping = max(damping / 3.0, 1e-7)
+                improved = True
+                break
+            damping *= 10.0
+        if not improved or gain < CONVERGED_REL:
+            break
+    predicted = residual.reshape(-1, 2) + target_px
+    return Fit(w, e, t, cost, nme(predicted, target_px))

@@ -1,0 +1,113 @@
+"""personalize: ModelNet (ONNX, exported here from fresh nets) over selected frames -> Persona."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from video_synth import jittered_video
+
+from ml_backend.errors import InputError, NoFaceError
+from ml_backend.personalize import personalize
+from ml_backend.template import load as load_template
+from ml_backend.uvmap import sample_uv_map
+
+IDENTITY_SHIFT_M = (0.005, 0.0, -0.002)
+JAW_CORRECTION_M = (0.0, 0.0, -0.004)
+ALBEDO_GAIN = 0.1
+
+
+def export_nets(out_dir: Path, biased: bool = False) -> Path:
+    """Export freshly initialised ModelNet / TrackNet to ``out_dir`` (the training engineer's export).
+
+    ``biased``: the decoder heads output constant corrections (an identity shift, a jawOpen
+    correction and a brighter albedo), so the persona's arithmetic can be checked exactly.
+    """
+    import torch
+
+    from ml_backend.nets.config import TrainingConfig
+    from ml_backend.nets.export import export_models
+    from ml_backend.train.loop import build_nets
+
+    template = load_template()
+    config = TrainingConfig()
+    modelnet, tracknet = build_nets(config, template)
+    if biased:
+        scale = config.dims.shape_scale_m
+        jaw = template.index("jawOpen")
+        with torch.no_grad():
+            shape_bias = modelnet.decoder.shape_decoder.head.bias
+            shape_bias[:3] = torch.tensor(IDENTITY_SHIFT_M) / scale
+            shape_bias[3 + 3 * jaw : 6 + 3 * jaw] = torch.tensor(JAW_CORRECTION_M) / scale
+            modelnet.decoder.albedo_decoder.head.bias[:3] = ALBEDO_GAIN / config.dims.albedo_scale
+    export_models(
+        modelnet,
+        tracknet,
+        template.masks,
+        config,
+        out_dir,
+        template_id=template.template_id,
+        blendshape_names=template.names,
+        record={"note": "freshly initialised, for tests"},
+    )
+    return out_dir
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from ml_backend.video import analyze
+
+    root = tmp_path_factory.mktemp("pers")
+    video, _ = jittered_video(root / "astro.mp4", 10, seed=2)
+    analyze(video, root / "work", select=4)
+    return root / "work"
+
+
+@pytest.fixture(scope="module")
+def biased_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return export_nets(tmp_path_factory.mktemp("models"), biased=True)
+
+
+def test_personalize_applies_eq1_and_eq2_to_the_decoder_maps(workdir: Path, biased_models: Path) -> None:
+    template = load_template()
+    persona = personalize(workdir, models_dir=biased_models)
+    shift = np.asarray(IDENTITY_SHIFT_M, np.float32)
+    np.testing.assert_allclose(persona.neutral, template.neutral + shift, atol=1e-6)
+    jaw = template.index("jawOpen")
+    mask_at_vertices = sample_uv_map(template.masks[jaw], template.uv)
+    expected_jaw = (
+        template.blendshapes[jaw] + shift + mask_at_vertices[:, None] * np.asarray(JAW_CORRECTION_M)
+    )
+    np.testing.assert_allclose(persona.blendshapes[jaw], expected_jaw, atol=1e-6)
+    other = template.index("browInnerUp")
+    np.testing.assert_allclose(persona.blendshapes[other], template.blendshapes[other] + shift, atol=1e-6)
+    np.testing.assert_allclose(persona.albedo, np.clip(template.albedo + ALBEDO_GAIN, 0, 1), atol=1e-5)
+    assert persona.metadata["frames_used"] == [int(f) for f in np.load(workdir / "analysis.npz")["selected"]]
+    assert "UNTRAINED" in persona.metadata["model"]
+    assert persona.template_id == template.template_id
+
+
+def test_personalize_any_frames_and_without_nets(workdir: Path, biased_models: Path) -> None:
+    one = personalize(workdir, frames=[3], models_dir=biased_models)
+    assert one.metadata["frames_used"] == [3]
+    prior = personalize(workdir, models_dir=Path("/nonexistent-models"))
+    template = load_template()
+    np.testing.assert_array_equal(prior.neutral, template.neutral)
+    assert prior.metadata["model"].startswith("template prior")
+
+
+def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="not analyzed"):
+        personalize(workdir, frames=[999], models_dir=biased_models)
+    found = np.load(workdir / "analysis.npz")["found"]
+    assert found.all()  # every astronaut frame has a face; a faceless selection:
+    import shutil
+
+    copy = tmp_path / "work"
+    shutil.copytree(workdir, copy)
+    arrays = dict(np.load(copy / "analysis.npz"))
+    arrays["found"] = np.zeros_like(arrays["found"])
+    np.savez(copy / "analysis.npz", **arrays)
+    with pytest.raises(NoFaceError):
+        personalize(copy, models_dir=biased_models)
