@@ -53,3 +53,27 @@ def test_personalize_before_analyze_is_an_error(scene: bpy.types.Scene, tmp_path
     with pytest.raises(RuntimeError, match="run Analyze first"):
         bpy.ops.facepersona.personalize()
     assert not bpy.data.objects
+
+
+def test_a_changed_source_needs_a_new_analysis(scene: bpy.types.Scene, tmp_path) -> None:
+    image = tmp_path / "astronaut.png"
+    cv2.imwrite(str(image), cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR))
+    scene.facepersona.source_path = str(image)
+    scene.facepersona.workdir = str(tmp_path / "work")
+    assert bpy.ops.facepersona.analyze() == {"FINISHED"}
+    cv2.imwrite(str(image), cv2.cvtColor(data.astronaut()[::-1].copy(), cv2.COLOR_RGB2BGR))
+    with pytest.raises(RuntimeError, match="run Analyze again"):
+        bpy.ops.facepersona.personalize()
+    assert not bpy.data.objects
+
+
+def test_training_with_a_backend_without_torch_says_how_to_set_it_up(scene, tmp_path, monkeypatch) -> None:
+    image = tmp_path / "astronaut.png"
+    cv2.imwrite(str(image), cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR))
+    scene.facepersona.source_path = str(image)
+    scene.facepersona.workdir = str(tmp_path / "work")
+    assert bpy.ops.facepersona.analyze() == {"FINISHED"}
+    monkeypatch.setenv("FACEPERSONA_BACKEND_PYTHON", "/usr/bin/python3")
+    with pytest.raises(RuntimeError, match=r"cannot train.*make setup"):
+        bpy.ops.facepersona.train_personalization()
+    assert not bpy.data.objects

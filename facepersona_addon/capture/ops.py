@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from ..persona import build
 from . import sources
 
 DEFAULT_TRAIN_SECONDS = 180
+BACKEND_PROBE_S = 120
 
 
 def _select_only(context: bpy.types.Context, obj: bpy.types.Object) -> None:
@@ -115,6 +117,18 @@ def backend_python(context: bpy.types.Context) -> str:
             "no backend Python for training: run `make setup` in the FacePersona project and set "
             "Preferences > Add-ons > FacePersona > Backend Python to its .venv/bin/python"
         )
+    probe = subprocess.run(
+        [chosen, "-c", "import torch, ml_backend"],
+        capture_output=True,
+        text=True,
+        timeout=BACKEND_PROBE_S,
+    )
+    if probe.returncode != 0:
+        last = (probe.stderr.strip().splitlines() or ["no output"])[-1]
+        raise MissingDependencyError(
+            f"the backend Python {chosen} cannot train ({last}); it needs torch and ml_backend: run `make setup` "
+            "in the FacePersona project and point Backend Python at its .venv/bin/python"
+        )
     return chosen
 
 
@@ -179,6 +193,15 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         self.target_name = target.name
         persona_file = target.get(sources.PERSONA_PATH_PROP) or str(workdir / sources.PERSONA_FILE)
         persona = persona_format.load(persona_file) if os.path.isfile(persona_file) else None
+        if persona is not None:
+            from ml_backend import template as template_module
+
+            expected = template_module.load().template_id
+            if persona.template_id != expected:
+                raise InputError(
+                    f"{persona_file} was built on template {persona.template_id!r}, but tracking uses "
+                    f"{expected!r}; personalize again with this version"
+                )
 
         def work(progress: Any, cancel: Any) -> Path:
             motion = track(workdir, persona=persona, progress=progress, cancel=cancel)

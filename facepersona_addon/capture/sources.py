@@ -108,11 +108,26 @@ def capture_settings(context: bpy.types.Context) -> CaptureSettings:
     )
 
 
-def existing_workdir(context: bpy.types.Context) -> Path:
-    """The work folder of the current source; it must hold an analysis already."""
-    from ml_backend.errors import InputError
+def _content_key(fingerprint: dict) -> tuple:
+    """What identifies a source's content regardless of where it lives: file names, sizes, end hashes."""
+    files = tuple((name, size) for name, size, *_ in fingerprint.get("files", ()))
+    return files, fingerprint.get("sha256_ends")
 
-    workdir = workdir_for(context, source_path(context))
-    if not workdir.is_dir():
+
+def existing_workdir(context: bpy.types.Context) -> Path:
+    """The work folder of the current source; it must hold an analysis of this very source."""
+    from ml_backend.errors import InputError
+    from ml_backend.video import cache
+
+    source = source_path(context)
+    workdir = workdir_for(context, source)
+    manifest = cache.read_manifest(workdir) if workdir.is_dir() else None
+    if manifest is None:
         raise InputError(f"no analysis in {workdir}: run Analyze first")
+    analysed = manifest.get("key", {}).get("input", {})
+    if _content_key(analysed) != _content_key(cache.input_fingerprint(source)):
+        raise InputError(
+            f"the analysis in {workdir} was made from another or a changed source "
+            f"({analysed.get('path', '?')}); run Analyze again for {source.name}"
+        )
     return workdir
