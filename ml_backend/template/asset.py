@@ -26,6 +26,7 @@ ALBEDO_HIRES_SIZE = 512
 NUM_LANDMARKS_68 = 68
 NUM_MEDIAPIPE_LANDMARKS = 468
 NUM_EYES = 2
+ASSET_FILE_MODE = 0o644
 REBUILD_HINT = "rebuild it with `make template` (or reinstall FacePersona)"
 
 # key -> (dtype kind, shape with names for sizes fixed by other keys)
@@ -63,6 +64,7 @@ def write_asset(path: Path, arrays: dict[str, np.ndarray], template_id: str, mas
     os.close(fd)
     try:
         np.savez_compressed(tmp, **payload)
+        os.chmod(tmp, ASSET_FILE_MODE)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
