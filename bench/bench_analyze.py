@@ -134,7 +134,7 @@ def analyze_table(tmp: Path, frames: int) -> None:
     print(f"| frame loop fps (decode..write)            | {stats['frames_per_second']:7.1f} |")
     print(f"| end to end fps (incl. model load, select) | {frames / wall:7.1f} |")
     print(f"| CPU ms per frame (all threads)            | {cpu / frames * 1e3:7.2f} |")
-    print(f"| fps if one core were free (frames / CPU s) | {frames / cpu:6.1f} |")
+    print(f"| frames per CPU-second (all threads)       | {frames / cpu:7.1f} |")
 
 
 def peak_rss_mb(video: Path, work: Path) -> float:

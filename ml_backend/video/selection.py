@@ -20,10 +20,14 @@ MIN_QUALITY = 0.3
 
 
 def landmark_features(crop_landmarks: np.ndarray, crop_size: int = CROP_SIZE) -> np.ndarray:
-    """(T, 468, 2) crop px -> (T, 936) centered, crop-size-normalized features."""
-    points = np.asarray(crop_landmarks, dtype=np.float64)
-    centered = points - points.mean(axis=1, keepdims=True)
-    return (centered / crop_size).reshape(len(points), -1)
+    """(T, 468, 2) crop px -> (T, 936) float32 centered, crop-size-normalized features.
+
+    float32 keeps a 10-minute video's features near 70 MB.
+    """
+    points = np.array(crop_landmarks, dtype=np.float32)
+    points -= points.mean(axis=1, keepdims=True)
+    points /= crop_size
+    return points.reshape(len(points), -1)
 
 
 def farthest_point_sampling(features: np.ndarray, count: int, first: int) -> list[int]:
