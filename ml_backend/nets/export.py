@@ -47,6 +47,8 @@ OPSET = 17
 """ONNX opset: supported by onnxruntime >= 1.14 (the extension bundles 1.32)."""
 TRACK_OUTPUTS = ("weights", "euler_rad", "translation_m", "sh")
 DECODER_OUTPUTS = ("shape_identity_uv", "shape_blendshapes_uv", "albedo_uv", "albedo_dynamic_uv")
+FILE_MODE = 0o644
+"""Exported files are world-readable (mkstemp creates them private)."""
 PARITY_ATOL = 1e-4
 """Largest tolerated |onnxruntime - torch| on any output (the issue's parity bound)."""
 
@@ -114,6 +116,8 @@ def _export(
     try:
         with warnings.catch_warnings(), torch.no_grad():
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)  # the TorchScript exporter (no onnxscript)
+            warnings.simplefilter("ignore", FutureWarning)
             torch.onnx.export(
                 module,
                 args,
@@ -125,6 +129,7 @@ def _export(
                 dynamo=False,
                 do_constant_folding=True,
             )
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

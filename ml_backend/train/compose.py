@@ -18,17 +18,19 @@ import torch
 from torch import nn
 
 from ..errors import InputError
+from ..facemodel import face_albedo, face_shape
 from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
 from ..render.pose import pose_to_camera
 from ..render.renderer import FaceRenderer, RenderOutput
 from ..template import SKIN, Template
+from ..template.mesh_ops import rest_frame_inverses
 from ..template.topology import unique_edges
 from ..uvmap import bilinear_stencil
 from . import losses
 from .corpus import Batch
-from .geometry import corner_frames, deformation_gradients, rest_frame_inverse
+from .geometry import corner_frames, deformation_gradients
 
 
 class FaceModelTensors(nn.Module):
@@ -71,7 +73,7 @@ class FaceModelTensors(nn.Module):
                 (v, dims.uv_size * dims.uv_size),
                 device=device,
             ).coalesce()
-        self.register_buffer("rest_inverse", rest_frame_inverse(self.neutral, self.faces), persistent=False)
+        buffer("rest_inverse", rest_frame_inverses(template.neutral, template.faces))
         vertex_support = (self.to_vertices(self.masks.permute(1, 0, 2, 3))[0] > 0).T  # (K, V)
         face_support = vertex_support[:, self.faces].any(-1)  # (K, F)
         self.support_faces = [torch.nonzero(row).squeeze(1) for row in face_support]
@@ -100,20 +102,28 @@ class FaceModelTensors(nn.Module):
 
 @dataclass(frozen=True)
 class Personalized:
-    """B personalized face models (eq. 1 and eq. 2 before the weights are applied).
+    """B personalized face models (the identity parts of eq. 1 and eq. 2).
 
-    delta0: (B, V, 3) m, F(Delta_0^S); neutral: (B, V, 3) m, S_0 + F(Delta_0^S);
-    offsets: (B, K, V, 3) m, S_i - S_0 + F(A_i Delta_i^S); corrected: (B, K, V, 3) m,
-    S_i + F(A_i Delta_i^S) (the corrected blendshapes of eq. 7);
-    albedo: (B, 3, U, U) static R_0^t + Delta_0^R; dynamic: (B, K, 3, U, U) A_i Delta_i^R.
+    delta0: (B, V, 3) m, F(Delta_0^S); local: (B, K, V, 3) m, F(A_i Delta_i^S);
+    mean_albedo: (3, U, U) R_0^t; albedo0: (B, 3, U, U) Delta_0^R;
+    dynamic: (B, K, 3, U, U) Delta_i^R before the masks (eq. 2 applies A_i).
     """
 
     delta0: torch.Tensor
-    neutral: torch.Tensor
-    offsets: torch.Tensor
-    corrected: torch.Tensor
-    albedo: torch.Tensor
+    local: torch.Tensor
+    mean_albedo: torch.Tensor
+    albedo0: torch.Tensor
     dynamic: torch.Tensor
+
+
+def personal_neutral(model: Personalized, face: FaceModelTensors) -> torch.Tensor:
+    """(B, V, 3) m: the personalized neutral S_0 + F(Delta_0^S)."""
+    return face.neutral.unsqueeze(0) + model.delta0
+
+
+def corrected_blendshapes(model: Personalized, face: FaceModelTensors) -> torch.Tensor:
+    """(B, K, V, 3) m: S_i + F(A_i Delta_i^S), the corrected blendshapes of eq. 7."""
+    return (face.neutral + face.deltas).unsqueeze(0) + model.local
 
 
 def personalize(
@@ -134,48 +144,45 @@ def personalize(
     """
     k, v = face.deltas.shape[:2]
     uv = mean_albedo.shape[-1]
-    zeros_v = face.neutral.new_zeros(batch, v, 3)
     if corrections is not None and ablation.shape_corrections:
         delta0 = face.to_vertices(corrections.shape0)
         masked = (corrections.shape * face.masks.unsqueeze(0)).reshape(batch, k * 3, uv, uv)
         local = face.to_vertices(masked).reshape(batch, v, k, 3).transpose(1, 2)
     else:
-        delta0 = zeros_v
+        delta0 = face.neutral.new_zeros(batch, v, 3)
         local = face.neutral.new_zeros(batch, k, v, 3)
-    offsets = face.deltas.unsqueeze(0) + local
-    albedo = mean_albedo.unsqueeze(0).expand(batch, -1, -1, -1)
     if corrections is not None and ablation.albedo_corrections:
-        albedo = albedo + corrections.albedo0
-        dynamic = corrections.albedo * face.masks.unsqueeze(0)
+        albedo0, dynamic = corrections.albedo0, corrections.albedo
     else:
+        albedo0 = mean_albedo.new_zeros(batch, 3, uv, uv)
         dynamic = mean_albedo.new_zeros(batch, k, 3, uv, uv)
-    return Personalized(
-        delta0=delta0,
-        neutral=face.neutral.unsqueeze(0) + delta0,
-        offsets=offsets,
-        corrected=face.neutral[None, None] + offsets,
-        albedo=albedo,
-        dynamic=dynamic,
-    )
+    return Personalized(delta0=delta0, local=local, mean_albedo=mean_albedo, albedo0=albedo0, dynamic=dynamic)
 
 
-def frame_shapes(model: Personalized, weights: torch.Tensor) -> torch.Tensor:
-    """Eq. 1 per frame: ``S = S_0 + F(D_0) + sum_i w_i [S_i - S_0 + F(A_i D_i)]`` (w_0 = 1 - sum w_i).
+def frame_shapes(model: Personalized, face: FaceModelTensors, weights: torch.Tensor) -> torch.Tensor:
+    """Eq. 1 per frame (``ml_backend.facemodel.face_shape``) for B identities of N frames.
 
     Args:
-        model: B personalized models; weights: (B, N, K) in [0, 1].
+        model: B personalized models; face: template buffers; weights: (B, N, K) in [0, 1].
 
     Returns:
         (B * N, V, 3) unposed shapes in meters (Blender frame), identity-major.
     """
-    shapes = model.neutral.unsqueeze(1) + torch.einsum("bnk,bkvc->bnvc", weights, model.offsets)
-    return shapes.reshape(-1, *shapes.shape[2:])
+    shapes = [
+        face_shape(face.neutral, face.deltas, weights[b], model.delta0[b], model.local[b])
+        for b in range(weights.shape[0])
+    ]
+    return torch.cat(shapes)
 
 
-def frame_albedo(model: Personalized, weights: torch.Tensor) -> torch.Tensor:
-    """Eq. 2 per frame: ``R = R_0^t + D_0^R + sum_i w_i A_i D_i^R`` -> (B * N, 3, U, U)."""
-    albedo = model.albedo.unsqueeze(1) + torch.einsum("bnk,bkchw->bnchw", weights, model.dynamic)
-    return albedo.reshape(-1, *albedo.shape[2:])
+def frame_albedo(model: Personalized, face: FaceModelTensors, weights: torch.Tensor) -> torch.Tensor:
+    """Eq. 2 per frame (``ml_backend.facemodel.face_albedo``) -> (B * N, 3, U, U)."""
+    masks = face.masks[:, 0]
+    albedo = [
+        face_albedo(model.mean_albedo, model.albedo0[b], model.dynamic[b], masks, weights[b])
+        for b in range(weights.shape[0])
+    ]
+    return torch.cat(albedo)
 
 
 @dataclass(frozen=True)
@@ -222,9 +229,9 @@ class JointModel(nn.Module):
             )
         model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
         weights = track.weights.reshape(b, n, -1)
-        shapes = frame_shapes(model, weights)
+        shapes = frame_shapes(model, self.face, weights)
         cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
-        render = self.face.renderer(cam, frame_albedo(model, weights), track.sh)
+        render = self.face.renderer(cam, frame_albedo(model, self.face, weights), track.sh)
         return Reconstruction(model, track, shapes, render)
 
     def forward(
@@ -267,7 +274,7 @@ def loss_terms(
         terms["laplacian"] = losses.laplacian_smoothness(rec.model.delta0, face.edges)
         if ablation.gradient_loss:
             terms["blendshape_gradient"] = support_gradient_loss(
-                rec.model.corrected, face, gradient_blendshapes
+                corrected_blendshapes(rec.model, face), face, gradient_blendshapes
             )
     return terms
 

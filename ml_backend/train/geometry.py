@@ -1,4 +1,8 @@
-"""Differentiable per-triangle deformation gradients for eq. 7 (torch).
+"""Differentiable per-triangle deformation gradients for eq. 7 (torch twin of ``template.mesh_ops``).
+
+``ml_backend.template.mesh_ops`` computes the same quantities in numpy (not differentiable);
+the rest frames' inverses come from there (``rest_frame_inverses``), and a test checks that
+both agree.
 
 Following Sumner & Popovic 2004, as used by Li et al. 2010 ("Example-based facial rigging"):
 each triangle (v1, v2, v3) gets a fourth point ``v4 = v1 + n / sqrt(|n|)`` with
@@ -47,11 +51,6 @@ def triangle_frames(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor
     return corner_frames(vertices[..., faces, :])
 
 
-def rest_frame_inverse(rest: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """``V_a^{-1}`` (F, 3, 3) of the rest mesh (V, 3), computed in float64 for stability."""
-    return torch.linalg.inv(triangle_frames(rest.double(), faces)).to(rest.dtype)
-
-
 def deformation_gradients(
     deformed: torch.Tensor, faces: torch.Tensor, rest_inverse: torch.Tensor
 ) -> torch.Tensor:
@@ -60,7 +59,7 @@ def deformation_gradients(
     Args:
         deformed: (..., V, 3) deformed mesh b, meters.
         faces: (F, 3) int64.
-        rest_inverse: (F, 3, 3) from :func:`rest_frame_inverse` of the rest mesh a.
+        rest_inverse: (F, 3, 3) ``mesh_ops.rest_frame_inverses`` of the rest mesh a.
 
     Returns:
         (..., F, 3, 3) dimensionless gradients (identity where b equals a).

@@ -30,14 +30,14 @@ import torch.distributed as dist
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 
-from ..errors import InputError
+from ..errors import FormatError, InputError
 from ..nets.config import TrainingConfig
 from ..nets.modelnet import ModelNet
 from ..nets.tracknet import TrackNet
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..template import Template
 from . import losses
-from .checkpoint import TrainState, load_checkpoint, read_metadata, save_checkpoint
+from .checkpoint import RETRAIN_HINT, TrainState, load_checkpoint, read_metadata, save_checkpoint
 from .compose import FaceModelTensors, JointModel
 from .corpus import SyntheticCorpus, collate
 from .logs import CsvLog, plot_losses
@@ -132,7 +132,12 @@ def total_steps(config: TrainingConfig) -> int:
     return config.optim.stage1_steps + config.optim.stage2_steps
 
 
-def train(
+def train(config: TrainingConfig, template: Template, out_dir: Path, **kwargs: object) -> TrainState:
+    """:func:`run_training`, returning only the final :class:`TrainState` (same arguments)."""
+    return run_training(config, template, out_dir, **kwargs)[0]
+
+
+def run_training(
     config: TrainingConfig,
     template: Template,
     out_dir: Path,
@@ -142,8 +147,8 @@ def train(
     cancel: threading.Event | None = None,
     time_budget_s: float | None = None,
     command: str = "",
-) -> TrainState:
-    """Train (or resume) into ``out_dir``; returns the final :class:`TrainState`.
+) -> tuple[TrainState, ModelNet, TrackNet]:
+    """Train (or resume) into ``out_dir``; returns the final state and this process's nets.
 
     Args:
         config: the whole configuration (stored in the checkpoint; resuming needs the same).
@@ -161,11 +166,13 @@ def train(
     env = setup_distributed()
     progress = progress or null_progress
     out_dir = Path(out_dir)
+    checkpoint = out_dir / CHECKPOINT_NAME
+    if checkpoint.exists() and read_metadata(checkpoint)[0] != config:
+        raise FormatError(f"checkpoint {checkpoint} was written with another configuration; {RETRAIN_HINT}")
     modelnet, tracknet = build_nets(config, template)
     modelnet.to(device)
     tracknet.to(device)
     face = FaceModelTensors(template, config.dims, device)
-    checkpoint = out_dir / CHECKPOINT_NAME
     state = TrainState(step=0, stage=1, template_id=template.template_id, elapsed_s=0.0, losses={})
     if checkpoint.exists():
         stage = int(read_metadata(checkpoint)[1].get("stage", 1))
@@ -229,7 +236,7 @@ def train(
             break
     if env.main:
         write_record(out_dir, config, state, command)
-    return state
+    return state, modelnet, tracknet
 
 
 def _wrap(joint: JointModel, env: Distributed) -> nn.Module:

@@ -1,0 +1,69 @@
+"""The training loop: two stages, exact resume, CSV / PNG / record, configuration checks."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from test_train import tiny_config
+
+from ml_backend.errors import FormatError
+from ml_backend.template import load
+from ml_backend.train import loop, losses
+from ml_backend.train.checkpoint import read_metadata
+from ml_backend.train.logs import read_log
+
+
+@pytest.fixture(scope="module")
+def template():
+    return load()
+
+
+def _params(out: Path) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    return {k: v for k, v in load_file(str(out / loop.CHECKPOINT_NAME)).items() if not k.startswith("optim.")}
+
+
+def test_training_runs_resumes_exactly_and_logs(template, tmp_path: Path) -> None:
+    config = tiny_config(stage1=2, stage2=1)
+    device = torch.device("cpu")
+    straight = tmp_path / "straight"
+    seen: list[float] = []
+    state = loop.train(config, template, straight, device=device, progress=lambda f, m: seen.append(f))
+    assert state.step == 3 and state.stage == 2 and seen[-1] == 1.0
+    rows = read_log(straight / loop.CSV_NAME)
+    assert [int(r["step"]) for r in rows] == [1, 2, 3] and rows[-1]["stage"] == "2"
+    weights = config.loss
+    for row in rows:  # the logged total is eq. 3, without L_reg in stage 2
+        reg = {"weights_l1", "lighting"} if row["stage"] == "2" else set()
+        terms = [n for n in losses.LOSS_TERMS if row[n] and n not in reg]
+        expected = sum(getattr(weights, n) * float(row[n]) for n in terms)
+        assert float(row["total"]) == pytest.approx(expected, rel=1e-4)
+    assert (straight / loop.PNG_NAME).stat().st_size > 1000
+    record = json.loads((straight / loop.RECORD_NAME).read_text())
+    assert record["finished"] and record["seed"] == 5 and "photometric" in record["final_losses"]
+
+    interrupted = tmp_path / "interrupted"
+    first = loop.train(config, template, interrupted, device=device, time_budget_s=0.0)
+    assert first.step == 1
+    resumed = loop.train(config, template, interrupted, device=device)
+    assert resumed.step == 3
+    a, b = _params(straight), _params(interrupted)
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], msg=key)
+    assert len(read_log(interrupted / loop.CSV_NAME)) == 3
+    stored, state_json = read_metadata(interrupted / loop.CHECKPOINT_NAME)
+    assert stored == config and state_json["stage"] == 2
+
+    with pytest.raises(FormatError):  # another configuration must not resume this run
+        loop.train(dataclasses.replace(config, seed=6), template, interrupted, device=device)
+    broken = tmp_path / "broken" / loop.CHECKPOINT_NAME
+    broken.parent.mkdir()
+    broken.write_bytes(b"not a checkpoint")
+    with pytest.raises(FormatError):
+        read_metadata(broken)
