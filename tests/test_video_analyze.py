@@ -267,3 +267,25 @@ def test_tracking_follows_a_full_roll(tmp_path):
     # Crops stay upright: the eye line is horizontal in every crop.
     eyes = result.crop_landmarks[:, [33, 263]]
     assert np.abs(eyes[:, 1, 1] - eyes[:, 0, 1]).max() < 3.0 and (eyes[:, 1, 0] > eyes[:, 0, 0]).all()
+
+
+def test_user_chosen_personalization_frames(jittered, tmp_path, monkeypatch, capsys):
+    result = analyze(jittered[0], tmp_path / "api", frames="0:12:3", select=[9, 3, 100])
+    assert result.selected.tolist() == [3, 9] and result.selected_positions.tolist() == [1, 3]
+    assert any("requested frames 100" in w for w in result.warnings)
+    with pytest.raises(InputError, match="none of the requested"):
+        analyze(jittered[0], tmp_path / "none", frames="0:12:3", select=[1, 2])
+    monkeypatch.setattr(cli, "VERB_MODULES", ("ml_backend.video.cli",))
+    args = [
+        "analyze",
+        str(jittered[0]),
+        "--out",
+        str(tmp_path / "cli"),
+        "--frames",
+        "0:12:3",
+        "--select",
+        "0,6",
+    ]
+    assert cli.main(args) == 0
+    assert "selected 2 frames: [0, 6]" in capsys.readouterr().out
+    assert cli.main([*args[:-1], "six"]) == cli.EXIT_USER_ERROR
