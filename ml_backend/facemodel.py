@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from .errors import InputError
+from .template import Template
 from .uvmap_torch import sample_uv_map_torch
 
 
@@ -174,9 +175,24 @@ class FaceModel(torch.nn.Module):
         self.register_buffer(
             "blendshape_deltas", torch.as_tensor(blendshapes - neutral, device=device, dtype=dtype)
         )
-        self.register_buffer("masks_uv", torch.as_tensor(np.asarray(masks_uv), device=device, dtype=dtype))
-        albedo = torch.as_tensor(np.asarray(mean_albedo), device=device, dtype=dtype).permute(2, 0, 1)
+        self.register_buffer("masks_uv", torch.as_tensor(np.array(masks_uv), device=device, dtype=dtype))
+        albedo = torch.as_tensor(np.array(mean_albedo), device=device, dtype=dtype).permute(2, 0, 1)
         self.mean_albedo = torch.nn.Parameter(albedo.contiguous())
+
+    @classmethod
+    def from_template(
+        cls, template: Template, *, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
+    ) -> FaceModel:
+        """The face model of ``ml_backend.template.load()``."""
+        return cls(
+            template.neutral,
+            template.blendshapes,
+            template.masks,
+            template.albedo,
+            template.uv,
+            device=device,
+            dtype=dtype,
+        )
 
     @property
     def num_blendshapes(self) -> int:

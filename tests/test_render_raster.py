@@ -24,12 +24,13 @@ def _screen(vertices: np.ndarray, euler: np.ndarray, size: int) -> np.ndarray:
     return torch.cat([project(cam, k), cam[..., 2:]], dim=-1).numpy()
 
 
+@pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("mesh", [uv_sphere(12, 24, 0.1), grid(10, 0.15)], ids=["sphere", "grid"])
-def test_numba_matches_reference_exactly(mesh) -> None:
+def test_numba_matches_reference_exactly(mesh, threads: int) -> None:
     rng = np.random.default_rng(0)
     euler = rng.normal(scale=0.4, size=(3, 3))
     screen = _screen(mesh.vertices, euler, 64)
-    ids, depth = rasterize(screen, mesh.faces, 64, 64)
+    ids, depth = rasterize(screen, mesh.faces, 64, 64, threads=threads)
     ref_ids, ref_depth = rasterize_reference(screen, mesh.faces, 64, 64)
     assert (ids >= 0).sum() > 300
     np.testing.assert_array_equal(ids, ref_ids)

@@ -15,8 +15,8 @@ Conventions (docs/architecture.md, docs/renderer.md):
 * triangles of either winding are drawn (no back-face culling); triangles with a vertex
   closer than ``NEAR_Z_M`` to the camera plane, or with zero area, are skipped.
 
-``rasterize`` is the fast numba version (parallel over batch items, and over bands of rows
-when the batch has fewer items than threads);
+``rasterize`` is the fast numba version (serial by default, or parallel over batch items and
+bands of rows, see ``DEFAULT_RASTER_THREADS``);
 ``rasterize_reference`` is a slow numpy version kept for tests.
 """
 
@@ -32,6 +32,12 @@ SUBPIXEL_STEPS = 256
 
 NEAR_Z_M = 1e-3
 """Triangles with a vertex nearer than this (camera z, meters) are not drawn."""
+
+DEFAULT_RASTER_THREADS = 1
+"""Serial by default: numba's OpenMP pool spin-waits after each parallel call and starves
+torch's threads on a shared machine (measured on the 2-core dev box under load: a render +
+backward iteration of the template at 64 px took ~250 ms CPU with the pool vs ~40 ms without,
+while the z-buffer itself is a few ms either way).  Pass ``threads`` to opt in."""
 
 BACKGROUND_ID = -1
 """Triangle id stored where no triangle covers the pixel center."""
@@ -77,72 +83,101 @@ def _is_top_left(ax: float, ay: float, bx: float, by: float) -> bool:
     return (dy == 0.0 and bx - ax > 0.0) or dy < 0.0
 
 
+@numba.njit(cache=True)
+def _fill_band(
+    snapped: np.ndarray,
+    depth: np.ndarray,
+    faces: np.ndarray,
+    b: int,
+    band_row0: int,
+    band_row1: int,
+    width: int,
+    ids: np.ndarray,
+    inv_z: np.ndarray,
+) -> None:
+    """Z-buffer rows ``band_row0..band_row1`` (inclusive) of batch item ``b`` over all triangles."""
+    for f in range(faces.shape[0]):
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        x0, y0 = snapped[b, i0, 0], snapped[b, i0, 1]
+        x1, y1 = snapped[b, i1, 0], snapped[b, i1, 1]
+        x2, y2 = snapped[b, i2, 0], snapped[b, i2, 1]
+        row0 = max(int(np.ceil(min(y0, y1, y2) - 0.5)), band_row0)
+        row1 = min(int(np.floor(max(y0, y1, y2) - 0.5)), band_row1)
+        if row0 > row1:
+            continue
+        col0 = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
+        col1 = min(int(np.floor(max(x0, x1, x2) - 0.5)), width - 1)
+        if col0 > col1:
+            continue
+        z0, z1, z2 = depth[b, i0], depth[b, i1], depth[b, i2]
+        if min(z0, z1, z2) < NEAR_Z_M:
+            continue
+        area = _edge(x0, y0, x1, y1, x2, y2)
+        if area == 0.0:
+            continue
+        if area < 0.0:  # make the orientation positive
+            x1, y1, z1, x2, y2, z2 = x2, y2, z2, x1, y1, z1
+            area = -area
+        iz0, iz1, iz2 = 1.0 / z0, 1.0 / z1, 1.0 / z2
+        tl0 = _is_top_left(x1, y1, x2, y2)
+        tl1 = _is_top_left(x2, y2, x0, y0)
+        tl2 = _is_top_left(x0, y0, x1, y1)
+        for row in range(row0, row1 + 1):
+            py = row + 0.5
+            for col in range(col0, col1 + 1):
+                px = col + 0.5
+                e0 = _edge(x1, y1, x2, y2, px, py)
+                if e0 < 0.0 or (e0 == 0.0 and not tl0):
+                    continue
+                e1 = _edge(x2, y2, x0, y0, px, py)
+                if e1 < 0.0 or (e1 == 0.0 and not tl1):
+                    continue
+                e2 = _edge(x0, y0, x1, y1, px, py)
+                if e2 < 0.0 or (e2 == 0.0 and not tl2):
+                    continue
+                iz = (e0 * iz0 + e1 * iz1 + e2 * iz2) / area
+                if iz > inv_z[b, row, col]:
+                    inv_z[b, row, col] = iz
+                    ids[b, row, col] = f
+
+
+@numba.njit(cache=True)
+def _fill_serial(snapped: np.ndarray, depth: np.ndarray, faces: np.ndarray, height: int, width: int):
+    ids = np.full((snapped.shape[0], height, width), BACKGROUND_ID, dtype=np.int32)
+    inv_z = np.zeros((snapped.shape[0], height, width))
+    for b in range(snapped.shape[0]):
+        _fill_band(snapped, depth, faces, b, 0, height - 1, width, ids, inv_z)
+    return ids, inv_z
+
+
 @numba.njit(cache=True, parallel=True)
-def _fill(snapped: np.ndarray, depth: np.ndarray, faces: np.ndarray, height: int, width: int, n_bands: int):
-    n_batch, n_faces = snapped.shape[0], faces.shape[0]
+def _fill_parallel(
+    snapped: np.ndarray, depth: np.ndarray, faces: np.ndarray, height: int, width: int, n_bands: int
+):
+    n_batch = snapped.shape[0]
     ids = np.full((n_batch, height, width), BACKGROUND_ID, dtype=np.int32)
     inv_z = np.zeros((n_batch, height, width))
     band_rows = (height + n_bands - 1) // n_bands
-    for job in numba.prange(n_batch * n_bands):
+    for job in numba.prange(n_batch * n_bands):  # bands of one item never share pixels
         b = job // n_bands
         band_row0 = (job - b * n_bands) * band_rows
-        band_row1 = min(band_row0 + band_rows, height) - 1
-        for f in range(n_faces):
-            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            x0, y0 = snapped[b, i0, 0], snapped[b, i0, 1]
-            x1, y1 = snapped[b, i1, 0], snapped[b, i1, 1]
-            x2, y2 = snapped[b, i2, 0], snapped[b, i2, 1]
-            row0 = max(int(np.ceil(min(y0, y1, y2) - 0.5)), band_row0)
-            row1 = min(int(np.floor(max(y0, y1, y2) - 0.5)), band_row1)
-            if row0 > row1:
-                continue
-            col0 = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
-            col1 = min(int(np.floor(max(x0, x1, x2) - 0.5)), width - 1)
-            if col0 > col1:
-                continue
-            z0, z1, z2 = depth[b, i0], depth[b, i1], depth[b, i2]
-            if min(z0, z1, z2) < NEAR_Z_M:
-                continue
-            area = _edge(x0, y0, x1, y1, x2, y2)
-            if area == 0.0:
-                continue
-            if area < 0.0:  # make the orientation positive
-                x1, y1, z1, x2, y2, z2 = x2, y2, z2, x1, y1, z1
-                area = -area
-            iz0, iz1, iz2 = 1.0 / z0, 1.0 / z1, 1.0 / z2
-            tl0 = _is_top_left(x1, y1, x2, y2)
-            tl1 = _is_top_left(x2, y2, x0, y0)
-            tl2 = _is_top_left(x0, y0, x1, y1)
-            for row in range(row0, row1 + 1):
-                py = row + 0.5
-                for col in range(col0, col1 + 1):
-                    px = col + 0.5
-                    e0 = _edge(x1, y1, x2, y2, px, py)
-                    if e0 < 0.0 or (e0 == 0.0 and not tl0):
-                        continue
-                    e1 = _edge(x2, y2, x0, y0, px, py)
-                    if e1 < 0.0 or (e1 == 0.0 and not tl1):
-                        continue
-                    e2 = _edge(x0, y0, x1, y1, px, py)
-                    if e2 < 0.0 or (e2 == 0.0 and not tl2):
-                        continue
-                    iz = (e0 * iz0 + e1 * iz1 + e2 * iz2) / area
-                    if iz > inv_z[b, row, col]:
-                        inv_z[b, row, col] = iz
-                        ids[b, row, col] = f
+        _fill_band(
+            snapped, depth, faces, b, band_row0, min(band_row0 + band_rows, height) - 1, width, ids, inv_z
+        )
     return ids, inv_z
 
 
 def rasterize(
-    screen: np.ndarray, faces: np.ndarray, height: int, width: int
+    screen: np.ndarray, faces: np.ndarray, height: int, width: int, *, threads: int = DEFAULT_RASTER_THREADS
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Visible triangle per pixel (numba, parallel over batch items and row bands).
+    """Visible triangle per pixel (numba; with ``threads > 1`` parallel over batch items and row bands).
 
     Args:
         screen: (B, V, 3) float: x, y in pixels (origin top-left, y down) and camera-frame
             depth z in meters (> 0 in front of the camera).
         faces: (F, 3) int vertex indices.
         height, width: image size in pixels.
+        threads: numba threads; 1 runs a serial kernel that never starts numba's thread pool.
 
     Returns:
         ids: (B, H, W) int32 triangle index, ``BACKGROUND_ID`` (-1) where empty.
@@ -151,18 +186,25 @@ def rasterize(
     screen = np.ascontiguousarray(screen, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     _check_inputs(screen, faces, height, width)
-    n_bands = max(1, -(-numba.get_num_threads() // screen.shape[0]))  # >= one job per thread
-    ids, inv_z = _fill(
-        _snap(screen[..., :2]), np.ascontiguousarray(screen[..., 2]), faces, height, width, n_bands
-    )
+    snapped, depth = _snap(screen[..., :2]), np.ascontiguousarray(screen[..., 2])
+    if threads <= 1:
+        ids, inv_z = _fill_serial(snapped, depth, faces, height, width)
+    else:
+        previous = numba.get_num_threads()
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            n_bands = max(1, -(-numba.get_num_threads() // screen.shape[0]))  # >= one job per thread
+            ids, inv_z = _fill_parallel(snapped, depth, faces, height, width, n_bands)
+        finally:
+            numba.set_num_threads(previous)
     return ids, _depth_from_inverse(inv_z)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _depth_from_inverse(inv_z: np.ndarray) -> np.ndarray:
     flat = inv_z.reshape(-1)
     depth = np.empty_like(flat)
-    for i in numba.prange(flat.shape[0]):
+    for i in range(flat.shape[0]):
         depth[i] = 1.0 / flat[i] if flat[i] > 0.0 else np.inf
     return depth.reshape(inv_z.shape)
 

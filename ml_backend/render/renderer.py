@@ -20,6 +20,8 @@ import torch.nn.functional as nnf
 from ..camera import CROP_SIZE
 from ..errors import InputError
 from ..regions import NUM_REGIONS, Region
+from ..template import Template
+from ..template.labels import SKIN
 from .interpolate import (
     Fragments,
     fragments_from_ids,
@@ -29,7 +31,7 @@ from .interpolate import (
     scatter_image,
 )
 from .projection import intrinsics_tensor, project
-from .raster import rasterize
+from .raster import DEFAULT_RASTER_THREADS, rasterize
 from .shading import NORMAL_EPS, sh_irradiance_packed, vertex_normals
 
 
@@ -76,6 +78,7 @@ class FaceRenderer(torch.nn.Module):
         parsing_uv: (Ht, Wt) uint8 UV parsing map T of ``Region`` ids, or None.
         landmarks68, landmarks468: vertex indices of the projected landmarks, or None.
         size_px: square image side; intrinsics from ``ml_backend.camera.intrinsics``.
+        raster_threads: numba threads of the z-buffer (see ``raster.DEFAULT_RASTER_THREADS``).
         device, dtype: of the buffers (and of the inputs ``forward`` expects).
     """
 
@@ -89,6 +92,7 @@ class FaceRenderer(torch.nn.Module):
         landmarks68: np.ndarray | None = None,
         landmarks468: np.ndarray | None = None,
         size_px: int = CROP_SIZE,
+        raster_threads: int = DEFAULT_RASTER_THREADS,
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
     ) -> None:
@@ -102,15 +106,16 @@ class FaceRenderer(torch.nn.Module):
         if size_px <= 0:
             raise InputError(f"FaceRenderer: size_px must be positive, got {size_px}")
         self.size_px = size_px
+        self.raster_threads = raster_threads
         self._faces_np = np.ascontiguousarray(faces, dtype=np.int64)
         self.register_buffer("faces", torch.as_tensor(self._faces_np, device=device))
-        self.register_buffer("uv", torch.as_tensor(uv, device=device, dtype=dtype))
+        self.register_buffer("uv", torch.as_tensor(np.array(uv), device=device, dtype=dtype))
         if mask_faces is None:
             mask_faces = np.ones(len(faces), dtype=bool)
         mask_faces = np.asarray(mask_faces, dtype=bool)
         if mask_faces.shape != (len(faces),):
             raise InputError(f"FaceRenderer: mask_faces must be ({len(faces)},) bool, got {mask_faces.shape}")
-        self.register_buffer("mask_faces", torch.as_tensor(mask_faces, device=device, dtype=dtype))
+        self.register_buffer("mask_faces", torch.as_tensor(mask_faces.copy(), device=device, dtype=dtype))
         if parsing_uv is None:
             onehot = torch.zeros(NUM_REGIONS, 1, 1, device=device, dtype=dtype)
             onehot[Region.SKIN] = 1.0
@@ -130,14 +135,42 @@ class FaceRenderer(torch.nn.Module):
                 idx = np.asarray(idx, dtype=np.int64)
                 if idx.ndim != 1 or idx.min() < 0 or idx.max() >= uv.shape[0]:
                     raise InputError(f"FaceRenderer: {name} must be (L,) vertex indices < {uv.shape[0]}")
-                tensor = torch.as_tensor(idx, device=device)
+                tensor = torch.as_tensor(idx.copy(), device=device)
             self.register_buffer(f"{name}_idx", tensor)
         self.register_buffer("k", intrinsics_tensor(size_px, device=torch.device(device), dtype=dtype))
+
+    @classmethod
+    def from_template(
+        cls,
+        template: Template,
+        *,
+        size_px: int = CROP_SIZE,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+    ) -> FaceRenderer:
+        """Renderer for ``ml_backend.template.load()``: M = skin faces, T = ``parsing_uv``, 68 + 468 landmarks."""
+        return cls(
+            template.faces,
+            template.uv,
+            mask_faces=template.face_part == SKIN,
+            parsing_uv=template.parsing_uv,
+            landmarks68=template.landmarks68,
+            landmarks468=template.landmarks468,
+            size_px=size_px,
+            device=device,
+            dtype=dtype,
+        )
 
     def rasterize(self, vertices_cam_m: torch.Tensor) -> torch.Tensor:
         """Triangle ids (B, H, W) int64 (-1 background) of camera-frame vertices (B, V, 3) m."""
         screen = torch.cat([project(vertices_cam_m, self.k), vertices_cam_m[..., 2:3]], dim=-1)
-        ids, _ = rasterize(screen.detach().cpu().numpy(), self._faces_np, self.size_px, self.size_px)
+        ids, _ = rasterize(
+            screen.detach().cpu().numpy(),
+            self._faces_np,
+            self.size_px,
+            self.size_px,
+            threads=self.raster_threads,
+        )
         return torch.from_numpy(ids).to(device=vertices_cam_m.device, dtype=torch.int64)
 
     def forward(
