@@ -155,6 +155,9 @@ def test_image_folder_with_gray_and_corrupt_images(tmp_path):
     assert result.found.tolist() == [True, False, True], "natural order: 2, 3, 10"
     assert any("frame_3.jpg" in w and "frame 1" in w for w in result.warnings)
     assert result.crops[2].std(axis=2).max() == 0, "the gray image stays gray"
+    cv2.imwrite(str(folder / "frame_11.png"), cv2.cvtColor(photo[:400], cv2.COLOR_RGB2BGR))
+    mixed = analyze(folder, tmp_path / "work2", select=2)
+    assert mixed.found.sum() == 3 and any("frame_11.png: 512 x 400 differs" in w for w in mixed.warnings)
     assert result.fps == 0.0
 
 

@@ -68,7 +68,6 @@ class _Collector:
         self.missing_items = {name: np.zeros(shape, dtype) for name, (shape, dtype) in cache.STREAMED.items()}
         for name in ("landmarks", "landmarks_z", "crop_landmarks"):
             self.missing_items[name][:] = np.nan
-        self.found_landmarks: list[np.ndarray] = []
 
     def add(self, index: int, observation: Observation, frame: np.ndarray | None, mirrored: bool) -> None:
         """Store one frame: with a face when ``frame`` is given, else marked as missing."""

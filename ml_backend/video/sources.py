@@ -90,6 +90,7 @@ class FrameSource:
             yield from self._image_frames(spec)
 
     def _image_frames(self, spec: FrameSpec) -> Iterator[Frame]:
+        mixed_sizes = False
         for index in spec.indices(len(self.files)):
             path = self.files[index]
             raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -98,6 +99,12 @@ class FrameSource:
                 yield index, None
                 continue
             _check_size(raw.shape[1], raw.shape[0], f"{path} (frame {index})")
+            if (raw.shape[1], raw.shape[0]) != (self.width, self.height) and not mixed_sizes:
+                mixed_sizes = True
+                self.warn(
+                    f"{path}: {raw.shape[1]} x {raw.shape[0]} differs from the first image's "
+                    f"{self.width} x {self.height}; landmarks are in each image's own pixels"
+                )
             yield index, to_rgb_u8(raw)
 
     def _video_frames(self, spec: FrameSpec) -> Iterator[Frame]:
