@@ -67,7 +67,8 @@ def build_scene(tpl: template.Template, names: list[str], tile: int):
     rgba = np.concatenate([tpl.albedo_hires[::-1], np.ones((*tpl.albedo_hires.shape[:2], 1), np.float32)], -1)
     image.pixels.foreach_set(rgba.ravel())
     material = bpy.data.materials.new("albedo")
-    material.use_nodes = True
+    if material.node_tree is None:  # Blender < 5 creates materials without nodes
+        material.use_nodes = True
     nodes = material.node_tree.nodes
     tex = nodes.new("ShaderNodeTexImage")
     tex.image = image

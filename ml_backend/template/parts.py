@@ -28,8 +28,8 @@ EYE_UV_CENTER_RIGHT = (0.095, 0.905)
 CAVITY_DEPTH_M = 0.030
 """How far the mouth cavity reaches behind the inner-lip contour."""
 CAVITY_HALF_HEIGHT_M = 0.014
-CAVITY_WIDEN = 1.15
-"""Width of the cavity at half depth relative to the slit width."""
+CAVITY_NARROW = 0.6
+"""How much narrower than the slit the cavity is at its back (it never reaches past the mouth corners)."""
 CAVITY_RINGS = 6
 CAVITY_UV_CENTER = (0.065, 0.065)
 CAVITY_UV_RADIUS = 0.055
@@ -163,8 +163,7 @@ def mouth_cavity(
     count = len(loop)
     for k in range(CAVITY_RINGS + 1):
         f = k / CAVITY_RINGS
-        bulge = np.sin(np.pi * f) if k < CAVITY_RINGS else 0.0
-        width = 1.0 + (CAVITY_WIDEN - 1.0) * bulge - f * 0.6
+        width = 1.0 - CAVITY_NARROW * f
         x = center[0] + (base[:, 0] - center[0]) * width
         z = base[:, 2] * (1.0 - f) + center[2] * f
         z = z + vertical_sign * CAVITY_HALF_HEIGHT_M * np.sin(0.5 * np.pi * min(1.0, 2.0 * f)) * np.sqrt(

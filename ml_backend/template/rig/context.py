@@ -28,6 +28,10 @@ JAW_LIP_ZONE_M = 0.016
 """Geodesic distance from the inner lips within which the lip ratio decides the jaw weight."""
 JAW_RATIO_LOW, JAW_RATIO_HIGH = 0.30, 0.70
 REGION_SMOOTHING_STEPS = 3
+CAVITY_FOLLOW_EXPONENT = 2.0
+LIP_RATIO_SMOOTHING_STEPS = 2
+JAW_HARMONIC_STEPS = 3000
+"""Cavity rings follow their lip vertex by (1 - depth) ** this: the walls stay behind the skin."""
 LID_GUARD_M = 0.008
 
 MOUTH_CORNER_OUTER_L, MOUTH_CORNER_OUTER_R = 291, 61
@@ -105,6 +109,18 @@ class RigContext:
             out = total / count
         return out
 
+    def harmonic(self, field: np.ndarray, fixed: np.ndarray, steps: int) -> np.ndarray:
+        """Jacobi iterations of the graph Laplace equation ``(Vs,)``, keeping ``fixed`` values."""
+        out = np.asarray(field, dtype=np.float64).copy()
+        degree = np.bincount(self._edge_src, minlength=self.num_skin).astype(np.float64)
+        free = ~fixed & (degree > 0)
+        for _ in range(steps):
+            mean = np.bincount(
+                self._edge_src, weights=out[self._edge_dst], minlength=self.num_skin
+            ) / np.maximum(degree, 1.0)
+            out[free] = mean[free]
+        return out
+
     @cached_property
     def _edges(self) -> np.ndarray:
         return unique_edges(self.geometry.skin.faces)
@@ -136,10 +152,12 @@ class RigContext:
 
     @cached_property
     def lip_ratio(self) -> np.ndarray:
-        """d_upper / (d_upper + d_lower) ``(Vs,)``: 0 on the upper inner lip, 1 on the lower."""
+        """d_upper / (d_upper + d_lower) ``(Vs,)``, relaxed: 0 on the upper inner lip, 1 on the lower."""
         d_upper = self.geodesic(self.inner_upper)
         d_lower = self.geodesic(self.inner_lower)
-        return d_upper / np.maximum(d_upper + d_lower, 1e-9)
+        ratio = d_upper / np.maximum(d_upper + d_lower, 1e-9)
+        # Relaxed: the ratio jumps from 0 to 1 across the few triangles at each mouth corner.
+        return self.relax(ratio, LIP_RATIO_SMOOTHING_STEPS)
 
     @cached_property
     def jaw_weight(self) -> np.ndarray:
@@ -157,8 +175,21 @@ class RigContext:
         by_line = smoothstep(line_z + JAW_BLEND_ABOVE_M, line_z - JAW_BLEND_BELOW_M, p[:, 2])
         by_ratio = smoothstep(JAW_RATIO_LOW, JAW_RATIO_HIGH, self.lip_ratio)
         d_lips = np.minimum(self.geodesic(self.inner_upper), self.geodesic(self.inner_lower))
-        near = falloff(d_lips, JAW_LIP_ZONE_M, plateau=0.3)
-        return near * by_ratio + (1.0 - near) * by_line
+        # Fixed: 0 on the upper inner lip and on the face above the jaw line, 1 on the lower inner
+        # lip and below it, away from the lips.  In between (the lips, the mouth corners, the
+        # band around the jaw line) the weight is harmonic, so it turns smoothly around the
+        # mouth corners where the lips are joined.
+        zone = d_lips < JAW_LIP_ZONE_M
+        fixed = np.zeros(self.num_skin, dtype=bool)
+        value = np.zeros(self.num_skin)
+        fixed[self.inner_upper] = True
+        fixed[self.inner_lower] = True
+        value[self.inner_lower] = 1.0
+        far_low, far_high = (by_line <= 0.0) & ~zone, (by_line >= 1.0) & ~zone
+        fixed |= far_low | far_high
+        value[far_high] = 1.0
+        start = np.where(fixed, value, by_ratio)
+        return self.harmonic(start, fixed, JAW_HARMONIC_STEPS)
 
     def jaw_motion(
         self, points: np.ndarray, open_angle: float = 0.0, yaw: float = 0.0, forward: float = 0.0
@@ -187,7 +218,7 @@ class RigContext:
         """Displacement of every vertex ``(V, 3)`` from a skin displacement ``(Vs, 3)``.
 
         The cavity hangs from the inner-lip contour: a cavity vertex at depth f moves by
-        ``(1 - f)`` times its lip vertex's displacement plus ``f`` times the mandible motion
+        ``(1 - f) ** CAVITY_FOLLOW_EXPONENT`` times its lip vertex's displacement plus ``f`` times the mandible motion
         (``jaw`` keyword arguments of :meth:`jaw_motion`) weighted by its lower-half flag.
         The tongue follows the mandible, plus ``tongue (Nt, 3)``.  ``eyes[side] (Ne, 3)``:
         eyeball displacements.
@@ -198,9 +229,9 @@ class RigContext:
         cav = g.cavity
         cavity_points = self.positions[g.cavity_vertices]
         jaw_part = self.jaw_motion(cavity_points, **jaw) if jaw else np.zeros_like(cavity_points)
-        out[g.cavity_vertices] = (1.0 - cav.depth)[:, None] * skin[cav.source] + (cav.depth * cav.lower)[
-            :, None
-        ] * jaw_part
+        out[g.cavity_vertices] = ((1.0 - cav.depth) ** CAVITY_FOLLOW_EXPONENT)[:, None] * skin[cav.source] + (
+            cav.depth * cav.lower
+        )[:, None] * jaw_part
         tongue_points = self.positions[g.tongue_vertices]
         out[g.tongue_vertices] = self.jaw_motion(tongue_points, **jaw) if jaw else 0.0
         if tongue is not None:

@@ -32,6 +32,7 @@ LOOK_UP_RAD = np.deg2rad(22.0)
 LOOK_DOWN_RAD = np.deg2rad(26.0)
 LID_FOLLOW_UPPER = {"up": 0.45, "down": 0.65, "in": 0.15, "out": 0.15}
 LID_FOLLOW_LOWER = {"up": 0.25, "down": 0.30, "in": 0.10, "out": 0.10}
+CORNER_TAPER_POWER = 0.5
 X_AXIS = np.array([1.0, 0.0, 0.0])
 Z_AXIS = np.array([0.0, 0.0, 1.0])
 SIDE = "L"
@@ -93,7 +94,9 @@ class Lids:
         for contour, follow in ((self.upper, follow_upper), (self.lower, follow_lower)):
             rot = rotation_matrix(axis, follow * angle)
             offset = p[contour] - self.center
-            motions.append(offset @ rot.T - offset)
+            # The lid corners are anchored: the motion tapers to zero toward them.
+            taper = np.sin(np.linspace(0.0, np.pi, len(contour))) ** CORNER_TAPER_POWER
+            motions.append(taper[:, None] * (offset @ rot.T - offset))
         return motions[0], motions[1]
 
 

@@ -23,7 +23,7 @@ from .mouth import lip_select, lip_zone, toward_midline
 FLIP_X = np.array([-1.0, 1.0, 1.0])
 HEAD_AXIS_Y_M = 0.030
 """The head's vertical axis (X = 0, this Y): cheeks inflate away from it."""
-BROW_DOWN = np.array([-0.0015, -0.001, -0.0055])
+BROW_DOWN = np.array([-0.0015, -0.001, -0.0048])
 BROW_RADIUS_M = 0.020
 BROW_INNER_UP = np.array([0.0, -0.0008, 0.0075])
 BROW_INNER_RADIUS_M = 0.024
