@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from transfer_synth import synthetic_persona
+from transfer_synth import synthetic_persona, warped_uv
 
 from ml_backend import template as template_module
 from ml_backend.errors import InputError
@@ -27,8 +27,6 @@ from ml_backend.uvmap import sample_uv_map
 
 TEXTURE = 256
 SMILE = ("mouthSmileLeft", "mouthSmileRight")
-WARP = 0.05
-"""Amplitude of the test layout's warp (UV units)."""
 
 
 def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -89,16 +87,6 @@ def subdivided_skin(face: template_module.Template) -> tuple[np.ndarray, np.ndar
     remap[keep] = np.arange(len(keep))
     assert (keep[:468] == np.arange(468)).all()
     return points[keep], remap[new], truth_uv[keep]
-
-
-def warped_uv(uv: np.ndarray) -> np.ndarray:
-    """A different UV layout: the persona's rotated by 90 degrees and bent by a smooth fold-free warp
-    (Jacobian determinant >= 1 - (2 pi WARP)^2 > 0)."""
-    u, v = 1.0 - uv[:, 1], uv[:, 0]
-    u, v = u + WARP * np.sin(2 * np.pi * v), v + WARP * np.sin(2 * np.pi * u)
-    warped = np.stack([u, v], axis=1)
-    low, high = warped.min(axis=0), warped.max(axis=0)
-    return 0.02 + 0.96 * (warped - low) / (high - low).max()
 
 
 # ----------------------------------------------------------------------------- alignment

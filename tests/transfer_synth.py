@@ -18,6 +18,8 @@ WRINKLE_DEPTH = 0.35
 """Darkening in the wrinkle grooves (albedo units)."""
 WRINKLE_PERIOD_UV = 0.025
 FLUSH = np.array([0.08, -0.02, -0.03], np.float32)
+WARP = 0.05
+"""Amplitude of the test UV layout's warp (UV units)."""
 SMILE_CORNERS = {"mouthSmileLeft": 291, "mouthSmileRight": 61}
 """Blendshape -> MediaPipe landmark of the mouth corner its wrinkles ring."""
 
@@ -62,3 +64,13 @@ def synthetic_persona(size: int = ALBEDO_SIZE) -> Persona:
         face_part=face.face_part,
         metadata={"source": "synthetic: template albedo + wrinkle pattern in the smile masks"},
     )
+
+
+def warped_uv(uv: np.ndarray) -> np.ndarray:
+    """A different UV layout: the persona's rotated by 90 degrees and bent by a smooth fold-free warp
+    (Jacobian determinant >= 1 - (2 pi WARP)^2 > 0)."""
+    u, v = 1.0 - uv[:, 1], uv[:, 0]
+    u, v = u + WARP * np.sin(2 * np.pi * v), v + WARP * np.sin(2 * np.pi * u)
+    warped = np.stack([u, v], axis=1)
+    low, high = warped.min(axis=0), warped.max(axis=0)
+    return 0.02 + 0.96 * (warped - low) / (high - low).max()

@@ -167,7 +167,7 @@ class BaseColor:
 
 
 def _principled(material: bpy.types.Material) -> bpy.types.Node | None:
-    if material is None or not material.use_nodes or material.node_tree is None:
+    if material is None or material.node_tree is None:
         return None
     return next((n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None)
 

@@ -36,7 +36,7 @@ from ..errors import InputError
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..uvmap import bilinear_stencil, texel_uv
 from .alignment import Similarity
-from .closest import TriangleMeshQuery
+from .closest import ClosestPoints, TriangleMeshQuery
 from .mesh_checks import check_triangles
 from .raster import check_corner_uv, rasterize_uv
 
@@ -44,6 +44,8 @@ DEFAULT_SIZE = 512
 DEFAULT_DILATION_PX = 4
 MIN_SIZE = 16
 MAX_SIZE = 8192
+NO_BORDER_M = 1e6
+"""Distance to the contour assumed for a persona surface without one."""
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class Background:
 class TransferResult:
     """``albedo (S, S, 3)`` float32 static map; ``dynamic`` name -> ``(S, S, 3)`` float32 (zero outside the
     region); ``weight (S, S)`` float32 region weight; ``covered (S, S)`` bool texels inside the target's UV
-    triangles; ``face_weight (F,)`` float32 the largest weight over each triangle's texels;
+    triangles; ``face_weight (F,)`` float32 the largest weight over each triangle's texels and centroid;
     ``median_distance_m`` from covered texels with weight > 0 to the persona surface."""
 
     albedo: np.ndarray
@@ -212,28 +214,22 @@ def transfer_textures(
     texels = np.flatnonzero(covered)
     face = raster.face.ravel()[texels]
     bary = raster.bary.reshape(-1, 3)[texels]
-    points = np.einsum("nk,nkd->nd", bary, np.asarray(target.vertices, dtype=np.float64)[triangles[face]])
+    target_vertices = np.asarray(target.vertices, dtype=np.float64)
+    points = np.einsum("nk,nkd->nd", bary, target_vertices[triangles[face]])
+    centroids = target_vertices[triangles].mean(axis=1)  # triangles smaller than a texel still get a weight
     check_cancel(cancel)
     progress(0.15, f"projecting {len(texels)} texels onto the persona surface")
     source_vertices = np.asarray(source.vertices, dtype=np.float64)
     source_faces = np.asarray(source.faces, dtype=np.int64)
-    closest = TriangleMeshQuery(source_vertices, source_faces).query(similarity.apply(points))
+    query = TriangleMeshQuery(source_vertices, source_faces)
+    region = _RegionWeight(source_vertices, source_faces, falloff)
+    closest = query.query(similarity.apply(points))
+    weight = region(closest)
+    centroid_weight = region(query.query(similarity.apply(centroids)))
     check_cancel(cancel)
     progress(0.5, "blending the face region")
-    corner_vertices = source_faces[closest.face]
     source_uv = np.einsum(
-        "nk,nkd->nd", closest.bary, np.asarray(source.uv, dtype=np.float64)[corner_vertices]
-    )
-    border = outer_boundary_vertices(source_vertices, source_faces)
-    if len(border):
-        border_distance, _ = cKDTree(source_vertices[border]).query(source_vertices)
-        w_border = smoothstep(
-            0.0, falloff.border_m, (closest.bary * border_distance[corner_vertices]).sum(axis=1)
-        )
-    else:
-        w_border = np.ones(len(texels))
-    weight = ((1.0 - smoothstep(falloff.inner_m, falloff.outer_m, closest.distance)) * w_border).astype(
-        np.float32
+        "nk,nkd->nd", closest.bary, np.asarray(source.uv, dtype=np.float64)[source_faces[closest.face]]
     )
     inside = weight > 0
     median_distance = float(np.median(closest.distance[inside])) if inside.any() else float("inf")
@@ -261,7 +257,7 @@ def transfer_textures(
         dynamic[name] = to_map(w * _sample(correction, source_uv), 0.0)
     weight_map = np.zeros(pixels, dtype=np.float32)
     weight_map[texels] = weight
-    face_weight = np.zeros(len(triangles), dtype=np.float32)
+    face_weight = centroid_weight.copy()
     np.maximum.at(face_weight, face, weight)
     progress(1.0, f"transferred {1 + len(dynamic)} maps")
     return TransferResult(
@@ -272,6 +268,24 @@ def transfer_textures(
         face_weight=face_weight,
         median_distance_m=median_distance,
     )
+
+
+class _RegionWeight:
+    """Region weight ``w_distance * w_border`` (module doc) of closest points on the persona surface."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, falloff: Falloff) -> None:
+        self.faces = faces
+        self.falloff = falloff
+        border = outer_boundary_vertices(vertices, faces)
+        no_border = np.full(len(vertices), NO_BORDER_M)  # a closed surface: no border falloff
+        self.border_distance = cKDTree(vertices[border]).query(vertices)[0] if len(border) else no_border
+
+    def __call__(self, closest: ClosestPoints) -> np.ndarray:
+        """``(N,)`` float32 weights in [0, 1]."""
+        depth = (closest.bary * self.border_distance[self.faces[closest.face]]).sum(axis=1)
+        w_border = smoothstep(0.0, self.falloff.border_m, depth)
+        w_distance = 1.0 - smoothstep(self.falloff.inner_m, self.falloff.outer_m, closest.distance)
+        return (w_distance * w_border).astype(np.float32)
 
 
 def _background_values(
