@@ -56,7 +56,12 @@ def _test_images() -> list[np.ndarray]:
 
 def test_manifest_lists_models_with_matching_hashes():
     specs = model_specs()
-    assert set(specs) == {"face_detection_short_range", "face_detection_full_range", "face_landmark"}
+    assert set(specs) == {
+        "face_detection_short_range",
+        "face_detection_full_range",
+        "face_landmark",
+        "iris_landmark",
+    }
     manifest = json.loads((MODELS_DIR / "manifest.json").read_text())
     for name, entry in manifest["models"].items():
         source = Path(__file__).parents[1] / entry["source"]["file"]
@@ -119,6 +124,29 @@ def test_mesh_onnx_matches_litert_and_tracks_the_face():
         # The nose tip (landmark 1) lies inside the detector's box.
         x0, y0, x1, y1 = detection.box
         assert x0 < ours.landmarks[1, 0] < x1 and y0 < ours.landmarks[1, 1] < y1
+
+
+def test_iris_onnx_matches_litert():
+    from ml_backend.runtime.face_iris import (
+        EYE_CORNERS,
+        MIRRORED_EYE,
+        IrisModel,
+        decode_iris,
+        eye_roi,
+        iris_input,
+    )
+
+    detector, mesh, iris = FaceDetector(), FaceMesh(), IrisModel()
+    reference = _litert("iris_landmark")
+    for image in _test_images():
+        (detection,) = detector.detect(image)
+        roi = roi_from_landmarks(mesh.run(image, roi_from_detection(detection)).landmarks)
+        points = mesh.run(image, roi).landmarks
+        for corners, mirrored in zip(EYE_CORNERS, MIRRORED_EYE, strict=True):
+            batch, matrix = iris_input(image, eye_roi(points, corners), mirrored)
+            ours = decode_iris(iris.model.run(batch)[1], matrix)
+            theirs = decode_iris(reference(batch)[1], matrix)
+            assert np.abs(ours - theirs).max() < PARITY_PX
 
 
 def test_detection_tiles_overlap_and_cover_the_frame():

@@ -17,6 +17,7 @@ import ml_backend.video.sources as sources
 from ml_backend.errors import CancelledError, FormatError, InputError, NoFaceError
 from ml_backend.regions import Region
 from ml_backend.video import analyze, load_analysis
+from ml_backend.video.cache import ANALYSIS_VERSION
 from ml_backend.video.crops import invert_crop, transform_points
 from ml_backend.video.selection import MIN_QUALITY
 
@@ -129,6 +130,7 @@ def test_face_lost_mid_video_is_marked(tmp_path):
     result = analyze(path, tmp_path / "work", select=3)
     assert result.found.tolist() == [t not in range(6, 10) for t in range(16)]
     assert np.isnan(result.landmarks[6:10]).all() and (result.crops[6:10] == 0).all()
+    assert np.isnan(result.iris).all(), "iris off by default"
     assert any("no face in 4 of 16 frames: 6-9" in w for w in result.warnings)
     assert set(result.selected.tolist()).isdisjoint(range(6, 10))
 
@@ -214,7 +216,7 @@ def test_load_analysis_validates(analysis, tmp_path):
     (tmp_path / "analysis.json").write_text(json.dumps(manifest))
     with pytest.raises(FormatError, match="v99"):
         load_analysis(tmp_path)
-    manifest["version"] = 1
+    manifest["version"] = ANALYSIS_VERSION
     (tmp_path / "analysis.json").write_text(json.dumps(manifest))
     (tmp_path / "crops.npy").write_bytes((analysis.workdir / "crops.npy").read_bytes()[:5000])
     with pytest.raises(FormatError, match=r"crops\.npy"):
@@ -292,3 +294,16 @@ def test_user_chosen_personalization_frames(jittered, tmp_path, monkeypatch, cap
     assert cli.main(args) == 0
     assert "selected 2 frames: [0, 6]" in capsys.readouterr().out
     assert cli.main([*args[:-1], "six"]) == cli.EXIT_USER_ERROR
+
+
+def test_iris_follows_the_eyes(jittered, tmp_path):
+    _, matrices = jittered
+    result = analyze(jittered[0], tmp_path, frames="0:30:3", select=2, iris=True)
+    assert np.isfinite(result.iris).all()
+    for t, frame in enumerate(result.frame_indices):
+        back = transform_points(result.iris[t], invert_crop(matrices[frame]))
+        # Through every jitter the irises land on the photo's pupils, about (203.7, 101.3) for the
+        # subject's right eye and (246.6, 103.5) for the left; the contour points ring them.
+        assert np.allclose(back[:, 0], [[203.7, 101.3], [246.6, 103.5]], atol=2.0)
+        radii = np.linalg.norm(back[:, 1:] - back[:, :1], axis=2)
+        assert ((radii > 2.5) & (radii < 6.0)).all()

@@ -7,6 +7,7 @@ Layout of ``WORKDIR/``::
     landmarks.npy       (T, 468, 2) float32 source px          \
     landmarks_z.npy     (T, 468) float32                        |  streamed, see STREAMED
     crop_landmarks.npy  (T, 468, 2) float32 crop px             |
+    iris.npy            (T, 2, 5, 2) float32 source px          |
     crops.npy           (T, 224, 224, 3) uint8, memory-mapped   |
     parsing.npy         (T, 224, 224) uint8, memory-mapped     /
 
@@ -32,13 +33,14 @@ from ..camera import CROP_SIZE
 from ..errors import FormatError
 
 ANALYSIS_FORMAT = "facepersona.analysis"
-ANALYSIS_VERSION = 1
+ANALYSIS_VERSION = 2
 MANIFEST_NAME = "analysis.json"
 ARRAYS_NAME = "analysis.npz"
 STREAMED: dict[str, tuple[tuple[int, ...], type]] = {
     "landmarks": ((468, 2), np.float32),
     "landmarks_z": ((468,), np.float32),
     "crop_landmarks": ((468, 2), np.float32),
+    "iris": ((2, 5, 2), np.float32),
     "crops": ((CROP_SIZE, CROP_SIZE, 3), np.uint8),
     "parsing": ((CROP_SIZE, CROP_SIZE), np.uint8),
 }
@@ -71,6 +73,8 @@ class Analysis:
     * ``frame_indices (T,)`` int64 source frame numbers; ``found (T,)`` bool.
     * ``landmarks (T, 468, 2)`` float32 source px (NaN where no face); ``landmarks_z (T, 468)``.
     * ``crop_matrices (T, 2, 3)`` float64 source px -> crop px (NaN where no face).
+    * ``iris (T, 2, 5, 2)`` float32 source px: [subject's right, left eye] x [center, 4 contour
+      points]; NaN unless analyzed with ``iris=True``.
     * ``crop_landmarks (T, 468, 2)`` float32 crop px; ``crops (T, 224, 224, 3)`` uint8 and
       ``parsing (T, 224, 224)`` uint8 Region ids (memory-mapped, zeros where no face).
     * ``presence``, ``detector_score`` (NaN on tracked frames), ``blur`` (Laplacian variance),
@@ -87,6 +91,7 @@ class Analysis:
     landmarks_z: np.ndarray
     crop_matrices: np.ndarray
     crop_landmarks: np.ndarray
+    iris: np.ndarray
     presence: np.ndarray
     detector_score: np.ndarray
     blur: np.ndarray

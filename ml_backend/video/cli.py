@@ -36,6 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N|LIST",
         help=f"frames to choose for personalization: a count (default {DEFAULT_SELECT}) or a list '3,40,97'",
     )
+    parser.add_argument("--iris", action="store_true", help="also find the irises (MediaPipe's iris model)")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads per model (default 1)")
     parser.add_argument("--force", action="store_true", help="analyze again even if the cache matches")
     parser.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
@@ -69,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
         progress=progress,
         threads=args.threads,
         force=args.force,
+        iris=args.iris,
     )
     stream = sys.stderr if args.progress_json else sys.stdout
     for message in analysis.warnings:

@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import FormatError, InputError, NoFaceError
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..runtime.face_detector import FaceDetector
+from ..runtime.face_iris import IrisModel
 from ..runtime.face_mesh import FaceMesh
 from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
 from . import cache
@@ -57,7 +58,8 @@ def _ranges(frames: Sequence[int]) -> str:
 class _Collector:
     """Per-frame results: scalars in lists, landmarks, crops and parsing maps streamed to disk."""
 
-    def __init__(self, workdir: Path) -> None:
+    def __init__(self, workdir: Path, iris: IrisModel | None = None) -> None:
+        self.iris = iris
         self.rows: dict[str, list] = {
             name: [] for name in cache.ARRAY_SHAPES if name not in ("selected", "quality")
         }
@@ -66,7 +68,7 @@ class _Collector:
             for name, (shape, dtype) in cache.STREAMED.items()
         }
         self.missing_items = {name: np.zeros(shape, dtype) for name, (shape, dtype) in cache.STREAMED.items()}
-        for name in ("landmarks", "landmarks_z", "crop_landmarks"):
+        for name in ("landmarks", "landmarks_z", "crop_landmarks", "iris"):
             self.missing_items[name][:] = np.nan
 
     def add(self, index: int, observation: Observation, frame: np.ndarray | None, mirrored: bool) -> None:
@@ -87,15 +89,18 @@ class _Collector:
         matrix = crop_transform(points[:, :2])
         crop = apply_crop(frame, matrix)
         crop_points = transform_points(points[:, :2], matrix)
+        iris = self.iris.run(frame, points) if self.iris is not None else self.missing_items["iris"]
         if mirrored:
             # The frame was flipped for the models; report source-file pixels.
             flip = mirror_matrix(frame.shape[1])
             matrix = compose(matrix, flip)
             points = np.hstack([transform_points(points[:, :2], flip), points[:, 2:3]])
+            iris = transform_points(iris, flip)
         self._add(index, True, observation, matrix, laplacian_variance(crop))
         self.streams["landmarks"].append(points[:, :2])
         self.streams["landmarks_z"].append(points[:, 2])
         self.streams["crop_landmarks"].append(crop_points)
+        self.streams["iris"].append(iris)
         self.streams["crops"].append(crop)
         self.streams["parsing"].append(parsing_map(crop_points))
 
@@ -146,9 +151,11 @@ def _face_extent(observation: Observation) -> float | None:
         return None
 
 
-def _options_key(spec: FrameSpec, mirrored: bool, select: int | Sequence[int]) -> dict[str, object]:
+def _options_key(
+    spec: FrameSpec, mirrored: bool, select: int | Sequence[int], iris: bool
+) -> dict[str, object]:
     chosen: object = int(select) if isinstance(select, int | np.integer) else sorted(int(f) for f in select)
-    return {"frames": spec.text, "mirrored": bool(mirrored), "select": chosen}
+    return {"frames": spec.text, "mirrored": bool(mirrored), "select": chosen, "iris": bool(iris)}
 
 
 def _choose(
@@ -186,6 +193,7 @@ def analyze(
     cancel: threading.Event | None = None,
     threads: int = DEFAULT_THREADS,
     force: bool = False,
+    iris: bool = False,
 ) -> cache.Analysis:
     """Analyze a video, image folder or image into ``workdir``; returns the loaded analysis.
 
@@ -193,6 +201,7 @@ def analyze(
     ``mirrored``: the input is a mirrored (selfie) view; frames are flipped before the models
     run, landmarks are reported in the file's pixels, crops are un-mirrored (docs/video.md).
     ``select``: how many frames to choose for personalization, or an explicit list.
+    ``iris``: also run MediaPipe's iris model (about two more model runs per frame).
     Raises InputError (unreadable input, zero frames) or NoFaceError (no face anywhere).
     """
     input_path = Path(input_path)
@@ -201,7 +210,7 @@ def analyze(
     source = open_source(input_path)
     key = {
         "input": cache.input_fingerprint(input_path),
-        "options": _options_key(spec, mirrored, select),
+        "options": _options_key(spec, mirrored, select, iris),
         "models": models_fingerprint(),
         "version": cache.ANALYSIS_VERSION,
     }
@@ -218,7 +227,7 @@ def analyze(
     (workdir / cache.MANIFEST_NAME).unlink(missing_ok=True)
     progress(0.0, "loading face models")
     tracker = FaceTracker(FaceDetector(threads), FaceMesh(threads))
-    collector = _Collector(workdir)
+    collector = _Collector(workdir, IrisModel(threads) if iris else None)
     try:
         stats = _run(source, spec, tracker, collector, mirrored, progress, cancel)
         arrays = collector.arrays()
