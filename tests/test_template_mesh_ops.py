@@ -9,6 +9,7 @@ from ml_backend.template import load
 from ml_backend.template.mesh_ops import (
     blendshape_gradient_loss,
     deformation_gradients,
+    deformation_gradients_torch,
     laplacian_coo,
     rest_frame_inverses,
     smoothness_loss,
@@ -65,3 +66,16 @@ def test_blendshape_gradient_loss_is_zero_for_the_template_and_grows_with_distor
     assert blendshape_gradient_loss(tpl.neutral, bent, shapes, tpl.faces) > 0.0
     shifted = shapes + np.array([0.01, 0.0, 0.0])
     assert blendshape_gradient_loss(tpl.neutral, shifted, shapes, tpl.faces) < 1e-12, "translations are free"
+
+
+def test_torch_deformation_gradients_match_numpy_and_differentiate(tpl):
+    torch = pytest.importorskip("torch")
+    shapes = tpl.blendshapes[[tpl.index("jawOpen"), tpl.index("eyeBlinkLeft")]].astype(np.float64)
+    inverse = rest_frame_inverses(tpl.neutral, tpl.faces)
+    deformed = torch.tensor(shapes, requires_grad=True)
+    g = deformation_gradients_torch(deformed, tpl.faces, inverse)
+    np.testing.assert_allclose(
+        g.detach().numpy(), deformation_gradients(tpl.neutral, shapes, tpl.faces), atol=1e-9
+    )
+    (g**2).sum().backward()
+    assert deformed.grad is not None and torch.isfinite(deformed.grad).all()

@@ -5,15 +5,21 @@
 * :func:`deformation_gradients`: per-triangle deformation gradients G_{a->b} of eq. 7 in the
   construction of Sumner & Popovic 2004 / Li et al. 2010: each triangle gets a fourth vertex
   along its normal, scaled by 1/sqrt(|normal|) so the frame scales like the triangle, and
-  G = V_b V_a^-1 with V = [v2 - v1, v3 - v1, v4 - v1].
+  G = V_b V_a^-1 with V = [v2 - v1, v3 - v1, v4 - v1].  :func:`deformation_gradients_torch`
+  is the differentiable version (torch imported inside it).
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from .topology import unique_edges
+
+if TYPE_CHECKING:
+    import torch
 
 NORMAL_EPSILON = 1e-20
 
@@ -88,3 +94,21 @@ def blendshape_gradient_loss(
     """
     diff = deformation_gradients(rest, corrected, faces) - deformation_gradients(rest, template_shapes, faces)
     return float((diff * diff).sum())
+
+
+def deformation_gradients_torch(
+    deformed: torch.Tensor, faces: np.ndarray, rest_inverse: np.ndarray
+) -> torch.Tensor:
+    """G of eq. 7 in torch (differentiable): ``deformed (..., V, 3)`` -> ``(..., F, 3, 3)``.
+
+    ``rest_inverse (F, 3, 3)`` from :func:`rest_frame_inverses`; torch is imported here only.
+    """
+    import torch
+
+    index = torch.as_tensor(np.asarray(faces, dtype=np.int64), device=deformed.device)
+    v1, v2, v3 = deformed[..., index[:, 0], :], deformed[..., index[:, 1], :], deformed[..., index[:, 2], :]
+    e1, e2 = v2 - v1, v3 - v1
+    n = torch.cross(e1, e2, dim=-1)
+    length = torch.sqrt(torch.clamp(torch.linalg.norm(n, dim=-1, keepdim=True), min=NORMAL_EPSILON))
+    frames = torch.stack([e1, e2, n / length], dim=-1)
+    return frames @ torch.as_tensor(rest_inverse, dtype=deformed.dtype, device=deformed.device)

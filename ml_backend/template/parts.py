@@ -108,7 +108,7 @@ def polar_cap(
     )
     radius = uv_radius * polar / max_polar
     uv = np.asarray(uv_center) + np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth)], axis=1)
-    # Orient faces outward: the grid winds CCW around the pole seen from -Y.
+    # The grid winds counter-clockwise around the pole seen from -Y: faces point outward.
     return Part(positions, uv, faces, cap_mirror(rings, CAP_SEGMENTS))
 
 

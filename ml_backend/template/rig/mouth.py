@@ -292,6 +292,3 @@ def tongue_out(ctx: RigContext) -> np.ndarray:
 def lip_zone(ctx: RigContext) -> np.ndarray:
     """Falloff ``(Vs,)`` over both lips and a band of skin around them."""
     return ctx.region(np.concatenate([ctx.inner_upper, ctx.inner_lower]), LIP_ZONE_RADIUS_M, plateau=0.35)
-
-
-__all__ = ["falloff"]
