@@ -45,15 +45,26 @@ def empty_scene() -> bpy.types.Scene:
     bpy.ops.wm.read_homefile(use_empty=True)
 
 
+MODULE = f"bl_ext.user_default.{EXTENSION_ID}"
+
+
 @pytest.fixture(scope="session")
-def installed_extension() -> str:
-    """Install and enable the built extension; yields its module name (``bl_ext.user_default.facepersona``)."""
+def _extension_installed() -> str:
+    """Install the built zip once per session and enable it."""
     result = bpy.ops.extensions.package_install_files(
         filepath=str(extension_zip()), repo="user_default", enable_on_install=True
     )
     assert result == {"FINISHED"}, result
-    module = f"bl_ext.user_default.{EXTENSION_ID}"
-    assert module in bpy.context.preferences.addons, sorted(bpy.context.preferences.addons.keys())
-    yield module
-    bpy.ops.preferences.addon_disable(module=module)
-    sys.modules.pop(module, None)
+    yield MODULE
+    if MODULE in bpy.context.preferences.addons:
+        bpy.ops.preferences.addon_disable(module=MODULE)
+    sys.modules.pop(MODULE, None)
+
+
+@pytest.fixture
+def installed_extension(_extension_installed: str) -> str:
+    """The installed extension, enabled (again, if a test's factory reset disabled it)."""
+    if MODULE not in bpy.context.preferences.addons:
+        bpy.ops.preferences.addon_enable(module=MODULE)
+    assert MODULE in bpy.context.preferences.addons, sorted(bpy.context.preferences.addons.keys())
+    return MODULE
