@@ -1,8 +1,10 @@
 """The 52 ARKit blendshape names and the Live Link Face channel order.
 
 Names are Apple's Swift spellings (``eyeBlinkLeft``); "Left" is the
-subject's left.  ``ARKIT_52`` is in Apple's documented order, which is also the
-order of the 52 blendshape columns in a Live Link Face CSV (there in PascalCase).
+subject's left.  ``ARKIT_52`` is in Apple's documented order.  Live Link Face CSVs
+carry the same 52 channels in PascalCase, in their own column order (real captures
+put ``JawRight`` before ``JawLeft``, for example): ``ml_backend.livelink`` writes that
+order and reads columns by name.
 """
 
 from __future__ import annotations
