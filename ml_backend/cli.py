@@ -22,6 +22,7 @@ VERB_MODULES: tuple[str, ...] = (
     "ml_backend.video.cli",
     "ml_backend.blender_bridge",
     "ml_backend.train.cli",
+    "ml_backend.train.table1",
     "ml_backend.engine_cli",
 )
 """Modules that register verbs, in the order ``--help`` lists them."""

@@ -1,0 +1,228 @@
+"""``facepersona bench table1``: the paper's Table 1 (ablation) on a held-out synthetic set.
+
+Each row is a checkpoint trained with the matching ``ABLATION_ROWS`` switches.  Every row is
+evaluated on the same held-out identities (``SyntheticCorpus`` with a seed never used for
+training, N frames each, all frames fed to ModelNet, TrackNet per frame):
+
+* 3D error (mm): per frame, the reconstructed unposed face (eq. 1) against the ground-truth
+  mesh after a rigid (rotation + translation, Kabsch) alignment on the skin vertices, mean
+  per-vertex distance; "model" error: the personalized neutral and blendshapes against theirs
+  (aligned by the neutral's transform).  Mean and SD over identities.
+* NME (%): mean 68-landmark distance divided by the ground-truth landmarks' bounding-box size
+  sqrt(w h) (AFLW2000-3D style).
+* Photo error: mean per-pixel RGB l2 error inside the rendered face mask, 0-255 scale.
+* Expression metric (Table 3): mean |w_pred - w_gt| over frames and blendshapes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..nets.config import ABLATION_ROWS
+
+HELDOUT_SEED = 31337
+"""Seed of the held-out set: distinct from TrainingConfig.seed and the parity seed."""
+DEFAULT_IDENTITIES = 50
+DEFAULT_FRAMES = 8
+DEFAULT_ROOT = Path("out/table1")
+MM_PER_M = 1000.0
+PIXEL_SCALE = 255.0
+PERCENT = 100.0
+MIN_IMPROVEMENT = 0.20
+"""The final row must beat the prior-only row's 3D error by at least this fraction."""
+ROW_LABELS = {
+    "A_prior": "Template prior (A)",
+    "B_blendshapes": "A + shape corrections (B)",
+    "C_albedo": "B + albedo corrections (C)",
+    "D_parsing": "C + parsing loss (D)",
+    "final": "D + gradient loss (final)",
+}
+
+
+def rigid_align(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kabsch: rotation R (3, 3) and translation t (3,) minimising ||R source + t - target||."""
+    mu_s, mu_t = source.mean(0), target.mean(0)
+    h = (source - mu_s).T @ (target - mu_t)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rotation, mu_t - rotation @ mu_s
+
+
+def aligned_error_mm(pred: np.ndarray, truth: np.ndarray, skin: np.ndarray) -> float:
+    """Mean per-vertex distance (mm) on ``skin`` vertices after rigid alignment of pred (V, 3) m."""
+    rotation, shift = rigid_align(pred[skin], truth[skin])
+    return float(np.linalg.norm(pred[skin] @ rotation.T + shift - truth[skin], axis=1).mean() * MM_PER_M)
+
+
+def landmark_nme(pred: np.ndarray, truth: np.ndarray) -> float:
+    """NME (%) of (68, 2) landmarks, normalised by sqrt(w h) of the ground truth's bounding box."""
+    size = np.sqrt(np.prod(truth.max(0) - truth.min(0)))
+    return float(np.linalg.norm(pred - truth, axis=1).mean() / max(size, 1e-6) * PERCENT)
+
+
+@dataclass(frozen=True)
+class RowResult:
+    """Per-row metrics (mean and SD over identities for the 3D errors)."""
+
+    frame_mm: float
+    frame_mm_sd: float
+    model_mm: float
+    model_mm_sd: float
+    nme: float
+    photo: float
+    expression: float
+
+
+def evaluate_checkpoint(checkpoint: Path, identities: int, frames: int, seed: int) -> RowResult:
+    """All Table 1 metrics of one checkpoint on the held-out set."""
+    import torch
+
+    from ..template import SKIN, load
+    from .checkpoint import load_checkpoint, read_metadata
+    from .compose import FaceModelTensors, JointModel, corrected_blendshapes, personal_neutral
+    from .corpus import SyntheticCorpus
+    from .loop import build_nets
+
+    config, _ = read_metadata(checkpoint)
+    if seed == config.seed:
+        raise InputError(
+            f"bench table1: seed {seed} trained {checkpoint}; evaluate on another (held-out) seed"
+        )
+    template = load()
+    modelnet, tracknet = build_nets(config, template)
+    load_checkpoint(checkpoint, config, modelnet, tracknet, None)
+    modelnet.eval()
+    tracknet.eval()
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss).eval()
+    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=seed, frames=frames)
+    skin = template.vertex_part == SKIN
+    frame_err, model_err, nme, photo, expression = [], [], [], [], []
+    for index in range(identities):
+        sample = corpus[index]
+        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).unsqueeze(0).contiguous()
+        with torch.no_grad():
+            rec = joint.reconstruct(images)
+        shapes = rec.shapes.numpy()
+        frame_err.append(
+            np.mean([aligned_error_mm(shapes[f], sample.vertices[f], skin) for f in range(frames)])
+        )
+        neutral = personal_neutral(rec.model, face)[0].numpy()
+        blend = corrected_blendshapes(rec.model, face)[0].numpy() + (neutral - template.neutral)
+        rotation, shift = rigid_align(neutral[skin], sample.identity.neutral[skin])
+        errors = [
+            np.linalg.norm(neutral[skin] @ rotation.T + shift - sample.identity.neutral[skin], axis=1).mean()
+        ]
+        for k in range(template.num_blendshapes):
+            moved = blend[k][skin] @ rotation.T + shift
+            errors.append(np.linalg.norm(moved - sample.identity.blendshapes[k][skin], axis=1).mean())
+        model_err.append(float(np.mean(errors)) * MM_PER_M)
+        lm = rec.render.landmarks68.numpy()
+        nme.append(np.mean([landmark_nme(lm[f], sample.landmarks68[f]) for f in range(frames)]))
+        mask = rec.render.mask.numpy()[:, 0] > 0
+        diff = np.linalg.norm(rec.render.image.numpy().transpose(0, 2, 3, 1) - sample.images, axis=-1)
+        photo.append(float(diff[mask].mean() * PIXEL_SCALE) if mask.any() else float("nan"))
+        expression.append(float(np.abs(rec.track.weights.numpy() - sample.weights).mean()))
+    return RowResult(
+        frame_mm=float(np.mean(frame_err)),
+        frame_mm_sd=float(np.std(frame_err)),
+        model_mm=float(np.mean(model_err)),
+        model_mm_sd=float(np.std(model_err)),
+        nme=float(np.mean(nme)),
+        photo=float(np.nanmean(photo)),
+        expression=float(np.mean(expression)),
+    )
+
+
+def format_table(results: dict[str, RowResult | None]) -> str:
+    """The table, one line per row (rows without a checkpoint say so), plus the two checks."""
+    header = (
+        f"{'Method':<28} {'3D frame mm':>12} {'SD':>6} {'3D model mm':>12} {'SD':>6} "
+        f"{'NME %':>7} {'Photo':>7} {'Expr':>7}"
+    )
+    lines = [header, "-" * len(header)]
+    for row, label in ROW_LABELS.items():
+        r = results.get(row)
+        if r is None:
+            lines.append(f"{label:<28} (no checkpoint: train it with --ablation {row})")
+            continue
+        lines.append(
+            f"{label:<28} {r.frame_mm:12.3f} {r.frame_mm_sd:6.3f} {r.model_mm:12.3f} {r.model_mm_sd:6.3f} "
+            f"{r.nme:7.3f} {r.photo:7.2f} {r.expression:7.4f}"
+        )
+    lines.extend(check_lines(results))
+    return "\n".join(lines)
+
+
+def check_lines(results: dict[str, RowResult | None]) -> list[str]:
+    """The issue's acceptance checks on the 3D frame error."""
+    out = []
+    prior, final = results.get("A_prior"), results.get("final")
+    if prior is not None and final is not None:
+        gain = 1.0 - final.frame_mm / prior.frame_mm
+        verdict = "PASS" if gain >= MIN_IMPROVEMENT else "FAIL"
+        out.append(
+            f"final vs prior 3D error: {gain * PERCENT:+.1f}% better (need >= {MIN_IMPROVEMENT:.0%}): {verdict}"
+        )
+    present = [(row, r) for row, r in results.items() if r is not None]
+    worse = [b for (_, ra), (b, rb) in itertools.pairwise(present) if rb.frame_mm > ra.frame_mm]
+    if len(present) > 1:
+        out.append(
+            "monotone rows: PASS" if not worse else f"monotone rows: FAIL (worse than the row above: {worse})"
+        )
+    return out
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``bench`` with the ``table1`` benchmark."""
+    bench = subparsers.add_parser("bench", help="benchmarks")
+    which = bench.add_subparsers(dest="bench", metavar="BENCH")
+    table = which.add_parser("table1", help="the paper's Table 1 (ablation) on a held-out synthetic set")
+    table.add_argument(
+        "--root", type=Path, default=DEFAULT_ROOT, help="folder with one <row>/checkpoint per row"
+    )
+    table.add_argument(
+        "--row",
+        action="append",
+        default=[],
+        metavar="ROW=CHECKPOINT",
+        help="a row's checkpoint (overrides --root)",
+    )
+    table.add_argument("--identities", type=int, default=DEFAULT_IDENTITIES)
+    table.add_argument("--frames", type=int, default=DEFAULT_FRAMES)
+    table.add_argument("--seed", type=int, default=HELDOUT_SEED, help="held-out seed (never a training seed)")
+    table.set_defaults(func=run_table1)
+
+
+def run_table1(args: argparse.Namespace) -> int:
+    """Evaluate every available row and print the table."""
+    from .loop import CHECKPOINT_NAME
+
+    if args.identities < 1 or args.frames < 1:
+        raise InputError("bench table1: --identities and --frames must be at least 1")
+    paths = {row: args.root / row / CHECKPOINT_NAME for row in ABLATION_ROWS}
+    for item in args.row:
+        row, _, path = item.partition("=")
+        if row not in ABLATION_ROWS or not path:
+            raise InputError(
+                f"bench table1: --row must be ROW=CHECKPOINT with ROW in {sorted(ABLATION_ROWS)}"
+            )
+        paths[row] = Path(path)
+    results: dict[str, RowResult | None] = {}
+    for row, path in paths.items():
+        results[row] = (
+            evaluate_checkpoint(path, args.identities, args.frames, args.seed) if path.exists() else None
+        )
+    print(f"held-out synthetic set: seed {args.seed}, {args.identities} identities x {args.frames} frames")
+    print(format_table(results))
+    if not math.isfinite(sum(r.frame_mm for r in results.values() if r is not None) or 0.0):
+        return 1
+    return 0
