@@ -30,6 +30,7 @@ sys.path[:0] = [str(REPO), str(REPO / "tests")]
 from video_synth import astronaut_rgb, smooth_video  # noqa: E402
 
 from ml_backend.runtime.face_detector import FULL_RANGE, SHORT_RANGE, FaceDetector, detector_input  # noqa: E402
+from ml_backend.runtime.face_iris import EYE_CORNERS, IrisModel, eye_roi, iris_input  # noqa: E402
 from ml_backend.runtime.face_mesh import FaceMesh, mesh_input, roi_from_detection, roi_from_landmarks  # noqa: E402
 from ml_backend.video import analyze  # noqa: E402
 
@@ -113,6 +114,13 @@ def latency_table(tmp: Path) -> None:
     rows.append(
         ("mesh step incl. crop + decode (tracking)", median_ms(lambda _: mesh.run(photo, roi), mesh_batch))
     )
+    iris = IrisModel()
+    points = mesh.run(photo, roi).landmarks
+    iris_batch, _ = iris_input(photo, eye_roi(points, EYE_CORNERS[0]), mirrored=False)
+    rows.append(("iris_landmark (onnxruntime, PRelu rewritten)", median_ms(iris.model.run, iris_batch)))
+    reference = litert_runner("iris_landmark")
+    if reference is not None:
+        rows.append(("iris_landmark (LiteRT, original)", median_ms(reference, iris_batch)))
     print(f"\nModel latency, 1 thread, median of {LATENCY_RUNS} runs (CPU ms = this thread's CPU time)")
     print(f"| {'model':<50} | {'wall ms':>7} | {'CPU ms':>6} |")
     print(f"|{'-' * 52}|{'-' * 9}|{'-' * 8}|")
