@@ -183,10 +183,12 @@ class OptimConfig:
     """Paper: Adam, 1e-4, TrackNet and ModelNet jointly."""
     stage2_lr: float = 1e-5
     """Paper: 1e-5 for ModelNet fine-tuning with TrackNet frozen."""
-    stage1_steps: int = 6000
-    stage2_steps: int = 1500
-    """Paper's stage 2 is ~1/4 of stage 1 (5 h vs 20 h); 6000 + 1500 steps at ~60 steps/min
-    fill the ~2 h CPU budget of ``make train``."""
+    stage1_steps: int = 2000
+    stage2_steps: int = 500
+    """Paper's stage 2 is ~1/4 of stage 1 (5 h vs 20 h).  A step (2 identities x 4 frames:
+    corpus renders, both nets, differentiable render, eq. 7) was estimated at ~3 s on the idle
+    2-core CPU (measured 20-30 s while four other jobs shared it), so 2000 + 500 steps fill the
+    ~2 h budget of ``make train``; ``--time-budget-min`` is the hard stop."""
     identities_per_step: int = 2
     """Identities per step (x N frames).  The paper uses 8; 2 keeps a CPU step under a second."""
     adam_betas: tuple[float, float] = (0.9, 0.999)
