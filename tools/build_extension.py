@@ -2,7 +2,7 @@
 
 Stages ``build/extension/`` from ``facepersona_addon/`` and the top-level
 ``blender_manifest.toml``, bundles as wheels what inference inside Blender
-needs (onnxruntime and its pure dependencies, OpenCV, and the engine
+needs (onnxruntime and its pure dependencies, OpenCV, xatlas for UV atlases, and the engine
 ``ml_backend`` with its ONNX models) and never torch, then runs the builder
 that ships inside the bpy wheel (``bl_pkg/cli/blender_ext.py build``).
 
@@ -29,7 +29,7 @@ ADDON = REPO / "facepersona_addon"
 STAGE = REPO / "build" / "extension"
 CACHE = REPO / "build" / "wheel_cache"
 
-BUNDLED = ("onnxruntime", "flatbuffers", "packaging", "protobuf", "opencv-contrib-python-headless")
+BUNDLED = ("onnxruntime", "flatbuffers", "packaging", "protobuf", "opencv-contrib-python-headless", "xatlas")
 """Third-party distributions bundled as wheels (numpy ships with Blender and is left out)."""
 
 NEVER_BUNDLED = ("torch", "bpy", "numpy")
