@@ -217,7 +217,7 @@ class JointModel(nn.Module):
     def reconstruct(self, images: torch.Tensor, autocast: bool = False) -> Reconstruction:
         """images (B, N, 3, P, P) in [0, 1] -> :class:`Reconstruction` (renders at P px)."""
         b, n = images.shape[:2]
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+        with torch.autocast(images.device.type, dtype=torch.bfloat16, enabled=autocast):
             corrections = self.modelnet(images) if self.uses_corrections else None
             track = self.tracknet(images.reshape(b * n, *images.shape[2:]))
         if corrections is not None:

@@ -233,7 +233,22 @@ def total_loss(
     missing = active - set(terms)
     if missing:
         raise InputError(f"total_loss: active loss terms {sorted(missing)} were not computed")
+    lambdas = loss_lambdas(weights)
     total = next(iter(terms.values())).new_zeros(())
     for name in sorted(active):
-        total = total + getattr(weights, name) * terms[name]
+        total = total + lambdas[name] * terms[name]
     return total
+
+
+def loss_lambdas(weights: LossWeights) -> dict[str, float]:
+    """The lambda of each term of :data:`LOSS_TERMS` (eq. 3), by name."""
+    return {
+        "photometric": weights.photometric,
+        "image_gradient": weights.image_gradient,
+        "landmark": weights.landmark,
+        "parsing": weights.parsing,
+        "laplacian": weights.laplacian,
+        "blendshape_gradient": weights.blendshape_gradient,
+        "weights_l1": weights.weights_l1,
+        "lighting": weights.lighting,
+    }
