@@ -287,6 +287,7 @@ def add_head_armature(obj: bpy.types.Object) -> None:
 
 
 def save(path: Path) -> None:
+    bpy.context.preferences.filepaths.save_version = 0  # no .blend1 backups next to the rigs
     bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
