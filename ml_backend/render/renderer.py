@@ -217,18 +217,29 @@ class FaceRenderer(torch.nn.Module):
             background = background.to(color.dtype)
             if background.shape[-3:] != (3, *shape[1:]):
                 raise InputError(f"background must be (B, 3, H, W) with H = W = {self.size_px}")
+        # One scatter for every per-pixel output (cheaper than one per output, forward and backward).
+        mask_px = self.mask_faces[frags.face].unsqueeze(1)
+        ones = color.new_ones(frags.pixel.shape[0], 1)
+        packed = torch.cat(
+            [color, albedo_px, shading, parsing_px, depth_m.unsqueeze(1), mask_px, ones], dim=1
+        )
+        planes = scatter_image(packed, frags, shape)
+        image, albedo, shading_image, parsing, depth, mask, coverage = planes.split(
+            [3, 3, 3, NUM_REGIONS, 1, 1, 1], dim=1
+        )
         parsing_bg = torch.zeros(NUM_REGIONS, 1, 1, dtype=color.dtype, device=color.device)
         parsing_bg[Region.BACKGROUND] = 1.0
-        ones = color.new_ones(frags.pixel.shape[0], 1)
+        if background is not None:
+            image = image + (1.0 - coverage) * background
         return RenderOutput(
-            image=scatter_image(color, frags, shape, 0.0 if background is None else background),
-            mask=scatter_image(self.mask_faces[frags.face].unsqueeze(1), frags, shape),
-            coverage=scatter_image(ones, frags, shape),
-            parsing=scatter_image(parsing_px, frags, shape, parsing_bg),
-            depth=scatter_image(depth_m.unsqueeze(1), frags, shape),
+            image=image,
+            mask=mask,
+            coverage=coverage,
+            parsing=parsing + (1.0 - coverage) * parsing_bg,
+            depth=depth,
             tri_ids=tri_ids,
-            albedo=scatter_image(albedo_px, frags, shape),
-            shading=scatter_image(shading, frags, shape),
+            albedo=albedo,
+            shading=shading_image,
             landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )
