@@ -289,6 +289,20 @@ def test_uv_atlas_operator_adds_a_layer_and_never_replaces_one(scene) -> None:
     assert [layer.name for layer in small.uv_layers] == ["UVMap", "FacePersonaAtlas", "FacePersonaAtlas.001"]
 
 
+def test_persona_file_source_invoked_like_the_panel_button(scene, persona_file) -> None:
+    """INVOKE_DEFAULT (the panel's call) runs blocking in background mode, like bl_pkg's _is_modal."""
+    assert hasattr(scene, "facepersona_transfer") and scene.facepersona_transfer.carry_albedo is False
+    rig, _ = skin_rig("FromFile")
+    result = bpy.ops.facepersona.transfer_albedo(
+        "INVOKE_DEFAULT", persona_path=persona_file, target_name=rig.name, resolution=64
+    )
+    assert result == {"FINISHED"}
+    nodes = rig.data.materials[0].node_tree.nodes
+    assert sorted(n.name for n in nodes if n.name.startswith("fp_dyn_mix:")) == sorted(
+        f"fp_dyn_mix:{k}" for k in CC4_KEYS.values()
+    )
+
+
 def test_background_job_reports_progress_result_errors_and_cancel(installed_extension: str) -> None:
     jobs = importlib.import_module(f"{installed_extension}.transfer.jobs")
     seen = threading.Event()

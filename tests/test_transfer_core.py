@@ -297,6 +297,45 @@ def test_transfer_finds_the_corresponding_persona_point(face, persona) -> None:
     )
 
 
+def stylized(face: template_module.Template) -> np.ndarray:
+    """The template with eyes (and the skin around them) scaled up 1.4x about the eye centers."""
+    vertices = np.array(face.neutral, np.float64)
+    for center in face.eye_centers:
+        falloff = np.clip(1 - np.linalg.norm(vertices - center, axis=1) / 0.03, 0, 1) ** 2
+        vertices = center + (vertices - center) * (1 + 0.4 * falloff)[:, None]
+    return vertices
+
+
+def test_shared_topology_reads_the_persona_exactly_where_the_shape_differs(face, persona) -> None:
+    """A stylized head on the persona's topology: per-vertex correspondence keeps every eyelid texel on the
+    persona's eyelid (closest-point projection would land elsewhere on the enlarged eyes)."""
+    vertices = stylized(face)
+    triangles = np.asarray(face.faces, np.int64)
+    target_uv = warped_uv(np.asarray(face.uv, np.float64))
+    size = TEXTURE
+    code = np.dstack([texel_centers_uv(size), np.full((size, size), 0.5)]).astype(np.float32)
+    source = SourceSurface(persona.neutral, persona.faces, persona.uv, code)
+    alignment = align(to_target_frame(vertices), persona.neutral, face.landmarks468)
+    assert alignment.method == "same topology"
+    np.testing.assert_array_equal(alignment.correspondence, np.arange(len(vertices)))
+    target = TargetSurface(to_target_frame(vertices), triangles, target_uv[triangles])
+    exact = transfer_textures(
+        source, target, alignment.similarity, size, vertex_correspondence=alignment.correspondence
+    )
+    projected = transfer_textures(source, target, alignment.similarity, size)
+    near_eyes = np.min(np.linalg.norm(face.neutral[:, None] - face.eye_centers[None], axis=2), axis=1) < 0.025
+    skin = np.asarray(face.vertex_part) == 0
+    test = near_eyes & skin & (sample_uv_map(exact.weight, target_uv) > 0.999)
+    assert test.sum() > 100
+
+    def uv_error(result) -> np.ndarray:
+        found = sample_uv_map(result.albedo, target_uv[test])[:, :2]
+        return np.linalg.norm(found - np.asarray(face.uv)[test], axis=1) * size
+
+    assert np.percentile(uv_error(exact), 99) < 0.05
+    assert np.percentile(uv_error(projected), 90) > 1.0  # why the correspondence matters
+
+
 def test_far_surface_keeps_the_background(face, persona) -> None:
     """A block far behind the face gets the background colour and no dynamic albedo."""
     neutral = np.asarray(face.neutral, np.float64)

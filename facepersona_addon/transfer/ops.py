@@ -225,6 +225,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
                 falloff,
                 progress=transfer_progress,
                 cancel=cancel,
+                vertex_correspondence=alignment.correspondence,
             )
             return _Outcome(atlas, result)
 

@@ -57,6 +57,7 @@ AUTO_RESIDUAL_FRACTION = 0.08
 the persona points' RMS radius (8 %: a stylized face on the template topology passes, an
 unrelated mesh does not)."""
 MEDIAPIPE_LANDMARKS = 468
+SAME_TOPOLOGY = "same topology"
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,9 @@ class Alignment:
     """A fitted target -> persona similarity with how it was found.
 
     ``method``: "marked", "same topology" or "MediaPipe landmarks"; ``num_points``; ``rms_m``
-    residual in persona meters; ``warnings`` for the user.
+    residual in persona meters; ``warnings`` for the user; ``correspondence (V_target,)`` the
+    persona vertex of each target vertex when the topology is shared (else None), for
+    :func:`~ml_backend.transfer.sampling.transfer_textures`.
     """
 
     similarity: Similarity
@@ -85,6 +88,7 @@ class Alignment:
     num_points: int
     rms_m: float
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    correspondence: np.ndarray | None = None
 
 
 def _check_points(points: np.ndarray, what: str) -> np.ndarray:
@@ -190,7 +194,7 @@ def align_by_topology(
     persona_vertices = np.asarray(persona_vertices, dtype=np.float64)
     guesses = []
     if len(target_vertices) == len(persona_vertices):
-        guesses.append(("same topology", np.arange(len(target_vertices)), np.arange(len(persona_vertices))))
+        guesses.append((SAME_TOPOLOGY, np.arange(len(target_vertices)), np.arange(len(persona_vertices))))
     if len(target_vertices) >= MEDIAPIPE_LANDMARKS:
         guesses.append(("MediaPipe landmarks", np.arange(MEDIAPIPE_LANDMARKS), np.asarray(landmarks468)))
     for method, target_index, persona_index in guesses:
@@ -199,7 +203,8 @@ def align_by_topology(
         except InputError:
             continue
         if _relative_rms(rms, persona_vertices[persona_index]) <= AUTO_RESIDUAL_FRACTION:
-            return Alignment(similarity, method, len(target_index), rms)
+            shared = persona_index if method == SAME_TOPOLOGY else None
+            return Alignment(similarity, method, len(target_index), rms, correspondence=shared)
     return None
 
 

@@ -36,7 +36,7 @@ from ..errors import InputError
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..uvmap import bilinear_stencil, texel_uv
 from .alignment import Similarity
-from .closest import ClosestPoints, TriangleMeshQuery
+from .closest import TriangleMeshQuery
 from .mesh_checks import check_triangles
 from .raster import check_corner_uv, rasterize_uv
 
@@ -194,8 +194,15 @@ def transfer_textures(
     dilation_px: int = DEFAULT_DILATION_PX,
     progress: ProgressCallback = null_progress,
     cancel: threading.Event | None = None,
+    vertex_correspondence: np.ndarray | None = None,
 ) -> TransferResult:
     """Persona maps -> ``size x size`` maps in the target's UV layout (module doc for the method).
+
+    ``vertex_correspondence (V_target,)``: the persona vertex of each target vertex, for a target
+    on the persona's topology (a stylized head, a copy with other UVs).  Then a texel with
+    barycentrics b in target triangle (i, j, k) reads the persona at b over persona vertices
+    (i', j', k') exactly, with no projection (so big eyes still get the eyelids' colour) and no
+    distance falloff; only the border falloff applies.
 
     ``similarity`` maps target coordinates into the persona frame.  Raises
     :class:`~ml_backend.errors.InputError` for malformed inputs and a layout that covers no
@@ -221,18 +228,25 @@ def transfer_textures(
     progress(0.15, f"projecting {len(texels)} texels onto the persona surface")
     source_vertices = np.asarray(source.vertices, dtype=np.float64)
     source_faces = np.asarray(source.faces, dtype=np.int64)
-    query = TriangleMeshQuery(source_vertices, source_faces)
     region = _RegionWeight(source_vertices, source_faces, falloff)
-    closest = query.query(similarity.apply(points))
-    weight = region(closest)
-    centroid_weight = region(query.query(similarity.apply(centroids)))
+    if vertex_correspondence is not None:
+        persona_of = _check_correspondence(vertex_correspondence, len(target_vertices), len(source_vertices))
+        corners, weights, distance = persona_of[triangles[face]], bary, np.zeros(len(texels))
+        centroid_weight = region(
+            persona_of[triangles], np.full((len(triangles), 3), 1 / 3), np.zeros(len(triangles))
+        )
+    else:
+        query = TriangleMeshQuery(source_vertices, source_faces)
+        closest = query.query(similarity.apply(points))
+        corners, weights, distance = source_faces[closest.face], closest.bary, closest.distance
+        at_centroids = query.query(similarity.apply(centroids))
+        centroid_weight = region(source_faces[at_centroids.face], at_centroids.bary, at_centroids.distance)
+    weight = region(corners, weights, distance)
     check_cancel(cancel)
     progress(0.5, "blending the face region")
-    source_uv = np.einsum(
-        "nk,nkd->nd", closest.bary, np.asarray(source.uv, dtype=np.float64)[source_faces[closest.face]]
-    )
+    source_uv = np.einsum("nk,nkd->nd", weights, np.asarray(source.uv, dtype=np.float64)[corners])
     inside = weight > 0
-    median_distance = float(np.median(closest.distance[inside])) if inside.any() else float("inf")
+    median_distance = float(np.median(distance[inside])) if inside.any() else float("inf")
 
     back = _background_values(source, background, face, bary, len(texels))
     pixels = size * size
@@ -274,17 +288,17 @@ class _RegionWeight:
     """Region weight ``w_distance * w_border`` (module doc) of closest points on the persona surface."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, falloff: Falloff) -> None:
-        self.faces = faces
         self.falloff = falloff
         border = outer_boundary_vertices(vertices, faces)
         no_border = np.full(len(vertices), NO_BORDER_M)  # a closed surface: no border falloff
         self.border_distance = cKDTree(vertices[border]).query(vertices)[0] if len(border) else no_border
 
-    def __call__(self, closest: ClosestPoints) -> np.ndarray:
-        """``(N,)`` float32 weights in [0, 1]."""
-        depth = (closest.bary * self.border_distance[self.faces[closest.face]]).sum(axis=1)
+    def __call__(self, corners: np.ndarray, bary: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        """``(N,)`` float32 weights in [0, 1] of points at barycentrics ``bary (N, 3)`` over persona vertices
+        ``corners (N, 3)``, ``distance (N,)`` meters off the persona surface."""
+        depth = (bary * self.border_distance[corners]).sum(axis=1)
         w_border = smoothstep(0.0, self.falloff.border_m, depth)
-        w_distance = 1.0 - smoothstep(self.falloff.inner_m, self.falloff.outer_m, closest.distance)
+        w_distance = 1.0 - smoothstep(self.falloff.inner_m, self.falloff.outer_m, distance)
         return (w_distance * w_border).astype(np.float32)
 
 
@@ -305,6 +319,15 @@ def _background_values(
             raise InputError(f"background colour must be 3 finite values, got {background.color!r}.")
         return color
     return neutral_skin_tone(source).astype(np.float32)
+
+
+def _check_correspondence(correspondence: np.ndarray, num_target: int, num_source: int) -> np.ndarray:
+    persona_of = np.asarray(correspondence)
+    if persona_of.shape != (num_target,) or persona_of.dtype.kind not in "iu":
+        raise InputError(f"vertex correspondence must be ({num_target},) integers, got {persona_of.shape}.")
+    if num_target and (persona_of.min() < 0 or persona_of.max() >= num_source):
+        raise InputError(f"vertex correspondence indexes outside the persona's {num_source} vertices.")
+    return persona_of.astype(np.int64)
 
 
 def _gutter_sources(covered: np.ndarray, dilation_px: int) -> np.ndarray:
