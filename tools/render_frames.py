@@ -1,0 +1,123 @@
+"""Render a textured mesh sequence with Blender Workbench, one PNG per frame (needs bpy).
+
+Input: an ``.npz`` with ``faces (F, 3)`` int, ``uv (V, 2)`` (Blender convention),
+``positions (T, V, 3)`` meters (template/Blender frame), optional ``rotation (T, 3)`` Blender
+'XYZ' Euler radians and ``location (T, 3)`` meters (the object's transform per frame), and
+``albedo (H, W, 3)`` float in [0, 1] (row 0 at the top, v = 1).  The camera looks at the face
+from -Y (the template's front, ``ml_backend.camera``'s convention).  Used by
+``tools/make_sample_video.py`` (the sample's renders) and the demo (the reconstruction panel).
+
+Usage: ``python tools/render_frames.py SEQUENCE.npz OUT_DIR [--size PX] [--lens MM] [--distance M]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+LENS_MM = 85.0
+DISTANCE_M = 0.75
+"""Camera distance: the face (~0.16 m) fills about half of the frame at 85 mm."""
+FACE_CENTER_Z_M = 0.0
+BACKGROUND_RGB = (0.32, 0.34, 0.38)
+
+
+def build_scene(
+    faces: np.ndarray,
+    uv: np.ndarray,
+    positions: np.ndarray,
+    albedo: np.ndarray,
+    size: int,
+    lens: float,
+    distance: float,
+):
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    mesh = bpy.data.meshes.new("face")
+    mesh.vertices.add(len(positions))
+    mesh.vertices.foreach_set("co", positions.astype(np.float32).ravel())
+    mesh.loops.add(faces.size)
+    mesh.loops.foreach_set("vertex_index", faces.ravel().astype(np.int32))
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
+    uv_layer = mesh.uv_layers.new(name="UVMap")
+    uv_layer.data.foreach_set("uv", uv[faces.ravel()].astype(np.float32).ravel())
+    mesh.update()
+    mesh.polygons.foreach_set("use_smooth", np.ones(len(faces), dtype=bool))
+    obj = bpy.data.objects.new("face", mesh)
+    obj.rotation_mode = "XYZ"
+    scene.collection.objects.link(obj)
+    height, width = albedo.shape[:2]
+    image = bpy.data.images.new("albedo", width, height)
+    rgba = np.concatenate([albedo[::-1], np.ones((height, width, 1), np.float32)], -1)
+    image.pixels.foreach_set(rgba.astype(np.float32).ravel())
+    material = bpy.data.materials.new("albedo")
+    if material.node_tree is None:
+        material.use_nodes = True
+    nodes = material.node_tree.nodes
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    material.node_tree.links.new(tex.outputs["Color"], nodes["Principled BSDF"].inputs["Base Color"])
+    mesh.materials.append(material)
+    camera_data = bpy.data.cameras.new("camera")
+    camera_data.lens = lens
+    camera = bpy.data.objects.new("camera", camera_data)
+    scene.collection.objects.link(camera)
+    camera.location = (0.0, -distance, FACE_CENTER_Z_M)
+    camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    scene.camera = camera
+    scene.render.engine = "BLENDER_WORKBENCH"
+    shading = scene.display.shading
+    shading.light = "STUDIO"
+    shading.color_type = "TEXTURE"
+    shading.show_specular_highlight = False
+    shading.background_type = "VIEWPORT"
+    shading.background_color = BACKGROUND_RGB
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.image_settings.file_format = "PNG"
+    return scene, obj, mesh
+
+
+def render(sequence: Path, out_dir: Path, size: int, lens: float, distance: float) -> int:
+    import bpy
+
+    data = np.load(sequence, allow_pickle=False)
+    positions = data["positions"]
+    count = len(positions)
+    rotation = data["rotation"] if "rotation" in data else np.zeros((count, 3))
+    location = data["location"] if "location" in data else np.zeros((count, 3))
+    scene, obj, mesh = build_scene(
+        data["faces"], data["uv"], positions[0], data["albedo"], size, lens, distance
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for t in range(count):
+        mesh.vertices.foreach_set("co", positions[t].astype(np.float32).ravel())
+        mesh.update()
+        obj.rotation_euler = tuple(float(v) for v in rotation[t])
+        obj.location = tuple(float(v) for v in location[t])
+        scene.render.filepath = str(out_dir / f"frame_{t:05d}.png")
+        bpy.ops.render.render(write_still=True)
+    return count
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sequence", type=Path)
+    parser.add_argument("out_dir", type=Path)
+    parser.add_argument("--size", type=int, default=480)
+    parser.add_argument("--lens", type=float, default=LENS_MM)
+    parser.add_argument("--distance", type=float, default=DISTANCE_M)
+    args = parser.parse_args(argv)
+    count = render(args.sequence, args.out_dir, args.size, args.lens, args.distance)
+    print(f"rendered {count} frames to {args.out_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
