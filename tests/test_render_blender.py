@@ -31,6 +31,17 @@ from ml_backend.render.shading import neutral_sh  # noqa: E402
 pytestmark = pytest.mark.blender
 
 SENSOR_WIDTH_MM = 36.0
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Small tensors: one intra-op thread avoids OpenMP spin-waiting on the shared 2-core box."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 EULER_XYZ = (0.35, -0.25, 0.6)
 LOCATION_M = (0.015, -0.05, -0.01)
 

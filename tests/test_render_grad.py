@@ -18,6 +18,17 @@ from ml_backend.render.renderer import FaceRenderer  # noqa: E402
 from ml_backend.render.shading import A_0, C_0, neutral_sh, sh_irradiance, vertex_normals  # noqa: E402
 
 F64 = torch.float64
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Small tensors: one intra-op thread avoids OpenMP spin-waiting on the shared 2-core box."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 SIZE = 16
 
 
@@ -166,3 +177,41 @@ def test_bad_inputs_raise() -> None:
         renderer(cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64))
     with pytest.raises(InputError, match="Region ids"):
         FaceRenderer(mesh.faces, mesh.uv, parsing_uv=np.full((4, 4), NUM_REGIONS, np.uint8))
+
+
+def test_template_outputs_shapes_and_mask_excludes_eyeballs_and_mouth() -> None:
+    from ml_backend import template
+    from ml_backend.template.labels import EYEBALL, MOUTH_INTERIOR, SKIN
+
+    face = template.load()
+    renderer = FaceRenderer.from_template(face, size_px=128)
+    jaw_open = np.array(face.blendshapes[face.index("jawOpen")])
+    vertices = torch.as_tensor(np.stack([np.array(face.neutral), jaw_open]))
+    cam = pose_to_camera(vertices, torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.2]]).repeat(2, 1))
+    background = torch.rand(3, 128, 128)
+    out = renderer(
+        cam,
+        torch.as_tensor(np.array(face.albedo)).permute(2, 0, 1),
+        neutral_sh(2, device="cpu", dtype=torch.float32),
+        background=background,
+    )
+    assert out.image.shape == (2, 3, 128, 128) and out.parsing.shape == (2, NUM_REGIONS, 128, 128)
+    assert out.landmarks68.shape == (2, 68, 2) and out.landmarks468.shape == (2, 468, 2)
+    assert out.depth.shape == (2, 1, 128, 128) and out.tri_ids.dtype == torch.int64
+    part = torch.as_tensor(face.face_part.astype(np.int64))[out.tri_ids.clamp_min(0)]
+    covered = out.tri_ids >= 0
+    eyes = covered & (part == EYEBALL)
+    mouth = covered[1] & (part[1] == MOUTH_INTERIOR)
+    assert eyes[0].sum() > 10 and mouth.sum() > 10  # the open jaw shows the mouth interior
+    assert (out.mask[:, 0][eyes] == 0).all() and (out.mask[1, 0][mouth] == 0).all()
+    assert (out.mask[:, 0][covered & (part == SKIN)] == 1).all()
+    # The rendered parsing map labels those pixels as eyes / mouth interior.
+    assert (
+        out.parsing[:, Region.EYES][eyes].mean() > 0.5
+        and out.parsing[1, Region.MOUTH_INTERIOR][mouth].mean() > 0.5
+    )
+    torch.testing.assert_close(out.parsing.sum(1), torch.ones(2, 128, 128))
+    # Landmarks are the projected template vertices; the 468 set is MediaPipe's vertices 0..467.
+    torch.testing.assert_close(
+        out.landmarks468[:, :5], renderer.k[0, 0] * cam[:, :5, :2] / cam[:, :5, 2:] + 64.0
+    )

@@ -145,6 +145,7 @@ class FaceRenderer(torch.nn.Module):
         template: Template,
         *,
         size_px: int = CROP_SIZE,
+        raster_threads: int = DEFAULT_RASTER_THREADS,
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
     ) -> FaceRenderer:
@@ -157,6 +158,7 @@ class FaceRenderer(torch.nn.Module):
             landmarks68=template.landmarks68,
             landmarks468=template.landmarks468,
             size_px=size_px,
+            raster_threads=raster_threads,
             device=device,
             dtype=dtype,
         )
