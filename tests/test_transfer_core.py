@@ -139,6 +139,7 @@ def test_auto_alignment_same_topology_and_mediapipe_prefix(face) -> None:
     prefix = align(to_target_frame(vertices), neutral, face.landmarks468)
     assert prefix.method == "MediaPipe landmarks" and prefix.num_points == 468
     np.testing.assert_allclose(prefix.similarity.apply(to_target_frame(vertices)), vertices, atol=1e-6)
+    np.testing.assert_allclose(prefix.point_map.apply(to_target_frame(vertices)), vertices, atol=1e-6)
 
 
 def test_unrelated_mesh_needs_marked_points(face) -> None:
@@ -239,7 +240,7 @@ def retopo_transfer(face, persona):
     result = transfer_textures(
         SourceSurface.from_persona(persona),
         TargetSurface(target_vertices, triangles, corner_uv),
-        alignment.similarity,
+        alignment.point_map,
         TEXTURE,
     )
     return vertices, triangles, truth_uv, target_uv, result
@@ -284,7 +285,7 @@ def test_transfer_finds_the_corresponding_persona_point(face, persona) -> None:
     code = np.dstack([texel_centers_uv(size), np.full((size, size), 0.5)]).astype(np.float32)
     source = SourceSurface(persona.neutral, persona.faces, persona.uv, code)
     target_vertices = to_target_frame(vertices)
-    similarity = align(target_vertices, persona.neutral, face.landmarks468).similarity
+    similarity = align(target_vertices, persona.neutral, face.landmarks468).point_map
     result = transfer_textures(
         source, TargetSurface(target_vertices, triangles, target_uv[triangles]), similarity, size
     )
@@ -297,10 +298,10 @@ def test_transfer_finds_the_corresponding_persona_point(face, persona) -> None:
     )
 
 
-def stylized(face: template_module.Template) -> np.ndarray:
-    """The template with eyes (and the skin around them) scaled up 1.4x about the eye centers."""
-    vertices = np.array(face.neutral, np.float64)
-    for center in face.eye_centers:
+def stylized(points: np.ndarray, eye_centers: np.ndarray) -> np.ndarray:
+    """``points (N, 3)`` with the eyes (and the skin around them) scaled up 1.4x about the eye centers."""
+    vertices = np.array(points, np.float64)
+    for center in eye_centers:
         falloff = np.clip(1 - np.linalg.norm(vertices - center, axis=1) / 0.03, 0, 1) ** 2
         vertices = center + (vertices - center) * (1 + 0.4 * falloff)[:, None]
     return vertices
@@ -309,7 +310,7 @@ def stylized(face: template_module.Template) -> np.ndarray:
 def test_shared_topology_reads_the_persona_exactly_where_the_shape_differs(face, persona) -> None:
     """A stylized head on the persona's topology: per-vertex correspondence keeps every eyelid texel on the
     persona's eyelid (closest-point projection would land elsewhere on the enlarged eyes)."""
-    vertices = stylized(face)
+    vertices = stylized(face.neutral, face.eye_centers)
     triangles = np.asarray(face.faces, np.int64)
     target_uv = warped_uv(np.asarray(face.uv, np.float64))
     size = TEXTURE
@@ -334,6 +335,34 @@ def test_shared_topology_reads_the_persona_exactly_where_the_shape_differs(face,
 
     assert np.percentile(uv_error(exact), 99) < 0.05
     assert np.percentile(uv_error(projected), 90) > 1.0  # why the correspondence matters
+
+
+def test_residual_warp_carries_stylized_features_onto_the_persona(face, persona) -> None:
+    """A stylized head on another topology (the subdivided skin with enlarged eyes): the thin-plate warp
+    through the 468 MediaPipe points puts eye-region texels back on the persona's eyes."""
+    vertices, triangles, truth_uv = subdivided_skin(face)
+    moved = stylized(vertices, face.eye_centers)
+    target_uv = warped_uv(truth_uv)
+    size = TEXTURE
+    code = np.dstack([texel_centers_uv(size), np.full((size, size), 0.5)]).astype(np.float32)
+    source = SourceSurface(persona.neutral, persona.faces, persona.uv, code)
+    target = TargetSurface(to_target_frame(moved), triangles, target_uv[triangles])
+    alignment = align(target.vertices, persona.neutral, face.landmarks468)
+    assert alignment.method == "MediaPipe landmarks"
+    warped = transfer_textures(source, target, alignment.point_map, size)
+    rigid = transfer_textures(source, target, alignment.similarity, size)
+    eye_distance = np.min(np.linalg.norm(vertices[:, None] - face.eye_centers[None], axis=2), axis=1)
+    test = (eye_distance < 0.025) & (sample_uv_map(warped.weight, target_uv) > 0.999)
+    assert test.sum() > 200
+
+    def uv_error(result) -> np.ndarray:
+        found = sample_uv_map(result.albedo, target_uv[test])[:, :2]
+        return np.linalg.norm(found - truth_uv[test], axis=1) * size
+
+    assert np.median(uv_error(warped)) < 0.5 * np.median(uv_error(rigid)), (
+        np.median(uv_error(warped)),
+        np.median(uv_error(rigid)),
+    )
 
 
 def test_far_surface_keeps_the_background(face, persona) -> None:

@@ -219,7 +219,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
             result = transfer_textures(
                 surface,
                 TargetSurface(mesh_data.vertices, mesh_data.triangles, target_uv),
-                alignment.similarity,
+                alignment.point_map,
                 resolution,
                 background,
                 falloff,

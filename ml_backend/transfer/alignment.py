@@ -21,8 +21,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from ..errors import InputError
 
@@ -57,6 +59,8 @@ AUTO_RESIDUAL_FRACTION = 0.08
 the persona points' RMS radius (8 %: a stylized face on the template topology passes, an
 unrelated mesh does not)."""
 MEDIAPIPE_LANDMARKS = 468
+WARP_CHUNK = 1 << 15
+"""Points evaluated per warp call (bounds memory: chunk x centers kernel values)."""
 SAME_TOPOLOGY = "same topology"
 
 
@@ -73,6 +77,65 @@ class Similarity:
         return self.scale * np.asarray(points, dtype=np.float64) @ self.rotation.T + self.translation
 
 
+class PointMap(Protocol):
+    """Anything that maps ``(N, 3)`` target points into the persona frame."""
+
+    def apply(self, points: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class WarpedSimilarity:
+    """The similarity followed by a smooth residual warp that carries each corresponding point exactly
+    onto its persona point: different proportions (big eyes, a long chin) then land on the persona's
+    features instead of next to them.
+
+    The warp is the 3-D biharmonic spline ``f(x) = sum_j w_j |x - c_j| + A [1, x]`` (kernel ``r``,
+    affine part ``A``), interpolating ``offsets`` at ``centers``.  ``centers (N, 3)``: the
+    similarity-mapped target points (persona meters); ``weights (N, 3)``, ``affine (4, 3)``.
+    """
+
+    similarity: Similarity
+    centers: np.ndarray
+    weights: np.ndarray
+    affine: np.ndarray
+
+    def offset(self, points: np.ndarray) -> np.ndarray:
+        """Warp offsets ``(N, 3)`` at persona-frame ``points (N, 3)``."""
+        out = np.empty_like(points)
+        for start in range(0, len(points), WARP_CHUNK):
+            chunk = points[start : start + WARP_CHUNK]
+            kernel = cdist(chunk, self.centers)
+            out[start : start + WARP_CHUNK] = kernel @ self.weights + self.affine[0] + chunk @ self.affine[1:]
+        return out
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform target ``points (N, 3)`` into the persona frame; returns float64 ``(N, 3)``."""
+        moved = self.similarity.apply(points)
+        return moved + self.offset(moved)
+
+
+def residual_warp(similarity: Similarity, source: np.ndarray, target: np.ndarray) -> WarpedSimilarity:
+    """The :class:`WarpedSimilarity` that maps ``source (N, 3)`` target points exactly onto ``target (N, 3)``.
+
+    Points closer than :data:`MIN_EXTENT_M` to an earlier one are merged (a singular system otherwise).
+    """
+    centers = similarity.apply(source)
+    offsets = np.asarray(target, dtype=np.float64) - centers
+    _, keep = np.unique(np.round(centers / MIN_EXTENT_M), axis=0, return_index=True)
+    keep = np.sort(keep)
+    centers, offsets = centers[keep], offsets[keep]
+    count = len(centers)
+    system = np.zeros((count + 4, count + 4))
+    system[:count, :count] = cdist(centers, centers)
+    system[:count, count] = system[count, :count] = 1.0
+    system[:count, count + 1 :] = centers
+    system[count + 1 :, :count] = centers.T
+    rhs = np.zeros((count + 4, 3))
+    rhs[:count] = offsets
+    solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
+    return WarpedSimilarity(similarity, centers, solution[:count], solution[count:])
+
+
 @dataclass(frozen=True)
 class Alignment:
     """A fitted target -> persona similarity with how it was found.
@@ -80,7 +143,9 @@ class Alignment:
     ``method``: "marked", "same topology" or "MediaPipe landmarks"; ``num_points``; ``rms_m``
     residual in persona meters; ``warnings`` for the user; ``correspondence (V_target,)`` the
     persona vertex of each target vertex when the topology is shared (else None), for
-    :func:`~ml_backend.transfer.sampling.transfer_textures`.
+    :func:`~ml_backend.transfer.sampling.transfer_textures`; ``mapping`` target -> persona points
+    (the similarity, plus the residual warp through the corresponding points when those are
+    marked landmarks or the MediaPipe prefix).
     """
 
     similarity: Similarity
@@ -89,6 +154,12 @@ class Alignment:
     rms_m: float
     warnings: tuple[str, ...] = field(default_factory=tuple)
     correspondence: np.ndarray | None = None
+    mapping: PointMap | None = None
+
+    @property
+    def point_map(self) -> PointMap:
+        """What carries target points into the persona frame: the warp when there is one, else the similarity."""
+        return self.mapping if self.mapping is not None else self.similarity
 
 
 def _check_points(points: np.ndarray, what: str) -> np.ndarray:
@@ -183,7 +254,8 @@ def align_marked(
             f"the marked landmarks fit the persona only loosely (RMS {rms * 1000:.1f} mm); check that each "
             "fp_ group sits on the named feature (_L = the character's own left).",
         )
-    return Alignment(similarity, "marked", len(names), rms, warnings)
+    warp = residual_warp(similarity, source, target)
+    return Alignment(similarity, "marked", len(names), rms, warnings, mapping=warp)
 
 
 def align_by_topology(
@@ -203,8 +275,10 @@ def align_by_topology(
         except InputError:
             continue
         if _relative_rms(rms, persona_vertices[persona_index]) <= AUTO_RESIDUAL_FRACTION:
-            shared = persona_index if method == SAME_TOPOLOGY else None
-            return Alignment(similarity, method, len(target_index), rms, correspondence=shared)
+            if method == SAME_TOPOLOGY:
+                return Alignment(similarity, method, len(target_index), rms, correspondence=persona_index)
+            warp = residual_warp(similarity, target_vertices[target_index], persona_vertices[persona_index])
+            return Alignment(similarity, method, len(target_index), rms, mapping=warp)
     return None
 
 

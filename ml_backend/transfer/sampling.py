@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..uvmap import bilinear_stencil, texel_uv
-from .alignment import Similarity
+from .alignment import PointMap
 from .closest import TriangleMeshQuery
 from .mesh_checks import check_triangles
 from .raster import check_corner_uv, rasterize_uv
@@ -187,7 +187,7 @@ def _check_inputs(source: SourceSurface, target: TargetSurface, size: int) -> No
 def transfer_textures(
     source: SourceSurface,
     target: TargetSurface,
-    similarity: Similarity,
+    mapping: PointMap,
     size: int = DEFAULT_SIZE,
     background: Background | None = None,
     falloff: Falloff | None = None,
@@ -204,7 +204,8 @@ def transfer_textures(
     (i', j', k') exactly, with no projection (so big eyes still get the eyelids' colour) and no
     distance falloff; only the border falloff applies.
 
-    ``similarity`` maps target coordinates into the persona frame.  Raises
+    ``mapping`` takes target coordinates into the persona frame (``Alignment.to_persona``'s
+    mapping, or a plain :class:`~ml_backend.transfer.alignment.Similarity`).  Raises
     :class:`~ml_backend.errors.InputError` for malformed inputs and a layout that covers no
     texel; :class:`~ml_backend.errors.CancelledError` when ``cancel`` is set.
     """
@@ -237,9 +238,9 @@ def transfer_textures(
         )
     else:
         query = TriangleMeshQuery(source_vertices, source_faces)
-        closest = query.query(similarity.apply(points))
+        closest = query.query(mapping.apply(points))
         corners, weights, distance = source_faces[closest.face], closest.bary, closest.distance
-        at_centroids = query.query(similarity.apply(centroids))
+        at_centroids = query.query(mapping.apply(centroids))
         centroid_weight = region(source_faces[at_centroids.face], at_centroids.bary, at_centroids.distance)
     weight = region(corners, weights, distance)
     check_cancel(cancel)
