@@ -7,10 +7,13 @@ import time
 
 import numpy as np
 import pytest
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ml_backend.errors import CancelledError, InputError
 from ml_backend.transfer import check_existing_uv, generate_atlas
-from ml_backend.transfer.raster import overlap_fraction
+from ml_backend.transfer.raster import overlap_fraction, rasterize_uv
 
 OVERLAP_LIMIT = 0.001
 """At most 0.1 % of the covered texels may lie under two charts."""
@@ -85,6 +88,31 @@ def test_atlas_triangles_are_not_flipped_or_collapsed(sphere_atlas) -> None:
     stretch = (area_uv / area_uv.sum()) / (area_3d / area_3d.sum())
     assert (area_uv > 0).all()
     assert np.percentile(stretch, 5) > 0.3 and np.percentile(stretch, 95) < 3.0
+
+
+def chart_labels(corner_uv: np.ndarray) -> np.ndarray:
+    """``(F,)`` chart of each UV triangle: triangles sharing a UV corner belong to one chart."""
+    key = np.round(corner_uv.reshape(-1, 2) * 1e6).astype(np.int64)
+    _, corner = np.unique(key, axis=0, return_inverse=True)
+    corner = corner.reshape(-1, 3)
+    count = int(corner.max()) + 1
+    edges = np.concatenate([corner[:, [0, 1]], corner[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    return connected_components(graph, directed=False)[1][corner[:, 0]]
+
+
+def test_atlas_charts_are_padded(sphere_atlas) -> None:
+    """Charts are at least the requested padding (4 px at 512) apart, so bilinear filtering never mixes them."""
+    _, _, atlas, _ = sphere_atlas
+    chart = chart_labels(atlas.corner_uv)
+    raster = rasterize_uv(atlas.corner_uv, 512, 512)
+    label = np.where(raster.covered, chart[np.maximum(raster.face, 0)], -1)
+    assert len(np.unique(label[label >= 0])) == atlas.chart_count
+    gap = min(
+        ndimage.distance_transform_edt(~((label >= 0) & (label != c)))[label == c].min()
+        for c in np.unique(label[label >= 0])
+    )
+    assert gap >= 4
 
 
 def test_non_manifold_mesh_is_reported() -> None:
