@@ -174,16 +174,21 @@ def marker_rig(name: str, with_material: bool) -> bpy.types.Object:
 
 def test_rig_without_uvs_gets_an_atlas_and_keeps_its_material(scene) -> None:
     rig = marker_rig("NoUV", with_material=True)
+    eyes = bpy.data.materials.new("ArtistEyes")
+    rig.data.materials.append(eyes)
+    eye_polygons = np.zeros(len(rig.data.polygons), np.int32)
+    eye_polygons[:40] = 1  # a few polygons use another of the artist's materials
+    rig.data.polygons.foreach_set("material_index", eye_polygons)
     assert len(rig.data.uv_layers) == 0
     result = bpy.ops.facepersona.transfer_albedo(
         source_name="Persona", target_name=rig.name, resolution=TEXTURE
     )
     assert result == {"FINISHED"}
     assert [layer.name for layer in rig.data.uv_layers] == ["FacePersonaAtlas"]
-    assert [m.name for m in rig.data.materials] == ["ArtistSkin", "NoUV_persona_skin"]
+    assert [m.name for m in rig.data.materials] == ["ArtistSkin", "ArtistEyes", "NoUV_persona_skin"]
     index = np.empty(len(rig.data.polygons), np.int32)
     rig.data.polygons.foreach_get("material_index", index)
-    assert (index == 0).all()  # not assigned without Replace Material
+    np.testing.assert_array_equal(index, eye_polygons)  # not assigned without Replace Material
     uv = np.empty(len(rig.data.loops) * 2, np.float32)
     rig.data.uv_layers[0].data.foreach_get("uv", uv)
     rig.data.calc_loop_triangles()
@@ -192,7 +197,7 @@ def test_rig_without_uvs_gets_an_atlas_and_keeps_its_material(scene) -> None:
     corner_uv = uv.reshape(-1, 2)[loops].reshape(-1, 3, 2)
     assert corner_uv.min() >= 0 and corner_uv.max() <= 1
     assert overlap_fraction(corner_uv, 512) < 1e-3
-    albedo = rig.data.materials[1].node_tree.nodes["fp_albedo_static"].image
+    albedo = rig.data.materials[2].node_tree.nodes["fp_albedo_static"].image
     pixels = images.read_image(albedo)[..., :3]
     # the artist's base colour shows where the persona's face region ends
     assert np.isclose(pixels, [0.2, 0.5, 0.8], atol=0.02).all(axis=2).any()
@@ -203,7 +208,8 @@ def test_rig_without_uvs_gets_an_atlas_and_keeps_its_material(scene) -> None:
     assert result == {"FINISHED"}
     assert [layer.name for layer in rig.data.uv_layers] == ["FacePersonaAtlas"]  # reused, not replaced
     rig.data.polygons.foreach_get("material_index", index)
-    assert (index == 2).mean() > 0.5
+    assert (index == 3).mean() > 0.5  # the face's skin polygons now use the new material
+    assert (index[:40] == 1).all()  # the other material's polygons keep it
 
 
 def test_several_uv_layers_use_the_active_render_one(scene) -> None:

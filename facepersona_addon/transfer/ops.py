@@ -122,7 +122,8 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
     padding: bpy.props.IntProperty(name="Atlas Padding", default=4, min=0, max=32, subtype="PIXEL")  # type: ignore[valid-type]
     replace_material: bpy.props.BoolProperty(  # type: ignore[valid-type]
         name="Replace Material",
-        description="Assign the new material to the face's polygons (otherwise it is only added as a new slot)",
+        description="Assign the new material to the face's polygons that use the mesh's main (skin) material "
+        "(otherwise it is only added as a new slot)",
         default=False,
     )
     inner_m: bpy.props.FloatProperty(name="Full Within", default=0.004, min=0.0, subtype="DISTANCE")  # type: ignore[valid-type]
@@ -236,6 +237,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
             "alignment": f"{alignment.method}, {alignment.num_points} points, RMS {alignment.rms_m * 1000:.2f} mm",
             "source": source.label,
             "background": base.source if base is not None else "neutral skin tone",
+            "skin_slot": scene_io.main_slot(target, mesh_data),
         }
         return work, "Transfer albedo"
 
@@ -274,7 +276,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
             np.maximum.at(polygon_weight, mesh_data.polygon, result.face_weight)
             index = np.empty(len(mesh.polygons), dtype=np.int32)
             mesh.polygons.foreach_get("material_index", index)
-            index[polygon_weight > 0] = slot
+            index[(polygon_weight > 0) & (index == plan["skin_slot"])] = slot  # eyes, teeth... keep theirs
             mesh.polygons.foreach_set("material_index", index)
             mesh.update()
         elif slot:

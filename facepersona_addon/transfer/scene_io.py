@@ -172,15 +172,21 @@ def _principled(material: bpy.types.Material) -> bpy.types.Node | None:
     return next((n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None)
 
 
-def main_material(obj: bpy.types.Object, mesh_data: MeshData) -> bpy.types.Material | None:
-    """The material used by most triangles (None when the mesh has none)."""
+def main_slot(obj: bpy.types.Object, mesh_data: MeshData) -> int | None:
+    """Index of the material slot used by most triangles (the skin); None when the mesh has no slot."""
     materials = obj.data.materials
     if not len(materials):
         return None
     index = np.empty(len(obj.data.polygons), dtype=np.int32)
     obj.data.polygons.foreach_get("material_index", index)
     counts = np.bincount(np.clip(index[mesh_data.polygon], 0, len(materials) - 1), minlength=len(materials))
-    return materials[int(counts.argmax())]
+    return int(counts.argmax())
+
+
+def main_material(obj: bpy.types.Object, mesh_data: MeshData) -> bpy.types.Material | None:
+    """The material used by most triangles (None when the mesh has none)."""
+    slot = main_slot(obj, mesh_data)
+    return None if slot is None else obj.data.materials[slot]
 
 
 def base_color(obj: bpy.types.Object, mesh_data: MeshData) -> BaseColor | None:
