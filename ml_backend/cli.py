@@ -24,6 +24,9 @@ VERB_MODULES: tuple[str, ...] = (
     "ml_backend.train.cli",
     "ml_backend.train.table1",
     "ml_backend.engine_cli",
+    "ml_backend.finetune_cli",
+    "ml_backend.demo",
+    "ml_backend.bench_cli",
 )
 """Modules that register verbs, in the order ``--help`` lists them."""
 
