@@ -100,7 +100,7 @@ def bake_base_color(obj: bpy.types.Object, material: bpy.types.Material) -> np.n
 
 def test_transfer_onto_a_cc4_rig_matches_the_persona_when_baked(scene, persona_file) -> None:
     """Bake check: the rig's driven material at smile weight 1 equals eq. 2 of the persona at the same
-    points.  Bound over interior vertices: median |error| < 0.01, 90th percentile < 0.03."""
+    points.  Bound over interior vertices: median |error| < 0.003, 90th percentile < 0.02 (measured 0.0005 / 0.008)."""
     rig, uv = skin_rig()
     start = time.perf_counter()
     result = bpy.ops.facepersona.transfer_albedo(
@@ -130,7 +130,7 @@ def test_transfer_onto_a_cc4_rig_matches_the_persona_when_baked(scene, persona_f
     smiling = bake_base_color(rig, material)
     expected = sample_uv_map(persona.albedo_at(weights), np.asarray(face.uv)[:count][interior])
     error = np.abs(sample_uv_map(smiling, uv[interior]) - expected).max(axis=1)
-    assert np.median(error) < 0.01 and np.percentile(error, 90) < 0.03, (
+    assert np.median(error) < 0.003 and np.percentile(error, 90) < 0.02, (
         np.median(error),
         np.percentile(error, 90),
     )
