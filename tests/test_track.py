@@ -137,6 +137,14 @@ def test_gaze_sign_follows_the_iris() -> None:
     assert looks["eyeLookInLeft"][0] == 0.0
 
 
+def test_gaze_from_iris_landmarks_matches_the_image_estimate() -> None:
+    image, lm = _eye_crop(+4.0)
+    centers = np.stack([0.5 * (lm[a] + lm[b]) + np.array([4.0, 0.0]) for a, b in gaze.EYE_CORNERS])
+    from_iris = gaze.gaze_from_iris(centers, lm)
+    np.testing.assert_allclose(from_iris, gaze.gaze_angles(image, lm), atol=0.08)
+    assert np.isnan(gaze.gaze_from_iris(np.full((2, 2), np.nan), lm)).all()
+
+
 def test_track_astronaut_landmarks_stay_close(astronaut_workdir: Path) -> None:
     motion, report = track_with_report(astronaut_workdir, options=TrackOptions(models_dir=NO_MODELS))
     assert motion.num_frames == 16 and motion.fps == pytest.approx(30.0)

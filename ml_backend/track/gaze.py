@@ -1,6 +1,7 @@
 """Eye gaze from the crop image: the dark iris inside the FaceMesh eyelid contour.
 
-FaceMesh's 468 points have no iris, and the lids follow gaze only vertically, so the iris is
+When the analysis has FaceMesh iris landmarks (``analyze --iris``) their centers are used;
+otherwise (the 468 points have no iris, and the lids follow gaze only vertically) the iris is
 located in the (224 px, eye line horizontal) crop itself: inside each eye's lid polygon, the
 pixels darker than the midpoint of the iris (10th percentile) and sclera (90th) brightness are
 weighted by how much darker they are, and their centroid is the iris center.  Its offset from the eye center, in units of
@@ -67,6 +68,13 @@ def _eye_gaze(gray: np.ndarray, landmarks: np.ndarray, side: int) -> tuple[float
     if weight.sum() <= 0:
         return np.nan, np.nan
     center = np.array([(xs + 0.5) @ weight, (ys + 0.5) @ weight]) / weight.sum()
+    return _angles(center, landmarks, side)
+
+
+def _angles(center: np.ndarray, landmarks: np.ndarray, side: int) -> tuple[float, float]:
+    """(pitch down, yaw toward the subject's left) of an iris center, both crop pixels."""
+    outer, inner = (landmarks[i] for i in EYE_CORNERS[side])
+    width = float(np.linalg.norm(inner - outer))
     eye_center = 0.5 * (outer + inner)
     axis = (inner - outer) / width if side == 0 else (outer - inner) / width  # toward the subject's left
     normal = np.array([-axis[1], axis[0]])  # image "down" when the eye line is horizontal
@@ -74,6 +82,26 @@ def _eye_gaze(gray: np.ndarray, landmarks: np.ndarray, side: int) -> tuple[float
     yaw = float(offset @ axis) / (0.5 * width) * RAD_PER_HALF_WIDTH
     pitch = float(offset @ normal) / (0.5 * width) * RAD_PER_HALF_WIDTH * PITCH_GAIN
     return pitch, yaw
+
+
+def gaze_from_iris(iris_centers: np.ndarray, crop_landmarks: np.ndarray) -> np.ndarray:
+    """Eye angles ``(2, 2)`` (as :func:`gaze_angles`) from FaceMesh iris centers.
+
+    ``iris_centers``: (2, 2) crop pixels, [subject's right, left eye] (the analysis's order);
+    NaN rows give NaN angles.  Closed eyes give NaN as in :func:`gaze_angles`.
+    """
+    out = np.full((2, 2), np.nan)
+    for side, row in ((0, 1), (1, 0)):  # output rows: left eye first
+        center = np.asarray(iris_centers[side], np.float64)
+        upper, lower = (crop_landmarks[i] for i in EYE_LIDS[side])
+        outer, inner = (crop_landmarks[i] for i in EYE_CORNERS[side])
+        width = float(np.linalg.norm(inner - outer))
+        if not np.all(np.isfinite(center)) or width < 2.0:
+            continue
+        if float(np.linalg.norm(upper - lower)) / width < MIN_OPENNESS:
+            continue
+        out[row] = _angles(center, crop_landmarks, side)
+    return out
 
 
 def gaze_angles(crop_u8: np.ndarray, crop_landmarks: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ import logging
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -60,9 +61,10 @@ class TrackOptions:
     """With a neutral frame, also make its head rotation the rest pose."""
     refine: str = "auto"
     """"auto": refine frames whose TrackNet NME exceeds ``refine_nme``; "always"; "never"."""
-    refine_nme: float = 0.04
-    """NME (per inter-ocular distance) above which TrackNet is not trusted: 4 % is about 2.5 px
-    on a 224 px crop, where errors become visible on the lips and lids."""
+    refine_nme: float = 0.025
+    """NME (per inter-ocular distance) above which TrackNet is not trusted: 2.5 % is about 1.7 px
+    on a 224 px crop (inter-ocular ~68 px).  With 4 % the demo kept a briefly fine-tuned
+    TrackNet's raw estimate on 40 of 96 sample frames, whose FaceMesh fit is ~2.5 %."""
     refine_iterations: int = fitting.MAX_ITERATIONS
     gaze: bool = True
     """Estimate eyeLook* channels and eye rotations from the iris."""
@@ -110,6 +112,19 @@ def _check_topology(persona: Persona) -> np.ndarray:
             f"needs the {template.template_id!r} topology ({template.num_vertices} vertices): run personalize again"
         )
     return template.landmarks468
+
+
+def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.ndarray:
+    """Gaze of one frame: from the iris landmarks when analyzed with them, else from the crop image."""
+    from ..video.crops import transform_points
+
+    iris = getattr(analysis, "iris", None)
+    if iris is not None and np.all(np.isfinite(iris[position, :, 0])):
+        centers = transform_points(
+            np.asarray(iris[position, :, 0], np.float64), analysis.crop_matrices[position]
+        )
+        return gaze.gaze_from_iris(centers, crop_landmarks)
+    return gaze.gaze_angles(np.asarray(analysis.crops[position]), crop_landmarks)
 
 
 def track_with_report(
@@ -218,9 +233,7 @@ def track_with_report(
     # 3. Gaze.
     eye_angles = None
     if options.gaze:
-        angles = np.stack(
-            [gaze.gaze_angles(np.asarray(analysis.crops[p]), targets[j]) for j, p in enumerate(positions)]
-        )
+        angles = np.stack([_frame_gaze(analysis, p, targets[j]) for j, p in enumerate(positions)])
         eye_angles = gaze.fill_gaps(angles)
 
     # 4. Smoothing in the crop camera (the crop follows FaceMesh frame by frame, so fast head
