@@ -143,3 +143,17 @@ def test_bench_prints_one_table(capsys: pytest.CaptureFixture[str]) -> None:
     text = "\n".join(table)
     for key in ("machine", "analyze", "personalize", "track (", "ms/frame", "NME", "CPUs"):
         assert key in text
+
+
+def test_inference_modules_do_not_import_torch() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['torch'] = None; sys.modules['bpy'] = None\n"
+        "import ml_backend.personalize, ml_backend.track, ml_backend.runtime.nets, ml_backend.engine_cli\n"
+        "import ml_backend.finetune_cli, ml_backend.demo, ml_backend.bench_cli\n"
+        "import ml_backend.cli; ml_backend.cli.build_parser()\n"
+        "assert 'onnx' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
