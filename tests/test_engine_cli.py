@@ -22,7 +22,7 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from ml_backend.video import analyze
 
     root = tmp_path_factory.mktemp("cli")
-    video, _ = jittered_video(root / "astro.mp4", 8, seed=1)
+    video, _ = jittered_video(root / "astro.mp4", 6, seed=1)
     analyze(video, root / "work", select=3)
     return root / "work"
 
@@ -59,9 +59,9 @@ def test_personalize_track_export(workdir: Path, tmp_path: Path, capsys: pytest.
     )
     assert code == 0
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert final["motion"] == str(motion_path) and final["frames"] == 8 and final["nme"] < 0.1
+    assert final["motion"] == str(motion_path) and final["frames"] == 6 and final["nme"] < 0.1
     motion = motion_format.load(motion_path)
-    assert motion.num_frames == 8 and "jawOpen" in motion.names
+    assert motion.num_frames == 6 and "jawOpen" in motion.names
     assert csv.read_text().startswith("Timecode,BlendShapeCount,EyeBlinkLeft")
     obj = tmp_path / "face.obj"
     csv2 = tmp_path / "again.csv"
