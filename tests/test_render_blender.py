@@ -5,41 +5,31 @@ fit, focal length in mm = focal_px * sensor_width / width, zero shift (principal
 center); it sits at the default camera position (Blender -Y, ``DEFAULT_DISTANCE_M``)
 looking +Y.  The object uses rotation_mode 'XYZ' and the location whose camera-frame
 translation is ``camera.blender_to_camera(location)``.
+
+Blender runs in a child process (this file executed as a script): importing bpy into the
+pytest process breaks later torch code there (``torch.optim`` segfaults after bpy is loaded).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-torch = pytest.importorskip("torch")
-pytest.importorskip("numba")
+from ml_backend.camera import CROP_FOCAL_PX, CROP_SIZE, DEFAULT_DISTANCE_M, blender_to_camera
+from ml_backend.render.meshes import uv_sphere
 
-from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
-from mathutils import Vector  # noqa: E402
-
-from ml_backend.camera import CROP_FOCAL_PX, CROP_SIZE, DEFAULT_DISTANCE_M, blender_to_camera  # noqa: E402
-from ml_backend.render.meshes import uv_sphere  # noqa: E402
-from ml_backend.render.pose import pose_to_camera  # noqa: E402
-from ml_backend.render.renderer import FaceRenderer  # noqa: E402
-from ml_backend.render.shading import neutral_sh  # noqa: E402
-
-pytestmark = pytest.mark.blender
+pytestmark = [
+    pytest.mark.blender,
+    pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="needs the bpy module"),
+]
 
 SENSOR_WIDTH_MM = 36.0
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Small tensors: one intra-op thread avoids OpenMP spin-waiting on the shared 2-core box."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 EULER_XYZ = (0.35, -0.25, 0.6)
@@ -57,6 +47,11 @@ def _blob() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _blender_render(vertices: np.ndarray, faces: np.ndarray, out_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Silhouette (H, W) bool and projected vertices (V, 2) px from Blender (call in a child process)."""
+    import bpy
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     mesh = bpy.data.meshes.new("blob")
@@ -102,10 +97,27 @@ def _blender_render(vertices: np.ndarray, faces: np.ndarray, out_path: Path) -> 
     return silhouette, pixels
 
 
+def _blender_in_child(
+    vertices: np.ndarray, faces: np.ndarray, tmp_path: Path
+) -> tuple[np.ndarray, np.ndarray]:
+    np.savez(tmp_path / "mesh.npz", vertices=vertices, faces=faces)
+    command = [sys.executable, __file__, str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    with np.load(tmp_path / "blender.npz") as result:
+        return result["silhouette"], result["pixels"]
+
+
 def test_silhouette_and_projection_agree_with_blender(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("numba")
+    from ml_backend.render.pose import pose_to_camera
+    from ml_backend.render.renderer import FaceRenderer
+    from ml_backend.render.shading import neutral_sh
+
     vertices, faces, uv = _blob()
     landmark_idx = np.arange(0, len(vertices), 37)
-    silhouette_bl, pixels_bl = _blender_render(vertices, faces, tmp_path / "blob.png")
+    silhouette_bl, pixels_bl = _blender_in_child(vertices, faces, tmp_path)
 
     renderer = FaceRenderer(faces, uv, landmarks68=landmark_idx, dtype=torch.float64)
     translation = torch.as_tensor(blender_to_camera(np.array(LOCATION_M)))[None]
@@ -122,3 +134,10 @@ def test_silhouette_and_projection_agree_with_blender(tmp_path: Path) -> None:
     assert iou > 0.98, f"silhouette IoU with Blender {iou:.4f}"
     error_px = np.linalg.norm(out.landmarks68[0].numpy() - pixels_bl[landmark_idx], axis=1)
     assert error_px.max() < 0.5, f"landmark projection differs from Blender by {error_px.max():.3f} px"
+
+
+if __name__ == "__main__":
+    job = Path(sys.argv[1])
+    with np.load(job / "mesh.npz") as mesh:
+        silhouette, pixels = _blender_render(mesh["vertices"], mesh["faces"], job / "blob.png")
+    np.savez(job / "blender.npz", silhouette=silhouette, pixels=pixels)

@@ -65,18 +65,17 @@ def perspective_barycentrics(
     """
     n_vertices = screen_xy.shape[1]
     corner = frags.batch.unsqueeze(1) * n_vertices + faces[frags.face]  # (N, 3) rows of (B*V)
-    xy = screen_xy.reshape(-1, 2)[corner]  # (N, 3, 2)
-    z = depth.reshape(-1)[corner]  # (N, 3)
-    px = frags.col.to(xy.dtype) + 0.5
-    py = frags.row.to(xy.dtype) + 0.5
-    x0, x1, x2 = xy[:, 0, 0], xy[:, 1, 0], xy[:, 2, 0]
-    y0, y1, y2 = xy[:, 0, 1], xy[:, 1, 1], xy[:, 2, 1]
+    xyz = torch.cat([screen_xy, depth.unsqueeze(-1)], dim=-1).reshape(-1, 3)[corner]  # (N, 3 corners, 3)
+    px = frags.col.to(xyz.dtype) + 0.5
+    py = frags.row.to(xyz.dtype) + 0.5
+    x0, x1, x2 = xyz[:, 0, 0], xyz[:, 1, 0], xyz[:, 2, 0]
+    y0, y1, y2 = xyz[:, 0, 1], xyz[:, 1, 1], xyz[:, 2, 1]
     e0 = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1)
     e1 = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2)
     e2 = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0)
     area = e0 + e1 + e2
     area = torch.where(area.abs() < AREA_EPS_PX2, torch.full_like(area, AREA_EPS_PX2), area)
-    q = torch.stack([e0, e1, e2], dim=1) / (area.unsqueeze(1) * z)
+    q = torch.stack([e0, e1, e2], dim=1) / (area.unsqueeze(1) * xyz[:, :, 2])
     inv_depth = q.sum(1)
     return q / inv_depth.unsqueeze(1), 1.0 / inv_depth
 
@@ -102,7 +101,7 @@ def interpolate(
         corners = attributes.reshape(-1, attributes.shape[-1])[rows]
     else:
         raise InputError(f"attributes must be (B, V, C) or (V, C), got {tuple(attributes.shape)}")
-    return torch.einsum("nk,nkc->nc", bary, corners)
+    return (corners * bary.unsqueeze(-1)).sum(1)
 
 
 def uv_to_grid(uv: torch.Tensor) -> torch.Tensor:

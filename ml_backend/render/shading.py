@@ -57,7 +57,9 @@ def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
         raise InputError(f"vertex_normals: vertices must be (B, V, 3), got {tuple(vertices.shape)}")
     v0, v1, v2 = (vertices[:, faces[:, i]] for i in range(3))
     face_n = torch.linalg.cross(v1 - v0, v2 - v0)  # length = 2 x area: area weighting
-    summed = torch.zeros_like(vertices).index_add(1, faces.reshape(-1), face_n.repeat_interleave(3, dim=1))
+    summed = torch.zeros_like(vertices)
+    for corner in range(3):
+        summed = summed.index_add(1, faces[:, corner], face_n)
     return summed / torch.sqrt((summed * summed).sum(-1, keepdim=True) + NORMAL_EPS)
 
 
@@ -109,8 +111,18 @@ def neutral_sh(batch: int, *, device: torch.device, dtype: torch.dtype) -> torch
 
 
 def sh_irradiance_packed(normals: torch.Tensor, gamma: torch.Tensor, batch: torch.Tensor) -> torch.Tensor:
-    """:func:`sh_irradiance` for packed pixels: normals (N, 3), gamma (B, 27), batch (N,) -> (N, 3)."""
+    """:func:`sh_irradiance` for packed pixels: normals (N, 3), gamma (B, 27), batch (N,) -> (N, 3).
+
+    ``batch`` must be sorted (as :func:`~.interpolate.fragments_from_ids` makes it): each batch
+    item's pixels are one matrix product with its (9, 3) lighting.
+    """
     if gamma.ndim != 2 or gamma.shape[1] != SH_COEFFS:
         raise InputError(f"SH coefficients must be (B, {SH_COEFFS}), got {tuple(gamma.shape)}")
-    per_pixel = gamma.view(-1, 3, SH_PER_CHANNEL)[batch]  # (N, 3, 9)
-    return (sh_basis(normals).unsqueeze(1) * per_pixel).sum(-1)
+    basis = sh_basis(normals)  # (N, 9)
+    counts = torch.bincount(batch, minlength=gamma.shape[0]).tolist()
+    if batch.numel() > 1 and not bool((batch[1:] >= batch[:-1]).all()):
+        raise InputError(
+            "packed pixels must be sorted by batch item (use render.interpolate.fragments_from_ids)"
+        )
+    lights = gamma.view(-1, 3, SH_PER_CHANNEL).transpose(1, 2)  # (B, 9, 3)
+    return torch.cat([part @ lights[b] for b, part in enumerate(basis.split(counts))])
