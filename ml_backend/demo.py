@@ -255,6 +255,8 @@ def run_demo(
                 f"held-out landmark NME {b['landmark_nme']:.4f} -> {a['landmark_nme']:.4f}, "
                 f"photometric {b['photometric_l21']:.4f} -> {a['photometric_l21']:.4f}",
             )
+            for note in result.notes:
+                _say(said, f"  fine-tune: {note}")
     else:
         _say(said, "fine-tuning skipped (--finetune-seconds 0)")
     persona_path = out / "persona.persona"
@@ -329,8 +331,10 @@ def run_demo(
     _timed(times, "preview_s", start)
     files["preview"] = str(preview)
 
-    astronaut = _astronaut(out, models_dir, motion_path)
-    files.update(astronaut)
+    try:
+        files.update(_astronaut(out, models_dir, motion_path))
+    except ImportError as error:
+        _say(said, f"astronaut step skipped: {error} (scikit-image provides the photo)")
     times["total_s"] = round(time.monotonic() - begin, 1)
     result_report = {
         "said": said,

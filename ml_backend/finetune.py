@@ -99,6 +99,7 @@ class FinetuneResult:
     after: dict[str, float] = field(default_factory=dict)
     train_frames: list[int] = field(default_factory=list)
     holdout_frames: list[int] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
@@ -424,6 +425,12 @@ def finetune(
         start,
     )
     result.before, result.after = before, after
+    if np.array_equal(train_pos, held_pos):
+        result.notes.append("no frame outside the selection: the errors are measured on the training frames")
+    if "FRESHLY INITIALISED" in start or "UNTRAINED" in start:
+        result.notes.append(
+            f"started from {start}: the gain is over untrained nets, not over shipped weights"
+        )
     _write_report(result)
     progress(1.0, f"done: {result.persona_path}")
     return result

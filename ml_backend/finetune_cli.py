@@ -84,4 +84,6 @@ def run(args: argparse.Namespace) -> int:
             f"photometric {b['photometric_l21']:.4f} -> {a['photometric_l21']:.4f}\n"
             f"  persona: {result.persona_path}\n  models: {result.models_dir}\n  report: {result.report_path}"
         )
+        for note in result.notes:
+            print(f"  note: {note}")
     return 0
