@@ -31,8 +31,10 @@ CANCEL_GRACE_S = 10.0
 class Job(ABC):
     """Base: a unit of work with progress, cancel and a result or an error."""
 
-    def __init__(self, label: str) -> None:
+    def __init__(self, label: str, abandon_on_cancel: bool = False) -> None:
         self.label = label
+        self.abandon_on_cancel = abandon_on_cancel
+        """Esc ends the operator at once and the result is dropped when it comes (work that cannot stop)."""
         self.cancel_event = threading.Event()
         self.messages: queue.Queue[tuple[float, str]] = queue.Queue()
         self.result: Any = None
@@ -82,15 +84,19 @@ class Job(ABC):
         return items
 
 
-class ThreadJob(Job):
-    """``work(progress=..., cancel=...)`` in a worker thread (numpy / onnxruntime work releases the GIL)."""
+Work = Callable[[Callable[[float, str], None], threading.Event], Any]
+"""``work(progress, cancel) -> result``: bpy-free, called in the worker thread."""
 
-    def __init__(self, label: str, work: Callable[..., Any]) -> None:
-        super().__init__(label)
+
+class ThreadJob(Job):
+    """``work(progress, cancel)`` in a worker thread (numpy / onnxruntime work releases the GIL)."""
+
+    def __init__(self, label: str, work: Work, abandon_on_cancel: bool = False) -> None:
+        super().__init__(label, abandon_on_cancel)
         self.work = work
 
     def run(self) -> Any:
-        return self.work(progress=self.progress, cancel=self.cancel_event)
+        return self.work(self.progress, self.cancel_event)
 
 
 class ProcessJob(Job):
@@ -152,9 +158,9 @@ class ProcessJob(Job):
                 return
 
 
-def is_modal(op: bpy.types.Operator) -> bool:
-    """Modal (non-blocking) only when invoked from the UI of an interactive Blender."""
-    return not bpy.app.background and op.options.is_invoke
+def is_modal(op: bpy.types.Operator, context: bpy.types.Context) -> bool:
+    """Modal (non-blocking) only when invoked from the UI of an interactive Blender (bl_pkg's rule)."""
+    return not bpy.app.background and op.options.is_invoke and context.window is not None
 
 
 class BackgroundJobOperator:
@@ -184,7 +190,7 @@ class BackgroundJobOperator:
         except FacePersonaError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        if not is_modal(self):
+        if not is_modal(self, context):
             job.run_blocking()
             return self._complete(context, job)
         job.start()
@@ -198,6 +204,10 @@ class BackgroundJobOperator:
         job, timer = BackgroundJobOperator._jobs[id(self)]
         if event.type == "ESC" and event.value == "PRESS":
             job.cancel()
+            if job.abandon_on_cancel:
+                self._end_modal(context, job, timer)
+                self.report({"WARNING"}, f"{job.label}: cancelled, nothing was changed")
+                return {"CANCELLED"}
             context.workspace.status_text_set(f"FacePersona: cancelling {job.label}...")
             return {"RUNNING_MODAL"}
         if event.type != "TIMER":
@@ -209,11 +219,15 @@ class BackgroundJobOperator:
             context.window_manager.progress_update(job.fraction)
         if not job.done:
             return {"RUNNING_MODAL"}
+        self._end_modal(context, job, timer)
+        return self._complete(context, job)
+
+    def _end_modal(self, context: bpy.types.Context, job: Job, timer: Any) -> None:
         context.window_manager.event_timer_remove(timer)
         context.window_manager.progress_end()
-        context.workspace.status_text_set(None)
-        del BackgroundJobOperator._jobs[id(self)]
-        return self._complete(context, job)
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        BackgroundJobOperator._jobs.pop(id(self), None)
 
     def cancel(self, context: bpy.types.Context) -> None:
         entry = BackgroundJobOperator._jobs.pop(id(self), None)

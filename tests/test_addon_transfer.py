@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import sys
 import threading
 import time
 
@@ -310,7 +311,7 @@ def test_persona_file_source_invoked_like_the_panel_button(scene, persona_file) 
 
 
 def test_background_job_reports_progress_result_errors_and_cancel(installed_extension: str) -> None:
-    jobs = importlib.import_module(f"{installed_extension}.transfer.jobs")
+    jobs = importlib.import_module(f"{installed_extension}.jobs")
     seen = threading.Event()
 
     def work(progress, cancel):
@@ -319,18 +320,38 @@ def test_background_job_reports_progress_result_errors_and_cancel(installed_exte
         cancel.wait(5)
         return "cancelled" if cancel.is_set() else "done"
 
-    job = jobs.BackgroundJob(work, "test").start()
+    job = jobs.ThreadJob("test", work)
+    job.start()
     assert seen.wait(5)
-    assert job.progress() == (0.5, "half") and not job.done
-    with pytest.raises(RuntimeError, match="still running"):
-        job.result()
+    assert not job.done
     job.cancel()
-    assert job.wait(5) and job.result() == "cancelled"
+    for _ in range(50):
+        if job.done:
+            break
+        time.sleep(0.1)
+    assert job.done and job.result == "cancelled" and job.error is None
+    assert job.drain() == [(0.5, "half")] and job.fraction == 0.5
 
     def failing(progress, cancel):
         raise ValueError("boom")
 
-    broken = jobs.BackgroundJob(failing, "broken").start()
-    assert broken.wait(5)
-    with pytest.raises(ValueError, match="boom"):
-        broken.result()
+    broken = jobs.ThreadJob("broken", failing)
+    broken.run_blocking()
+    assert isinstance(broken.error, ValueError)
+
+
+def test_process_job_reads_json_progress_and_result(installed_extension: str) -> None:
+    jobs = importlib.import_module(f"{installed_extension}.jobs")
+    script = (
+        "import json\n"
+        "print(json.dumps({'progress': 0.25, 'message': 'quarter'}))\n"
+        "print('not json')\n"
+        "print(json.dumps({'progress': 1.0, 'message': 'done', 'result': {'persona': 'p.fpersona'}}))\n"
+    )
+    job = jobs.ProcessJob("child", [sys.executable, "-c", script])
+    job.run_blocking()
+    assert job.error is None and job.result == {"persona": "p.fpersona"}
+    assert job.fraction == 1.0 and job.message == "done"
+    failing = jobs.ProcessJob("child", [sys.executable, "-c", "import sys; sys.exit('no torch here')"])
+    failing.run_blocking()
+    assert "no torch here" in str(failing.error)

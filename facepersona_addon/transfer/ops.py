@@ -18,10 +18,10 @@ import bpy
 import numpy as np
 
 from ..blender_io import dynamic_albedo
+from ..jobs import BackgroundJobOperator, Job, ThreadJob
 from ..persona.build import unique_name
 from ..reporting import lookup
 from . import scene_io
-from .jobs import ModalJobMixin, Work
 
 ATLAS_LAYER_NAME = "FacePersonaAtlas"
 UV_MODES = (
@@ -102,7 +102,7 @@ class _Outcome:
     result: Any
 
 
-class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
+class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
     """Carry the persona's static and dynamic albedo onto the target rig: new maps in the target's UV space and a shape-key-driven material in a new slot"""
 
     bl_idname = "facepersona.transfer_albedo"
@@ -130,7 +130,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
     outer_m: bpy.props.FloatProperty(name="Fade Out At", default=0.012, min=0.0001, subtype="DISTANCE")  # type: ignore[valid-type]
     border_m: bpy.props.FloatProperty(name="Border Fade", default=0.012, min=0.0, subtype="DISTANCE")  # type: ignore[valid-type]
 
-    def prepare(self, context: bpy.types.Context) -> tuple[Work, str]:
+    def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend import template
         from ml_backend.errors import InputError
         from ml_backend.progress import sub_progress
@@ -239,7 +239,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
             "background": base.source if base is not None else "neutral skin tone",
             "skin_slot": scene_io.main_slot(target, mesh_data),
         }
-        return work, "Transfer albedo"
+        return ThreadJob("Transfer albedo", work, abandon_on_cancel=True)
 
     def finish(self, context: bpy.types.Context, outcome: _Outcome) -> list[str]:
         from ml_backend.errors import InputError
@@ -293,7 +293,7 @@ class FACEPERSONA_OT_transfer_albedo(ModalJobMixin, bpy.types.Operator):
         return warnings
 
 
-class FACEPERSONA_OT_generate_uv_atlas(ModalJobMixin, bpy.types.Operator):
+class FACEPERSONA_OT_generate_uv_atlas(BackgroundJobOperator, bpy.types.Operator):
     """Make a new non-overlapping UV layer with xatlas, charts packed for the texture size (existing layers are kept)"""
 
     bl_idname = "facepersona.generate_uv_atlas"
@@ -305,7 +305,7 @@ class FACEPERSONA_OT_generate_uv_atlas(ModalJobMixin, bpy.types.Operator):
     padding: bpy.props.IntProperty(name="Padding", default=4, min=0, max=32, subtype="PIXEL")  # type: ignore[valid-type]
     layer_name: bpy.props.StringProperty(name="UV Layer", default=ATLAS_LAYER_NAME)  # type: ignore[valid-type]
 
-    def prepare(self, context: bpy.types.Context) -> tuple[Work, str]:
+    def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend.errors import InputError
         from ml_backend.transfer import generate_atlas
         from ml_backend.transfer.mesh_checks import require_manifold
@@ -323,7 +323,7 @@ class FACEPERSONA_OT_generate_uv_atlas(ModalJobMixin, bpy.types.Operator):
             )
 
         self._plan = mesh_data
-        return work, "UV atlas"
+        return ThreadJob("UV atlas", work, abandon_on_cancel=True)
 
     def finish(self, context: bpy.types.Context, atlas: Any) -> list[str]:
         from ml_backend.errors import InputError
