@@ -34,10 +34,9 @@ NEAR_Z_M = 1e-3
 """Triangles with a vertex nearer than this (camera z, meters) are not drawn."""
 
 DEFAULT_RASTER_THREADS = 1
-"""Serial by default: numba's OpenMP pool spin-waits after each parallel call and starves
-torch's threads on a shared machine (measured on the 2-core dev box under load: a render +
-backward iteration of the template at 64 px took ~250 ms CPU with the pool vs ~40 ms without,
-while the z-buffer itself is a few ms either way).  Pass ``threads`` to opt in."""
+"""Serial by default: on the shared 2-core dev box the 2-thread kernel was slower than the
+serial one in every configuration of bench/bench_render.py, and numba's OpenMP pool adds
+spinning threads that compete with torch's.  Pass ``threads`` to opt in on bigger machines."""
 
 BACKGROUND_ID = -1
 """Triangle id stored where no triangle covers the pixel center."""
