@@ -215,3 +215,19 @@ def test_template_outputs_shapes_and_mask_excludes_eyeballs_and_mouth() -> None:
     torch.testing.assert_close(
         out.landmarks468[:, :5], renderer.k[0, 0] * cam[:, :5, :2] / cam[:, :5, 2:] + 64.0
     )
+
+
+def test_batch_item_with_nothing_visible_renders_background() -> None:
+    mesh, renderer = _front_grid()
+    vertices = torch.as_tensor(mesh.vertices, dtype=F64).expand(2, -1, -1)
+    translation = torch.tensor([[0.0, 0.0, 1.2], [0.0, 0.0, -1.2]], dtype=F64)  # second one behind the camera
+    sh = neutral_sh(2, device="cpu", dtype=F64).requires_grad_()
+    out = renderer(
+        pose_to_camera(vertices, torch.zeros(2, 3, dtype=F64), translation),
+        torch.ones(3, 2, 2, dtype=F64),
+        sh,
+    )
+    assert out.coverage[0].sum() > 100 and out.coverage[1].sum() == 0
+    assert (out.image[1] == 0).all() and (out.parsing[1, Region.BACKGROUND] == 1).all()
+    out.image.sum().backward()
+    assert sh.grad[1].abs().max() == 0 and sh.grad[0].abs().max() > 0
