@@ -64,6 +64,12 @@ def _check_inputs(screen: np.ndarray, faces: np.ndarray, height: int, width: int
         raise InputError("rasterize: screen vertices contain NaN or inf; check the pose and projection")
 
 
+def _inverse_depth(depth_m: np.ndarray) -> np.ndarray:
+    """1 / z per vertex, or -1 for vertices nearer than ``NEAR_Z_M`` (their triangles are skipped)."""
+    safe = np.where(depth_m >= NEAR_Z_M, depth_m, 1.0)
+    return np.ascontiguousarray(np.where(depth_m >= NEAR_Z_M, 1.0 / safe, -1.0))
+
+
 def _snap(values: np.ndarray) -> np.ndarray:
     clamped = np.clip(values, -_MAX_COORD_PX, _MAX_COORD_PX)
     return np.round(clamped * SUBPIXEL_STEPS) / SUBPIXEL_STEPS
@@ -85,7 +91,7 @@ def _is_top_left(ax: float, ay: float, bx: float, by: float) -> bool:
 @numba.njit(cache=True)
 def _fill_band(
     snapped: np.ndarray,
-    depth: np.ndarray,
+    inv_depth: np.ndarray,
     faces: np.ndarray,
     b: int,
     band_row0: int,
@@ -108,50 +114,53 @@ def _fill_band(
         col1 = min(int(np.floor(max(x0, x1, x2) - 0.5)), width - 1)
         if col0 > col1:
             continue
-        z0, z1, z2 = depth[b, i0], depth[b, i1], depth[b, i2]
-        if min(z0, z1, z2) < NEAR_Z_M:
+        iz0, iz1, iz2 = inv_depth[b, i0], inv_depth[b, i1], inv_depth[b, i2]
+        if min(iz0, iz1, iz2) < 0.0:  # a vertex nearer than NEAR_Z_M
             continue
         area = _edge(x0, y0, x1, y1, x2, y2)
         if area == 0.0:
             continue
         if area < 0.0:  # make the orientation positive
-            x1, y1, z1, x2, y2, z2 = x2, y2, z2, x1, y1, z1
+            x1, y1, iz1, x2, y2, iz2 = x2, y2, iz2, x1, y1, iz1
             area = -area
-        iz0, iz1, iz2 = 1.0 / z0, 1.0 / z1, 1.0 / z2
         tl0 = _is_top_left(x1, y1, x2, y2)
         tl1 = _is_top_left(x2, y2, x0, y0)
         tl2 = _is_top_left(x0, y0, x1, y1)
+        # Edge functions step by -(b.y - a.y) per column; all values are exact (snapped inputs).
+        step0, step1, step2 = y1 - y2, y2 - y0, y0 - y1
         for row in range(row0, row1 + 1):
             py = row + 0.5
+            px = col0 + 0.5
+            e0 = _edge(x1, y1, x2, y2, px, py)
+            e1 = _edge(x2, y2, x0, y0, px, py)
+            e2 = _edge(x0, y0, x1, y1, px, py)
             for col in range(col0, col1 + 1):
-                px = col + 0.5
-                e0 = _edge(x1, y1, x2, y2, px, py)
-                if e0 < 0.0 or (e0 == 0.0 and not tl0):
-                    continue
-                e1 = _edge(x2, y2, x0, y0, px, py)
-                if e1 < 0.0 or (e1 == 0.0 and not tl1):
-                    continue
-                e2 = _edge(x0, y0, x1, y1, px, py)
-                if e2 < 0.0 or (e2 == 0.0 and not tl2):
-                    continue
-                iz = (e0 * iz0 + e1 * iz1 + e2 * iz2) / area
-                if iz > inv_z[b, row, col]:
-                    inv_z[b, row, col] = iz
-                    ids[b, row, col] = f
+                if (
+                    (e0 > 0.0 or (e0 == 0.0 and tl0))
+                    and (e1 > 0.0 or (e1 == 0.0 and tl1))
+                    and (e2 > 0.0 or (e2 == 0.0 and tl2))
+                ):
+                    iz = (e0 * iz0 + e1 * iz1 + e2 * iz2) / area
+                    if iz > inv_z[b, row, col]:
+                        inv_z[b, row, col] = iz
+                        ids[b, row, col] = f
+                e0 += step0
+                e1 += step1
+                e2 += step2
 
 
 @numba.njit(cache=True)
-def _fill_serial(snapped: np.ndarray, depth: np.ndarray, faces: np.ndarray, height: int, width: int):
+def _fill_serial(snapped: np.ndarray, inv_depth: np.ndarray, faces: np.ndarray, height: int, width: int):
     ids = np.full((snapped.shape[0], height, width), BACKGROUND_ID, dtype=np.int32)
     inv_z = np.zeros((snapped.shape[0], height, width))
     for b in range(snapped.shape[0]):
-        _fill_band(snapped, depth, faces, b, 0, height - 1, width, ids, inv_z)
+        _fill_band(snapped, inv_depth, faces, b, 0, height - 1, width, ids, inv_z)
     return ids, inv_z
 
 
 @numba.njit(cache=True, parallel=True)
 def _fill_parallel(
-    snapped: np.ndarray, depth: np.ndarray, faces: np.ndarray, height: int, width: int, n_bands: int
+    snapped: np.ndarray, inv_depth: np.ndarray, faces: np.ndarray, height: int, width: int, n_bands: int
 ):
     n_batch = snapped.shape[0]
     ids = np.full((n_batch, height, width), BACKGROUND_ID, dtype=np.int32)
@@ -161,7 +170,7 @@ def _fill_parallel(
         b = job // n_bands
         band_row0 = (job - b * n_bands) * band_rows
         _fill_band(
-            snapped, depth, faces, b, band_row0, min(band_row0 + band_rows, height) - 1, width, ids, inv_z
+            snapped, inv_depth, faces, b, band_row0, min(band_row0 + band_rows, height) - 1, width, ids, inv_z
         )
     return ids, inv_z
 
@@ -185,7 +194,7 @@ def rasterize(
     screen = np.ascontiguousarray(screen, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     _check_inputs(screen, faces, height, width)
-    snapped, depth = _snap(screen[..., :2]), np.ascontiguousarray(screen[..., 2])
+    snapped, depth = _snap(screen[..., :2]), _inverse_depth(screen[..., 2])
     if threads <= 1:
         ids, inv_z = _fill_serial(snapped, depth, faces, height, width)
     else:
@@ -220,18 +229,19 @@ def rasterize_reference(
     faces = np.asarray(faces, dtype=np.int64)
     _check_inputs(screen, faces, height, width)
     snapped = _snap(screen[..., :2])
+    inverse = _inverse_depth(screen[..., 2])
     n_batch = screen.shape[0]
     ids = np.full((n_batch, height, width), BACKGROUND_ID, dtype=np.int32)
     inv_z = np.zeros((n_batch, height, width))
     for b in range(n_batch):
         for f, (i0, i1, i2) in enumerate(faces):
             (x0, y0), (x1, y1), (x2, y2) = snapped[b, i0], snapped[b, i1], snapped[b, i2]
-            z0, z1, z2 = screen[b, i0, 2], screen[b, i1, 2], screen[b, i2, 2]
+            iz0, iz1, iz2 = inverse[b, i0], inverse[b, i1], inverse[b, i2]
             area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
             if area < 0.0:
-                x1, y1, z1, x2, y2, z2 = x2, y2, z2, x1, y1, z1
+                x1, y1, iz1, x2, y2, iz2 = x2, y2, iz2, x1, y1, iz1
                 area = -area
-            if area == 0.0 or min(z0, z1, z2) < NEAR_Z_M:
+            if area == 0.0 or min(iz0, iz1, iz2) < 0.0:
                 continue
             col0 = max(int(np.ceil(min(x0, x1, x2) - 0.5)), 0)
             col1 = min(int(np.floor(max(x0, x1, x2) - 0.5)), width - 1)
@@ -247,7 +257,7 @@ def rasterize_reference(
                 top_left = (by - ay == 0.0 and bx - ax > 0.0) or by - ay < 0.0
                 inside &= (e > 0.0) | ((e == 0.0) & top_left)
                 edges.append(e)
-            iz = (edges[0] * (1.0 / z0) + edges[1] * (1.0 / z1) + edges[2] * (1.0 / z2)) / area
+            iz = (edges[0] * iz0 + edges[1] * iz1 + edges[2] * iz2) / area
             window_z = inv_z[b, row0 : row1 + 1, col0 : col1 + 1]
             window_ids = ids[b, row0 : row1 + 1, col0 : col1 + 1]
             nearer = inside & (iz > window_z)
