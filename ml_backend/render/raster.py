@@ -34,9 +34,9 @@ NEAR_Z_M = 1e-3
 """Triangles with a vertex nearer than this (camera z, meters) are not drawn."""
 
 DEFAULT_RASTER_THREADS = 1
-"""Serial by default: on the shared 2-core dev box the 2-thread kernel was slower than the
-serial one in every configuration of bench/bench_render.py, and numba's OpenMP pool adds
-spinning threads that compete with torch's.  Pass ``threads`` to opt in on bigger machines."""
+"""Serial by default: on the shared 2-core dev box the 2-thread kernel was ~2x faster when the
+box was idle but slower than serial whenever other jobs held the cores (bench/bench_render.py),
+and the z-buffer is a small part of a training step.  Pass ``threads`` to opt in."""
 
 BACKGROUND_ID = -1
 """Triangle id stored where no triangle covers the pixel center."""
