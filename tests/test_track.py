@@ -145,6 +145,22 @@ def test_gaze_from_iris_landmarks_matches_the_image_estimate() -> None:
     assert np.isnan(gaze.gaze_from_iris(np.full((2, 2), np.nan), lm)).all()
 
 
+def test_photometric_blink_reads_dips_but_not_blur() -> None:
+    contrast = np.full((10, 2), 100.0)
+    contrast[4] = 50.0  # eyes closed
+    contrast[7] = 45.0  # a blurred frame
+    sharpness = np.full(10, 120.0)
+    sharpness[7] = 15.0
+    blink = gaze.blink_from_contrast(contrast, sharpness)
+    np.testing.assert_allclose(blink[4], 1.0)
+    assert blink[7].max() == 0.0 and blink[[0, 1, 2, 3, 5, 6, 8, 9]].max() == 0.0
+    image, lm = _eye_crop(0.0)
+    assert gaze.eye_contrast(image, lm).min() > 50  # dark iris on bright sclera
+    closed = image.copy()
+    closed[:] = 180
+    assert gaze.eye_contrast(closed, lm).max() < 5
+
+
 def test_track_astronaut_landmarks_stay_close(astronaut_workdir: Path) -> None:
     motion, report = track_with_report(astronaut_workdir, options=TrackOptions(models_dir=NO_MODELS))
     assert motion.num_frames == 16 and motion.fps == pytest.approx(30.0)
@@ -153,6 +169,8 @@ def test_track_astronaut_landmarks_stay_close(astronaut_workdir: Path) -> None:
     assert float(report.nme_source.mean()) < 0.08, report.nme_source
     assert motion.eye_rotation is not None and np.isfinite(motion.eye_rotation).all()
     assert np.all((motion.weights >= 0) & (motion.weights <= 1))
+    blinks = [motion.names.index(n) for n in ("eyeBlinkLeft", "eyeBlinkRight")]
+    assert motion.weights[:, blinks].max() < 0.2  # open eyes; the blurred frames are no blinks
     calibrated = track(astronaut_workdir, options=TrackOptions(models_dir=NO_MODELS, neutral_frame="auto"))
     assert float(calibrated.weights.sum(1).min()) < 1e-6
 

@@ -149,3 +149,73 @@ def eye_rotation(angles: np.ndarray) -> np.ndarray:
     out[:, :, 0] = angles[:, :, 0]
     out[:, :, 2] = angles[:, :, 1]
     return out
+
+
+OPEN_PERCENTILE = 90.0
+"""The video's open-eye contrast: this percentile of each eye's contrast over the tracked frames."""
+BLINK_START = 0.75
+"""Contrast / open contrast at which a blink starts to count (head turns and light vary it ~20 %)."""
+BLINK_FULL = 0.5
+"""Contrast / open contrast of a closed eye (the lash line and lid crease keep about half)."""
+
+
+def eye_contrast(crop_u8: np.ndarray, crop_landmarks: np.ndarray) -> np.ndarray:
+    """Brightness spread (90th - 10th percentile, gray levels) inside each lid contour, (2,):
+    subject's left eye, right eye.  An open eye shows sclera and iris (high), a closed one lid
+    skin (low).  NaN when the contour holds too few pixels."""
+    gray = cv2.cvtColor(np.ascontiguousarray(crop_u8), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    out = np.full(2, np.nan)
+    for row, contour in ((0, LEFT_EYE_CONTOUR), (1, RIGHT_EYE_CONTOUR)):
+        points = crop_landmarks[list(contour)]
+        if not np.all(np.isfinite(points)):
+            continue
+        mask = np.zeros(gray.shape, np.uint8)
+        cv2.fillPoly(mask, [np.round(points - 0.5).astype(np.int32)], 1)
+        values = gray[mask > 0]
+        if values.size >= 6:
+            low, high = np.percentile(values, [DARK_PERCENTILE, BRIGHT_PERCENTILE])
+            out[row] = high - low
+    return out
+
+
+BLUR_GUARD = 0.25
+"""Frames whose sharpness outside the eyes is below this fraction of the video's median are
+not read photometrically (blur lowers the eye's contrast like a blink).  Measured: the blurred
+frames of the jittered astronaut are at 0.12, the sample video's softest frames at 0.41."""
+EYE_MARGIN_PX = 9
+"""Erosion (px) of the outside-the-eyes mask, so lashes and lid creases do not count."""
+
+
+def sharpness_outside_eyes(crop_u8: np.ndarray, crop_landmarks: np.ndarray) -> float:
+    """Laplacian variance of the gray crop outside both lid contours (a blur measure blinks do not move)."""
+    gray = cv2.cvtColor(np.ascontiguousarray(crop_u8), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    laplacian = cv2.Laplacian(gray, cv2.CV_32F)
+    mask = np.ones(gray.shape, np.uint8)
+    for contour in (LEFT_EYE_CONTOUR, RIGHT_EYE_CONTOUR):
+        points = crop_landmarks[list(contour)]
+        if np.all(np.isfinite(points)):
+            cv2.fillPoly(mask, [np.round(points - 0.5).astype(np.int32)], 0)
+    mask = cv2.erode(mask, np.ones((EYE_MARGIN_PX, EYE_MARGIN_PX), np.uint8))
+    return float(laplacian[mask > 0].var())
+
+
+def blink_from_contrast(contrast: np.ndarray, sharpness: np.ndarray | None = None) -> np.ndarray:
+    """Photometric blink weights ``(T, 2)`` in [0, 1] from :func:`eye_contrast` over a video.
+
+    Each eye's contrast is divided by its open-eye level (:data:`OPEN_PERCENTILE` over the
+    video), then mapped linearly from :data:`BLINK_START` (0) to :data:`BLINK_FULL` (1).  This
+    complements the landmark fit: FaceMesh's lids often stay open on closed eyes.  With
+    ``sharpness (T,)`` (:func:`sharpness_outside_eyes`), blurred frames read 0.
+    """
+    c = np.array(contrast, np.float64)
+    if sharpness is not None:
+        sharp = np.asarray(sharpness, np.float64)
+        c[sharp < BLUR_GUARD * np.nanmedian(sharp)] = np.nan
+    out = np.zeros_like(c)
+    for eye in range(c.shape[1]):
+        good = np.isfinite(c[:, eye])
+        if good.sum() < 3:
+            continue
+        ratio = c[good, eye] / max(float(np.percentile(c[good, eye], OPEN_PERCENTILE)), 1e-6)
+        out[good, eye] = np.clip((BLINK_START - ratio) / (BLINK_START - BLINK_FULL), 0.0, 1.0)
+    return out

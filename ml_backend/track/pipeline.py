@@ -8,7 +8,8 @@ Steps per tracked frame (frames without a face are skipped and reported):
    landmarks; where the NME (per inter-ocular distance) exceeds ``refine_nme`` (or always /
    never, ``TrackOptions.refine``), :func:`.fitting.fit_frame` refines weights + pose, warm-
    started from whichever of TrackNet's estimate and the previous frame fits better.
-3. Gaze from the iris in the crop (:mod:`.gaze`) -> eyeLook* channels and eye rotations.
+3. Gaze from the iris in the crop (:mod:`.gaze`) -> eyeLook* channels and eye rotations;
+   blinks also from the eye's image contrast (FaceMesh's lids often stay open on closed eyes).
 4. One-Euro smoothing over time (:mod:`.smoothing`) of the weights, gaze and the crop-camera
    pose; the head pose to the source camera (:mod:`.pose`); optional neutral calibration
    (:mod:`.calibration`).
@@ -68,6 +69,8 @@ class TrackOptions:
     refine_iterations: int = fitting.MAX_ITERATIONS
     gaze: bool = True
     """Estimate eyeLook* channels and eye rotations from the iris."""
+    photometric_blink: bool = True
+    """Also read blinks from the eye's image contrast (:func:`.gaze.blink_from_contrast`)."""
     models_dir: Path = MODELS_DIR
     threads: int = DEFAULT_THREADS
 
@@ -235,6 +238,21 @@ def track_with_report(
     if options.gaze:
         angles = np.stack([_frame_gaze(analysis, p, targets[j]) for j, p in enumerate(positions)])
         eye_angles = gaze.fill_gaps(angles)
+    if options.photometric_blink and t >= 3:
+        contrast = np.stack(
+            [gaze.eye_contrast(np.asarray(analysis.crops[p]), targets[j]) for j, p in enumerate(positions)]
+        )
+        sharpness = np.array(
+            [
+                gaze.sharpness_outside_eyes(np.asarray(analysis.crops[p]), targets[j])
+                for j, p in enumerate(positions)
+            ]
+        )
+        blinks = gaze.blink_from_contrast(contrast, sharpness)
+        for eye, name in enumerate(("eyeBlinkLeft", "eyeBlinkRight")):
+            if name in names:
+                column = names.index(name)
+                weights[:, column] = np.maximum(weights[:, column], blinks[:, eye])
 
     # 4. Smoothing in the crop camera (the crop follows FaceMesh frame by frame, so fast head
     # motion lives in the crop matrices and is not lagged), then the pose to the source camera.
