@@ -287,6 +287,16 @@ def _build(options: FinetuneOptions, template: Any) -> tuple[Any, Any, Any, str]
     return config, modelnet, tracknet, f"FRESHLY INITIALISED nets (no ONNX nets in {options.models_dir})"
 
 
+def _base_steps(options: FinetuneOptions) -> int:
+    """Training steps of the starting nets (0 for fresh nets or a record without steps)."""
+    if options.checkpoint is None and has_nets(options.models_dir):
+        from .runtime.nets import read_info
+
+        steps = read_info(options.models_dir).training.get("steps", 0)
+        return int(steps) if isinstance(steps, int | float) else 0
+    return 0
+
+
 def finetune(
     workdir: str | Path,
     out_dir: str | Path,
@@ -335,6 +345,7 @@ def finetune(
     template = load_template()
     progress(0.02, "loading the nets")
     config, modelnet, tracknet, start = _build(options, template)
+    base_steps = _base_steps(options)
     LOG.info("fine-tuning from %s", start)
     face = FaceModelTensors(template, config.dims, torch.device("cpu"))
     joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss)
@@ -416,7 +427,13 @@ def finetune(
         template,
         run_personalize,
         cancel,
-        record={"finetuned_steps": step, "start": start, "before": before, "after": after},
+        record={
+            "finetuned_steps": step,
+            "base_steps": base_steps,
+            "start": start,
+            "before": before,
+            "after": after,
+        },
     )
     result.steps, result.seconds, result.stopped, result.start = (
         step,
@@ -457,7 +474,8 @@ def _write(
     staging = Path(tempfile.mkdtemp(prefix=".finetune-", dir=out_dir))
     try:
         models = staging / MODELS_SUBDIR
-        base = {"steps": int(record["finetuned_steps"]) + 1}  # > 0: these nets are trained
+        base_steps = int(record.get("base_steps", 0))
+        base = {"steps": base_steps + int(record["finetuned_steps"])}
         export_models(
             modelnet,
             tracknet,

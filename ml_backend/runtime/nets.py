@@ -61,6 +61,12 @@ class NetsInfo:
 
     def describe(self) -> str:
         """One line for logs and reports."""
+        if "finetuned_steps" in self.training:
+            base = int(self.training.get("base_steps", 0))
+            return (
+                f"fine-tuned nets from {self.models_dir} ({base} training + "
+                f"{int(self.training['finetuned_steps'])} fine-tuning steps)"
+            )
         if self.trained:
             return f"trained nets from {self.models_dir} ({int(self.training['steps'])} training steps)"
         return f"UNTRAINED nets from {self.models_dir} (no training record: they return the template prior)"
