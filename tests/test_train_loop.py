@@ -32,9 +32,11 @@ def test_training_runs_resumes_exactly_and_logs(template, tmp_path: Path) -> Non
     config = tiny_config(stage1=2, stage2=1)
     device = torch.device("cpu")
     straight = tmp_path / "straight"
-    seen: list[float] = []
-    state = loop.train(config, template, straight, device=device, progress=lambda f, m: seen.append(f))
-    assert state.step == 3 and state.stage == 2 and seen[-1] == 1.0
+    seen: list[tuple[float, str]] = []
+    state = loop.train(config, template, straight, device=device, progress=lambda f, m: seen.append((f, m)))
+    assert state.step == 3 and state.stage == 2 and seen[-1][0] == 1.0
+    assert "stage 2 step 3/3" in seen[-1][1] and "ETA 0m00s" in seen[-1][1]
+    assert loop.format_eta(3725) == "1h02m" and loop.format_eta(187) == "3m07s"
     rows = read_log(straight / loop.CSV_NAME)
     assert [int(r["step"]) for r in rows] == [1, 2, 3] and rows[-1]["stage"] == "2"
     weights = config.loss

@@ -200,7 +200,7 @@ def run_training(
             save_checkpoint(checkpoint, config, current, modelnet, tracknet, optimizer)
             plot_losses(out_dir / CSV_NAME, out_dir / PNG_NAME)
 
-    step = state.step
+    step = first_step = state.step
     while step < n_total:
         stage = 1 if step < config.optim.stage1_steps else 2
         if stage != state.stage:
@@ -225,7 +225,11 @@ def run_training(
         if log is not None and (step % config.optim.log_every == 0 or step == n_total):
             log.append(step, stage, elapsed, float(total.detach()), values)
         if env.main:
-            progress(step / n_total, f"stage {stage} step {step}/{n_total} loss {float(total.detach()):.4f}")
+            eta = format_eta((time.monotonic() - started) / (step - first_step) * (n_total - step))
+            progress(
+                step / n_total,
+                f"stage {stage} step {step}/{n_total} loss {float(total.detach()):.4f} ETA {eta}",
+            )
         out_of_time = time_budget_s is not None and time.monotonic() - started >= time_budget_s
         cancelled = cancel is not None and cancel.is_set()
         if step % config.optim.checkpoint_every == 0 or step == n_total or out_of_time or cancelled:
@@ -237,6 +241,13 @@ def run_training(
     if env.main:
         write_record(out_dir, config, state, command)
     return state, modelnet, tracknet
+
+
+def format_eta(seconds: float) -> str:
+    """``1h02m`` / ``3m07s`` style remaining time (the bar's ETA also shows in plain-text logs)."""
+    minutes, secs = divmod(max(int(seconds), 0), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
 
 
 def _wrap(joint: JointModel, env: Distributed) -> nn.Module:
