@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
 
     blend = verbs.add_parser("blend", help="write a .blend with a persona object, its material and animation")
-    blend.add_argument("--persona", required=True, type=Path, help="persona file (.fpersona)")
+    blend.add_argument("--persona", required=True, type=Path, help="persona file (.persona)")
     blend.add_argument(
         "--motion", type=Path, help="motion (.npz) or Live Link Face take (.csv) to animate it with"
     )

@@ -100,7 +100,11 @@ class ThreadJob(Job):
 
 
 class ProcessJob(Job):
-    """A backend-Python command that prints JSON lines: ``{"progress", "message"}``, last ``{"result": ...}``."""
+    """A backend-Python command that prints JSON lines ``{"progress", "message", ...}``.
+
+    The result is the last JSON object printed (the engine's verbs end with one that names
+    their outputs); a line with ``"cancelled": true`` or a cancel request ends in CancelledError.
+    """
 
     def __init__(self, label: str, command: Sequence[str], env: dict[str, str] | None = None) -> None:
         super().__init__(label)
@@ -129,13 +133,14 @@ class ProcessJob(Job):
                 record = json.loads(line)
             except json.JSONDecodeError:
                 continue
+            if not isinstance(record, dict):
+                continue
             if "progress" in record:
                 self.progress(float(record["progress"]), str(record.get("message", "")))
-            if "result" in record:
-                result = record["result"]
+            result = record
         code = process.wait()
         stderr_reader.join(timeout=1.0)
-        if self.cancel_event.is_set():
+        if self.cancel_event.is_set() or (result or {}).get("cancelled"):
             raise CancelledError(f"{self.label} cancelled; the last good result was kept")
         if code != 0:
             detail = "\n".join(self.stderr_tail[-5:])

@@ -41,7 +41,7 @@ class FacePersonaScenePropertyGroup(bpy.types.PropertyGroup):
     )
     workdir: bpy.props.StringProperty(name="Work Folder", subtype="DIR_PATH")  # type: ignore[valid-type]
     persona_path: bpy.props.StringProperty(  # type: ignore[valid-type]
-        name="Persona", description="A persona file (.fpersona) to build into the scene", subtype="FILE_PATH"
+        name="Persona", description="A persona file (.persona) to build into the scene", subtype="FILE_PATH"
     )
     motion_path: bpy.props.StringProperty(  # type: ignore[valid-type]
         name="Motion", description="A motion (.npz) or Live Link Face take (.csv)", subtype="FILE_PATH"

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import bpy
 import cv2
 import numpy as np
 import pytest
 from skimage import data
 
+from facepersona_addon.blender_io import actions, drivers
+from ml_backend import motion as motion_format
 from ml_backend import video
 
 pytestmark = pytest.mark.blender
@@ -77,3 +82,47 @@ def test_training_with_a_backend_without_torch_says_how_to_set_it_up(scene, tmp_
     with pytest.raises(RuntimeError, match=r"cannot train.*make setup"):
         bpy.ops.facepersona.train_personalization()
     assert not bpy.data.objects
+
+
+SAMPLE = Path(__file__).resolve().parents[1] / "ml_backend" / "assets" / "sample" / "sample_expressions.mp4"
+
+
+def analyze_sample(scene: bpy.types.Scene, tmp_path, end: int = 24) -> None:
+    props = scene.facepersona
+    props.source_path = str(SAMPLE)
+    props.workdir = str(tmp_path / "work")
+    props.frame_mode = "RANGE"
+    props.frame_start, props.frame_end, props.frame_step = 0, end, 1
+    props.frame_count = 6
+    assert bpy.ops.facepersona.analyze() == {"FINISHED"}
+
+
+def test_sample_video_to_an_animated_persona(scene: bpy.types.Scene, tmp_path) -> None:
+    """Analyze -> Personalize -> Track from the UI operators, on the embedded sample video."""
+    analyze_sample(scene, tmp_path)
+    assert bpy.ops.facepersona.personalize() == {"FINISHED"}
+    persona_obj = bpy.context.active_object
+    assert len(persona_obj.data.shape_keys.key_blocks) == 57
+    assert persona_obj.data.materials[0].node_tree.nodes.get("fp_albedo_static") is not None
+    assert bpy.ops.facepersona.track() == {"FINISHED"}
+    anim = persona_obj.data.shape_keys.animation_data
+    assert anim is not None and anim.action is not None
+    motion = motion_format.load(tmp_path / "work" / "motion.npz")
+    assert motion.num_frames == 24
+    frames = np.arange(1, 25, 5, dtype=np.float32)
+    paths = [drivers.shape_key_path(n) for n in motion.names]
+    keyed = actions.sample_fcurves(anim.action, anim.action_slot, paths, frames)
+    np.testing.assert_allclose(keyed, motion.weights[::5], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_train_personalization_runs_in_the_backend_python(
+    scene: bpy.types.Scene, tmp_path, monkeypatch
+) -> None:
+    """The torch fine-tuning runs as a subprocess of the project's .venv and its persona is built."""
+    analyze_sample(scene, tmp_path)
+    monkeypatch.setenv("FACEPERSONA_BACKEND_PYTHON", sys.executable)
+    assert bpy.ops.facepersona.train_personalization(max_seconds=20) == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert obj["facepersona_models_dir"].endswith("models")
+    assert (tmp_path / "work" / "finetune").is_dir()

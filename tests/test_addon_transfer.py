@@ -346,11 +346,11 @@ def test_process_job_reads_json_progress_and_result(installed_extension: str) ->
         "import json\n"
         "print(json.dumps({'progress': 0.25, 'message': 'quarter'}))\n"
         "print('not json')\n"
-        "print(json.dumps({'progress': 1.0, 'message': 'done', 'result': {'persona': 'p.fpersona'}}))\n"
+        "print(json.dumps({'progress': 1.0, 'message': 'done', 'persona_path': 'p.fpersona'}))\n"
     )
     job = jobs.ProcessJob("child", [sys.executable, "-c", script])
     job.run_blocking()
-    assert job.error is None and job.result == {"persona": "p.fpersona"}
+    assert job.error is None and job.result["persona_path"] == "p.fpersona"
     assert job.fraction == 1.0 and job.message == "done"
     failing = jobs.ProcessJob("child", [sys.executable, "-c", "import sys; sys.exit('no torch here')"])
     failing.run_blocking()

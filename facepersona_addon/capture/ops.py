@@ -118,7 +118,7 @@ def backend_python(context: bpy.types.Context) -> str:
             "Preferences > Add-ons > FacePersona > Backend Python to its .venv/bin/python"
         )
     probe = subprocess.run(
-        [chosen, "-c", "import torch, ml_backend"],
+        [chosen, "-c", "import torch, ml_backend.finetune"],
         capture_output=True,
         text=True,
         timeout=BACKEND_PROBE_S,
@@ -150,8 +150,10 @@ class FACEPERSONA_OT_train_personalization(BackgroundJobOperator, bpy.types.Oper
         prefs = preferences.get(context)
         command = [
             python, "-m", "ml_backend.cli", "train-personalization", str(workdir),
-            "--max-seconds", str(self.max_seconds), "--progress-json",
+            "--out", str(workdir / sources.FINETUNE_DIR), "--max-seconds", str(self.max_seconds), "--progress-json",
         ]  # fmt: skip
+        if prefs is not None and prefs.threads:
+            command += ["--threads", str(prefs.threads)]
         env = {"OMP_NUM_THREADS": str(prefs.threads)} if prefs is not None and prefs.threads else {}
         env["PYTHONUNBUFFERED"] = "1"
         return ProcessJob("train personalization", command, env)
@@ -159,11 +161,19 @@ class FACEPERSONA_OT_train_personalization(BackgroundJobOperator, bpy.types.Oper
     def finish(self, context: bpy.types.Context, result: Any) -> list[str]:
         from ml_backend.errors import FacePersonaError
 
-        path = Path(result["persona"]) if isinstance(result, dict) and "persona" in result else None
+        path = Path(result["persona_path"]) if isinstance(result, dict) and "persona_path" in result else None
         if path is None or not path.is_file():
             raise FacePersonaError(f"training finished without a persona file (result: {result!r})")
         obj = _build_from_file(context, path, self.object_name)
-        self.report({"INFO"}, f"Built {obj.name} from the fine-tuned {path}")
+        if result.get("models_dir"):
+            obj[sources.MODELS_PROP] = str(result["models_dir"])
+        before, after = result.get("before", {}), result.get("after", {})
+        gain = ""
+        if "landmark_nme" in before and "landmark_nme" in after:
+            gain = f"; held-out landmark NME {before['landmark_nme']:.4f} -> {after['landmark_nme']:.4f}"
+        self.report(
+            {"INFO"}, f"Built {obj.name} from the fine-tuned {path} ({result.get('steps', '?')} steps{gain})"
+        )
         return []
 
 
@@ -184,7 +194,7 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         from ml_backend import motion as motion_format
         from ml_backend import persona as persona_format
         from ml_backend.errors import InputError
-        from ml_backend.track import track
+        from ml_backend.track import TrackOptions, track
 
         workdir = sources.existing_workdir(context)
         target = bpy.data.objects.get(self.target_name) if self.target_name else context.active_object
@@ -203,8 +213,13 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
                     f"{expected!r}; personalize again with this version"
                 )
 
+        models = target.get(sources.MODELS_PROP)
+        options = (
+            TrackOptions(models_dir=Path(models)) if models and os.path.isdir(models) else TrackOptions()
+        )
+
         def work(progress: Any, cancel: Any) -> Path:
-            motion = track(workdir, persona=persona, progress=progress, cancel=cancel)
+            motion = track(workdir, persona=persona, options=options, progress=progress, cancel=cancel)
             path = workdir / sources.MOTION_FILE
             motion_format.save(motion, path)
             return path

@@ -13,8 +13,13 @@ import bpy
 from .. import preferences
 
 WORKDIR_PREFIX = "facepersona_"
-PERSONA_FILE = "persona.fpersona"
+PERSONA_FILE = "persona.persona"
+"""What the engine's personalize writes into the work folder."""
 MOTION_FILE = "motion.npz"
+FINETUNE_DIR = "finetune"
+"""train-personalization's output folder inside the work folder (persona + the person's TrackNet)."""
+MODELS_PROP = "facepersona_models_dir"
+"""Custom property on persona objects: the fine-tuned nets to track this person with."""
 PERSONA_PATH_PROP = "facepersona_persona_path"
 """Custom property on persona objects: the persona file they were built from."""
 

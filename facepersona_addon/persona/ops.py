@@ -43,7 +43,7 @@ class FACEPERSONA_OT_build_persona(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     filepath: bpy.props.StringProperty(name="Persona", subtype="FILE_PATH")  # type: ignore[valid-type]
-    filter_glob: bpy.props.StringProperty(default="*.fpersona;*.zip", options={"HIDDEN"})  # type: ignore[valid-type]
+    filter_glob: bpy.props.StringProperty(default="*.persona;*.fpersona;*.zip", options={"HIDDEN"})  # type: ignore[valid-type]
     object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
 
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
