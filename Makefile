@@ -5,7 +5,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 EXTENSION_ZIP := dist/facepersona-$(VERSION)-linux_x64.zip
 PYTEST_ARGS ?=
 
-.PHONY: help setup test test-fast test-slow lint format extension demo template bench lock clean
+.PHONY: help setup test test-fast test-slow lint format extension demo template train bench lock clean
 
 help:
 	@echo "make demo       run the main job on the embedded sample (writes out/demo/)"
@@ -14,6 +14,7 @@ help:
 	@echo "make lint       ruff"
 	@echo "make extension  build $(EXTENSION_ZIP)"
 	@echo "make template   rebuild the template asset from MediaPipe's npm package (needs npm)"
+	@echo "make train      train ModelNet + TrackNet from scratch (~2 h on 2 cores), write the ONNX files"
 	@echo "make bench      run the benchmarks (each prints a table)"
 
 setup:
@@ -41,6 +42,9 @@ test-slow: setup extension
 
 demo: setup
 	$(PY) -m ml_backend.cli demo --out out/demo
+
+train: setup
+	$(PY) -m ml_backend.cli train --out build/train --time-budget-min 120 --threads 2
 
 template: setup
 	$(PY) tools/fetch_mediapipe.py
