@@ -47,6 +47,8 @@ CAMERA_YAW_DEG = 25.0
 CAMERA_DISTANCE_M = 0.55
 CAMERA_LENS_MM = 85.0
 FONT_SCALE = 0.5
+CYCLES_SAMPLES = 24
+SUN_STRENGTH = 3.0
 
 
 def rig_object() -> bpy.types.Object:
@@ -54,13 +56,25 @@ def rig_object() -> bpy.types.Object:
     return max(meshes, key=lambda o: len(shape_key_names(o)))
 
 
-def setup_camera(obj: bpy.types.Object) -> None:
+def setup_camera(obj: bpy.types.Object, engine: str) -> None:
     scene = bpy.context.scene
-    scene.render.engine = "BLENDER_WORKBENCH"
     scene.render.resolution_x = scene.render.resolution_y = TILE_PX
-    scene.display.shading.light = "STUDIO"
-    scene.display.shading.color_type = "MATERIAL"
     scene.render.film_transparent = False
+    if engine == "CYCLES":  # shows the materials' textures, including the driven dynamic albedo
+        scene.render.engine = "CYCLES"
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = CYCLES_SAMPLES
+        world = bpy.data.worlds.new("sheet")
+        world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.18, 0.19, 0.21, 1.0)
+        scene.world = world
+        sun = bpy.data.objects.new("KeyLight", bpy.data.lights.new("KeyLight", "SUN"))
+        sun.data.energy = SUN_STRENGTH
+        sun.rotation_euler = (math.radians(60), 0.0, math.radians(-30))
+        scene.collection.objects.link(sun)
+    else:
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.display.shading.light = "STUDIO"
+        scene.display.shading.color_type = "MATERIAL"
     corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
     center = sum(corners, Vector()) / 8
     yaw = math.radians(CAMERA_YAW_DEG)
@@ -86,10 +100,14 @@ def label(image: np.ndarray, text: str) -> np.ndarray:
     return np.vstack([image, bar])
 
 
-def render_rig(path: Path, workdir: Path) -> list[np.ndarray]:
+def render_rig(path: Path, workdir: Path, engine: str) -> list[np.ndarray]:
     bpy.ops.wm.open_mainfile(filepath=str(path))
     obj = rig_object()
-    setup_camera(obj)
+    setup_camera(obj, engine)
+    bpy.context.scene.frame_set(0)
+    keys_anim = obj.data.shape_keys.animation_data
+    if keys_anim is not None:
+        keys_anim.action = None  # show the shape keys, not the file's animation
     keys = obj.data.shape_keys.key_blocks
     names = shape_key_names(obj)
     tiles = []
@@ -108,10 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("rigs", nargs="*", type=Path)
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "sample_rigs.png")
+    parser.add_argument("--engine", choices=("WORKBENCH", "CYCLES"), default="WORKBENCH")
     args = parser.parse_args(argv)
     rigs = args.rigs or sorted((REPO / "sample_rigs").glob("*.blend"))
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [np.hstack(render_rig(rig, Path(tmp))) for rig in rigs]
+        rows = [np.hstack(render_rig(rig, Path(tmp), args.engine)) for rig in rigs]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(args.out), np.vstack(rows))
     print(f"wrote {args.out}")
