@@ -34,3 +34,15 @@ def lookup(collection: Any, name: str, kind: str) -> Any:
     if item is None:
         raise InputError(f"{kind} {name!r} no longer exists; pick it again")
     return item
+
+
+def invoke_file_browser(
+    op: bpy.types.Operator, context: bpy.types.Context, default_name: str = ""
+) -> set[str]:
+    """Open the file browser for ``op.filepath`` unless it is set already (then just execute)."""
+    if op.filepath:
+        return op.execute(context)
+    if default_name:
+        op.filepath = default_name
+    context.window_manager.fileselect_add(op)
+    return {"RUNNING_MODAL"}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..reporting import lookup, run_operator
+from ..reporting import invoke_file_browser, lookup, run_operator
 from . import motion_io
 
 
@@ -30,6 +30,15 @@ def _report_result(op: bpy.types.Operator, applied: motion_io.AppliedMotion) -> 
     return [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
 
 
+def _apply(
+    op: bpy.types.Operator, context: bpy.types.Context, target: bpy.types.Object, motion: object
+) -> motion_io.AppliedMotion:
+    """Key ``motion`` onto ``target`` with the operator's action, preset and head settings."""
+    return motion_io.apply_motion(
+        context, target, motion, op.action_name, op.preset_path or None, op.head_bone or None, op.use_head
+    )
+
+
 class FACEPERSONA_OT_apply_motion(bpy.types.Operator):
     """Key a motion (.npz, or a Live Link Face .csv) onto the shape keys of the target as a new action"""
 
@@ -46,24 +55,13 @@ class FACEPERSONA_OT_apply_motion(bpy.types.Operator):
     action_name: bpy.props.StringProperty(name="Action", default="FacePersonaMotion")  # type: ignore[valid-type]
 
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if not self.filepath:
-            context.window_manager.fileselect_add(self)
-            return {"RUNNING_MODAL"}
-        return self.execute(context)
+        return invoke_file_browser(self, context)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> list[str]:
             motion, warnings = motion_io.load_motion(self.filepath)
             target = _target(context, self.target_name)
-            applied = motion_io.apply_motion(
-                context,
-                target,
-                motion,
-                self.action_name,
-                self.preset_path or None,
-                self.head_bone or None,
-                self.use_head,
-            )
+            applied = _apply(self, context, target, motion)
             return warnings + _report_result(self, applied)
 
         return run_operator(self, body)
@@ -92,15 +90,7 @@ class FACEPERSONA_OT_retarget(bpy.types.Operator):
             if source == target:
                 raise InputError("source and target are the same object; pick the rig to retarget onto")
             motion = motion_io.motion_from_object(source)
-            applied = motion_io.apply_motion(
-                context,
-                target,
-                motion,
-                self.action_name,
-                self.preset_path or None,
-                self.head_bone or None,
-                self.use_head,
-            )
+            applied = _apply(self, context, target, motion)
             return _report_result(self, applied)
 
         return run_operator(self, body)
@@ -118,11 +108,7 @@ class FACEPERSONA_OT_export_livelink(bpy.types.Operator):
     source_name: bpy.props.StringProperty(name="Source")  # type: ignore[valid-type]
 
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if not self.filepath:
-            self.filepath = "take.csv"
-            context.window_manager.fileselect_add(self)
-            return {"RUNNING_MODAL"}
-        return self.execute(context)
+        return invoke_file_browser(self, context, default_name="take.csv")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> list[str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..reporting import run_operator
+from ..reporting import invoke_file_browser, run_operator
 from . import build
 
 
@@ -47,10 +47,7 @@ class FACEPERSONA_OT_build_persona(bpy.types.Operator):
     object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
 
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
-        if not self.filepath:
-            context.window_manager.fileselect_add(self)
-            return {"RUNNING_MODAL"}
-        return self.execute(context)
+        return invoke_file_browser(self, context)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> None:
