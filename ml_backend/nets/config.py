@@ -183,12 +183,13 @@ class OptimConfig:
     """Paper: Adam, 1e-4, TrackNet and ModelNet jointly."""
     stage2_lr: float = 1e-5
     """Paper: 1e-5 for ModelNet fine-tuning with TrackNet frozen."""
-    stage1_steps: int = 1500
-    stage2_steps: int = 400
+    stage1_steps: int = 4800
+    stage2_steps: int = 1200
     """Paper's stage 2 is ~1/4 of stage 1 (5 h vs 20 h).  A step (2 identities x 4 frames:
-    corpus renders, both nets, differentiable render, eq. 7) measured ~7.5 s on one thread with
-    the 2-core CPU otherwise quiet (four runs in parallel), ~4 s expected on two threads, so
-    1500 + 400 steps fill the ~2 h budget of ``make train``; ``--time-budget-min`` is the hard stop."""
+    corpus renders, both nets, differentiable render, eq. 7) measured 1.15 s on two threads with
+    the 2-core CPU quiet (steps 180-280 of the session's 350-step run; 6-30 s while four other
+    jobs shared it), so 4800 + 1200 steps fill the ~2 h budget of ``make train``;
+    ``--time-budget-min`` is the hard stop."""
     identities_per_step: int = 2
     """Identities per step (x N frames).  The paper uses 8; 2 keeps a CPU step under a second."""
     adam_betas: tuple[float, float] = (0.9, 0.999)
