@@ -24,7 +24,7 @@ def worker(out_dir: Path) -> None:
     from ml_backend.train import loop
 
     torch.set_num_threads(1)
-    config = tiny_config(stage1=1, stage2=1)
+    config = tiny_config(stage1=2, stage2=1)
     template = load()
     state, modelnet, tracknet = loop.run_training(
         config, template, out_dir / "run", device=torch.device("cpu")
@@ -53,7 +53,7 @@ def test_two_processes_stay_in_sync(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr[-4000:]
     ranks = [load_file(str(tmp_path / f"rank{r}.safetensors")) for r in (0, 1)]
     with safe_open(str(tmp_path / "rank1.safetensors"), framework="pt") as handle:
-        assert handle.metadata()["step"] == "2"
+        assert handle.metadata()["step"] == "3"
     assert ranks[0].keys() == ranks[1].keys()
     for key in ranks[0]:
         torch.testing.assert_close(ranks[0][key], ranks[1][key], rtol=0, atol=0, msg=key)
