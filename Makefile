@@ -44,7 +44,7 @@ demo: setup
 	$(PY) -m ml_backend.cli demo --out out/demo
 
 train: setup
-	$(PY) -m ml_backend.cli train --out build/train --time-budget-min 120 --threads 2
+	nice -n 5 $(PY) -m ml_backend.cli train --out out/train --threads 2 --time-budget-min 130
 
 template: setup
 	$(PY) tools/fetch_mediapipe.py
