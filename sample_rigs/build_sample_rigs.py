@@ -49,6 +49,8 @@ DECIMATE_NOUV = 0.4
 SPLIT_BLEND_M = 0.008
 """Width of the smooth left/right blend when splitting a central shape into halves."""
 SPLIT_SHAPES = ("browInnerUp", "cheekPuff")
+EYE_COLOR = (0.06, 0.045, 0.04, 1.0)
+MOUTH_COLOR = (0.25, 0.05, 0.06, 1.0)
 SKIN_COLORS = {
     "stylized_head": (0.85, 0.62, 0.5, 1.0),
     "arkit_raw_head": (0.55, 0.7, 0.9, 1.0),
@@ -167,6 +169,7 @@ def template_object(
             "Template", mesh_io.create_mesh("Template", neutral, template.faces, template.uv)
         )
     )
+    mark_parts(obj.data, template)
     if with_keys:
         deltas = np.asarray(template.deltas)
         shape_keys.add_shape_keys(obj, list(template.names), neutral[None] + deltas)
@@ -215,13 +218,21 @@ def transfer_shapes(template_obj: bpy.types.Object, target: bpy.types.Object) ->
     return np.stack(out)
 
 
+def mark_parts(mesh: bpy.types.Mesh, template: template_module.Template) -> None:
+    """Material slot per template part (skin, eyeball, mouth interior); decimated copies inherit it."""
+    mesh.polygons.foreach_set("material_index", np.asarray(template.face_part, dtype=np.int32))
+
+
 def add_material(obj: bpy.types.Object, rig_name: str) -> None:
-    material = bpy.data.materials.new(f"{rig_name}_skin")
-    material.diffuse_color = SKIN_COLORS[rig_name]
-    bsdf = material.node_tree.nodes.get("Principled BSDF")
-    bsdf.inputs["Base Color"].default_value = SKIN_COLORS[rig_name]
-    bsdf.inputs["Roughness"].default_value = 0.6
-    obj.data.materials.append(material)
+    """One material per part slot of :func:`mark_parts`: the rig's skin colour, dark eyes, a dark mouth."""
+    colors = {"skin": SKIN_COLORS[rig_name], "eyes": EYE_COLOR, "mouth": MOUTH_COLOR}
+    for part, color in colors.items():
+        material = bpy.data.materials.new(f"{rig_name}_{part}")
+        material.diffuse_color = color
+        bsdf = material.node_tree.nodes.get("Principled BSDF")
+        bsdf.inputs["Base Color"].default_value = color
+        bsdf.inputs["Roughness"].default_value = 0.6 if part == "skin" else 0.3
+        obj.data.materials.append(material)
 
 
 def split_halves(neutral: np.ndarray, positions: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -329,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                     "rig", mesh_io.create_mesh("rig", template.neutral, template.faces, template.uv)
                 )
             )
+            mark_parts(target.data, template)
             positions = np.asarray(template.blendshapes)
         else:
             target = decimated_copy(source, ratio, "rig")
