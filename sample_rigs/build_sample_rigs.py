@@ -132,17 +132,21 @@ def side_weight(x: np.ndarray) -> np.ndarray:
     return np.clip(0.5 + x / (2 * SPLIT_BLEND_M), 0.0, 1.0)
 
 
-def stylize(template: template_module.Template) -> np.ndarray:
-    """The stylized neutral: big eyes, smaller nose, shorter chin (V, 3) meters."""
-    verts = np.array(template.neutral, dtype=np.float64)
+def stylize(template: template_module.Template, points: np.ndarray) -> np.ndarray:
+    """The stylizing warp (big eyes, smaller nose, shorter chin) applied to (V, 3) template-indexed points.
+
+    A fixed spatial warp anchored on the template neutral, so applying it to every blendshape
+    carries the shapes over (closed lids still cover the enlarged eyeballs).
+    """
+    verts = np.array(points, dtype=np.float64)
+    is_eyeball = template.eye_vertex_side >= 0
     for center in template.eye_centers:
         dist = np.linalg.norm(verts - center, axis=1)
         falloff = np.clip(1 - dist / EYE_INFLUENCE_M, 0, 1) ** 2
-        is_eyeball = template.eye_vertex_side >= 0
-        falloff[is_eyeball & (np.linalg.norm(verts - center, axis=1) < EYE_INFLUENCE_M)] = 1.0
+        falloff[is_eyeball & (dist < EYE_INFLUENCE_M)] = 1.0
         scale = 1 + (EYE_SCALE - 1) * falloff
         verts = center + (verts - center) * scale[:, None]
-    nose_tip = verts[template.landmarks468[4]]
+    nose_tip = np.asarray(template.neutral[template.landmarks468[4]], dtype=np.float64)
     dist = np.linalg.norm(verts - nose_tip, axis=1)
     falloff = np.clip(1 - dist / NOSE_INFLUENCE_M, 0, 1) ** 2
     verts = nose_tip + (verts - nose_tip) * (1 + (NOSE_SCALE - 1) * falloff)[:, None]
@@ -312,9 +316,10 @@ def main(argv: list[str] | None = None) -> int:
     manifest: dict[str, dict[str, object]] = {}
 
     new_scene()
-    neutral = stylize(template)
+    neutral = stylize(template, template.neutral)
     obj = template_object(template, neutral, with_keys=False)
-    sources = build_rig("stylized_head", obj, template, neutral + np.asarray(template.deltas), str, None)
+    stylized_shapes = np.stack([stylize(template, shape) for shape in template.blendshapes])
+    sources = build_rig("stylized_head", obj, template, stylized_shapes, str, None)
     add_head_armature(obj)
     save(args.out / "stylized_head.blend")
     manifest["stylized_head"] = {"object": "stylized_head", "head_bone": "head", "keys": sources}
