@@ -42,19 +42,9 @@ def build_scene(tpl: template.Template, names: list[str], tile: int):
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    mesh = bpy.data.meshes.new("template")
-    mesh.vertices.add(tpl.num_vertices)
-    mesh.vertices.foreach_set("co", tpl.neutral.ravel())
-    faces = tpl.faces
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", faces.ravel().astype(np.int32))
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
-    uv_layer = mesh.uv_layers.new(name="UVMap")
-    uv_layer.data.foreach_set("uv", tpl.uv[faces.ravel()].ravel())
-    mesh.update()
-    mesh.polygons.foreach_set("use_smooth", np.ones(len(faces), dtype=bool))
+    from facepersona_addon.blender_io.mesh import create_mesh
+
+    mesh = create_mesh("template", tpl.neutral, tpl.faces, tpl.uv, uv_layer_name="UVMap")
     obj = bpy.data.objects.new("template", mesh)
     scene.collection.objects.link(obj)
     obj.shape_key_add(name="Basis")

@@ -14,9 +14,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))  # run as a script in a child Python: find facepersona_addon
 
 LENS_MM = 85.0
 DISTANCE_M = 0.75
@@ -38,18 +43,9 @@ def build_scene(
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    mesh = bpy.data.meshes.new("face")
-    mesh.vertices.add(len(positions))
-    mesh.vertices.foreach_set("co", positions.astype(np.float32).ravel())
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", faces.ravel().astype(np.int32))
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
-    uv_layer = mesh.uv_layers.new(name="UVMap")
-    uv_layer.data.foreach_set("uv", uv[faces.ravel()].astype(np.float32).ravel())
-    mesh.update()
-    mesh.polygons.foreach_set("use_smooth", np.ones(len(faces), dtype=bool))
+    from facepersona_addon.blender_io.mesh import create_mesh
+
+    mesh = create_mesh("face", positions, faces, uv, uv_layer_name="UVMap")
     obj = bpy.data.objects.new("face", mesh)
     obj.rotation_mode = "XYZ"
     scene.collection.objects.link(obj)
