@@ -38,9 +38,19 @@ def test_contact_sheet_tiles_show_the_shape(tmp_path):
     sys.path.insert(0, str(REPO_ROOT / "tools"))
     import render_contact_sheet
 
-    from ml_backend.template import load
-
-    tiles = render_contact_sheet.render_tiles(load(), ["jawOpen"], 96)
+    # Render in a child process: a Workbench (GL) render in the pytest process makes a later
+    # first `import torch` segfault (seen with test_demo run after this file).
+    out = tmp_path / "tiles.npz"
+    script = (
+        f"import sys; sys.path[:0] = [{str(REPO_ROOT)!r}, {str(REPO_ROOT / 'tools')!r}]\n"
+        "import numpy as np, render_contact_sheet\n"
+        "from ml_backend.template import load\n"
+        "tiles = render_contact_sheet.render_tiles(load(), ['jawOpen'], 96)\n"
+        f"np.savez({str(out)!r}, labels=np.array([l for l, _ in tiles]), images=np.stack([i for _, i in tiles]))\n"
+    )
+    subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, timeout=600)
+    with np.load(out, allow_pickle=False) as data:
+        tiles = list(zip(data["labels"].tolist(), data["images"], strict=True))
     labels = [label for label, _ in tiles]
     assert labels == ["neutral", "jawOpen"]
     neutral, jaw_open = (image.astype(np.int16) for _, image in tiles)
