@@ -4,7 +4,7 @@ Starts from the shipped nets (ONNX weights loaded exactly by :mod:`.finetune_wei
 training checkpoint), then minimises the training's own eq. 3 (``ml_backend.train.compose``
 ``JointModel`` + ``losses.total_loss``: photometric, image gradient, landmark, parsing,
 Laplacian, blendshape gradient, regularisers) on the artist's selected frames, with the video
-front end's real targets: FaceMesh landmarks (mapped to the template's iBUG-68 points) and the
+front end's real targets: the 468 FaceMesh landmarks (the template's first 468 vertices) and the
 landmark-derived parsing maps.  Each step uses ``frames_per_step`` random frames of the
 selection.  To fit a few minutes of a 2-core CPU, the bodies of both nets are frozen and their
 activations cached once (``_FrozenBody``): the steps train TrackNet's fully connected layers,
@@ -108,14 +108,7 @@ class FinetuneResult:
         return data
 
 
-def _landmark68_sources(template: Any) -> np.ndarray:
-    """For each iBUG-68 template vertex, the MediaPipe landmark whose vertex is nearest (68,)."""
-    points = np.asarray(template.neutral)
-    mp = points[template.landmarks468]
-    return np.array([int(np.argmin(np.linalg.norm(mp - points[v], axis=1))) for v in template.landmarks68])
-
-
-def _targets(analysis: Any, positions: np.ndarray, image_px: int, sources68: np.ndarray) -> dict[str, Any]:
+def _targets(analysis: Any, positions: np.ndarray, image_px: int) -> dict[str, Any]:
     import cv2
     import torch
 
@@ -134,8 +127,8 @@ def _targets(analysis: Any, positions: np.ndarray, image_px: int, sources68: np.
     onehot = np.eye(NUM_REGIONS, dtype=np.float32)[parsing].transpose(0, 3, 1, 2)
     return {
         "images": torch.from_numpy(images),
-        "landmarks68": torch.from_numpy(np.ascontiguousarray(lm468[:, sources68])),
         "landmarks468": lm468,
+        "landmarks468_t": torch.from_numpy(np.ascontiguousarray(lm468)),
         "parsing": torch.from_numpy(np.ascontiguousarray(onehot)),
     }
 
@@ -349,9 +342,8 @@ def finetune(
     LOG.info("fine-tuning from %s", start)
     face = FaceModelTensors(template, config.dims, torch.device("cpu"))
     joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss)
-    sources68 = _landmark68_sources(template)
-    train = _targets(analysis, train_pos, config.dims.image_px, sources68)
-    held = _targets(analysis, held_pos, config.dims.image_px, sources68)
+    train = _targets(analysis, train_pos, config.dims.image_px)
+    held = _targets(analysis, held_pos, config.dims.image_px)
     n_train = len(train_pos)
     held_index = np.arange(n_train, n_train + len(held_pos))
     modelnet.eval()
@@ -382,7 +374,7 @@ def finetune(
         body.tracknet_bank.index = torch.as_tensor(pick)
         batch = Batch(
             images=train["images"][pick][None],
-            landmarks68=train["landmarks68"][pick][None],
+            landmarks468=train["landmarks468_t"][pick][None],
             parsing=train["parsing"][pick][None],
         )
         subset = sorted(rng.choice(config.dims.num_blendshapes, size=k_grad, replace=False).tolist())

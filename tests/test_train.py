@@ -65,6 +65,10 @@ def test_corpus_is_deterministic_and_consistent(template) -> None:
     assert a.parsing.shape == (2, 8, 64, 64)
     np.testing.assert_allclose(a.parsing.sum(1), 1.0, atol=1e-3)
     assert (a.landmarks68 > 0).all() and (a.landmarks68 < 64).all()  # the crop frames the face
+    assert a.landmarks468.shape == (2, 468, 2)  # L_lm's targets: the MediaPipe vertices 0..467
+    lm68_in_468 = [i for i, v in enumerate(template.landmarks68) if v < 468]
+    index = [int(template.landmarks68[i]) for i in lm68_in_468]
+    np.testing.assert_allclose(a.landmarks468[:, index], a.landmarks68[:, lm68_in_468], atol=1e-4)
     # ground truth follows eq. 1 with the personalized model
     deltas = a.identity.blendshapes - a.identity.neutral
     np.testing.assert_allclose(

@@ -16,8 +16,9 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 1
-"""Bumped whenever a field changes meaning; stored in checkpoints and model JSON."""
+CONFIG_VERSION = 2
+"""Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
+2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points)."""
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,10 @@ class LossWeights:
     detail term that does not dominate."""
     landmark: float = 40.0
     """lambda_lm on mean squared landmark error in image-fraction units: Deep3DFaceRecon's
-    1.6e-3 per px^2 relative to its 1.92 photometric weight, times 224^2 px^2, is ~42."""
+    1.6e-3 per px^2 relative to its 1.92 photometric weight, times 224^2 px^2, is ~42.  The
+    landmarks are the 468 dense MediaPipe points (template vertices 0..467), what FaceMesh gives
+    the front end at run time: they cover cheeks and forehead, where the 68 iBUG points (kept for
+    the NME metric) say nothing about the identity shape.  A mean, so the weight carries over."""
     parsing: float = 0.5
     """eq. 5, lambda_pa on the per-frame RMS one-hot difference (~0.1-0.3 when misaligned);
     half of the photometric weight so it guides geometry without fighting the colors."""

@@ -262,7 +262,9 @@ def loss_terms(
     terms = {
         "photometric": losses.photometric_l21(render.image, images, render.mask),
         "image_gradient": losses.image_gradient_l21(render.image, images, render.mask),
-        "landmark": losses.landmark_l2(render.landmarks68, batch.landmarks68.reshape(-1, 68, 2), size),
+        "landmark": losses.landmark_l2(
+            render.landmarks468, batch.landmarks468.reshape(-1, *batch.landmarks468.shape[2:]), size
+        ),
         "weights_l1": losses.weights_l1(rec.track.weights),
         "lighting": losses.lighting_regularizer(rec.track.sh, lambda_gamma),
     }

@@ -66,7 +66,8 @@ class Identity:
 class Sample:
     """One identity in N frames: network inputs, training targets and ground truth.
 
-    images: (N, P, P, 3) crops in [0, 1]; landmarks68: (N, 68, 2) crop pixels;
+    images: (N, P, P, 3) crops in [0, 1]; landmarks468: (N, 468, 2) crop pixels (the MediaPipe
+    vertices, targets of L_lm); landmarks68: (N, 68, 2) crop pixels (iBUG, for NME only);
     parsing: (N, R, P, P) per-region probabilities (targets of eq. 5);
     weights: (N, K); euler_rad: (N, 3); translation_m: (N, 3) source-camera frame;
     sh: (N, 27); crops: (N, 2, 3) source px -> crop px; vertices: (N, V, 3) m unposed
@@ -74,6 +75,7 @@ class Sample:
     """
 
     images: np.ndarray
+    landmarks468: np.ndarray
     landmarks68: np.ndarray
     parsing: np.ndarray
     weights: np.ndarray
@@ -265,7 +267,7 @@ class SyntheticCorpus:
         parsing_src = out.parsing.permute(0, 2, 3, 1).numpy()
         lm468 = out.landmarks468.numpy()
         lm68 = out.landmarks68.numpy()
-        images, parsing, landmarks, crops = [], [], [], []
+        images, parsing, landmarks, dense, crops = [], [], [], [], []
         for f in range(n):
             matrix = compose(jitter(rng, self.cfg, self.crop_px), crop_transform(lm468[f], self.crop_px))
             images.append(apply_crop(np.ascontiguousarray(frames[f]), matrix, self.crop_px))
@@ -274,9 +276,11 @@ class SyntheticCorpus:
             warped[outside, 0] += 1.0 - warped[outside].sum(-1)
             parsing.append(warped.reshape(self.crop_px, self.crop_px, NUM_REGIONS).transpose(2, 0, 1))
             landmarks.append(transform_points(lm68[f], matrix))
+            dense.append(transform_points(lm468[f], matrix))
             crops.append(matrix)
         return Sample(
             images=np.stack(images).astype(np.float32),
+            landmarks468=np.stack(dense).astype(np.float32),
             landmarks68=np.stack(landmarks).astype(np.float32),
             parsing=np.stack(parsing).astype(np.float32),
             weights=weights,
@@ -291,11 +295,12 @@ class SyntheticCorpus:
 
 @dataclass(frozen=True)
 class Batch:
-    """B samples as torch tensors for training: images (B, N, 3, P, P), landmarks68 (B, N, 68, 2),
-    parsing (B, N, R, P, P)."""
+    """B samples as torch tensors for training: images (B, N, 3, P, P), landmarks468 (B, N, 468, 2)
+    (the dense MediaPipe landmarks, what the front end's FaceMesh gives at run time), parsing
+    (B, N, R, P, P)."""
 
     images: torch.Tensor
-    landmarks68: torch.Tensor
+    landmarks468: torch.Tensor
     parsing: torch.Tensor
 
 
@@ -304,6 +309,6 @@ def collate(samples: list[Sample], device: torch.device) -> Batch:
     images = torch.from_numpy(np.stack([s.images for s in samples])).permute(0, 1, 4, 2, 3)
     return Batch(
         images=images.contiguous().to(device),
-        landmarks68=torch.from_numpy(np.stack([s.landmarks68 for s in samples])).to(device),
+        landmarks468=torch.from_numpy(np.stack([s.landmarks468 for s in samples])).to(device),
         parsing=torch.from_numpy(np.stack([s.parsing for s in samples])).to(device),
     )
