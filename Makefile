@@ -5,7 +5,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 EXTENSION_ZIP := dist/facepersona-$(VERSION)-linux_x64.zip
 PYTEST_ARGS ?=
 
-.PHONY: help setup test test-fast test-slow lint format extension demo template train bench lock clean
+.PHONY: help setup test test-fast test-slow lint format extension demo template train table1 bench lock clean
 
 help:
 	@echo "make demo       run the main job on the embedded sample (writes out/demo/)"
@@ -14,7 +14,8 @@ help:
 	@echo "make lint       ruff"
 	@echo "make extension  build $(EXTENSION_ZIP)"
 	@echo "make template   rebuild the template asset from MediaPipe's npm package (needs npm)"
-	@echo "make train      train ModelNet + TrackNet from scratch (~2 h on 2 cores), write the ONNX files"
+	@echo "make train      train ModelNet + TrackNet from scratch (~45 min on 2 cores), write the ONNX files"
+	@echo "make table1     train all five Table 1 rows (~100 min on 2 cores) and print the table"
 	@echo "make bench      run the benchmarks (each prints a table)"
 
 setup:
@@ -43,8 +44,21 @@ test-slow: setup extension
 demo: setup
 	$(PY) -m ml_backend.cli demo --out out/demo
 
+# The shipped weights' schedule: a TrackNet warm-up with the template prior (row A's switches),
+# then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2 steps).
+TRAIN_WARM := 1400
+TRAIN_STAGE1 := 2650
+TRAIN_STAGE2 := 250
+
 train: setup
-	nice -n 5 $(PY) -m ml_backend.cli train --out out/train --threads 2 --time-budget-min 130
+	nice -n 5 $(PY) -m ml_backend.cli train --ablation A_prior --stage1-steps $(TRAIN_WARM) --stage2-steps 0 \
+		--out out/train/warm --no-export --threads 2
+	nice -n 5 $(PY) -m ml_backend.cli train --init-from out/train/warm/checkpoint.safetensors \
+		--stage1-steps $(TRAIN_STAGE1) --stage2-steps $(TRAIN_STAGE2) --out out/train/final --threads 2
+
+table1: setup
+	WARM_STEPS=$(TRAIN_WARM) ROW_STEPS=$$(($(TRAIN_STAGE1) - $(TRAIN_WARM))) STAGE2_STEPS=$(TRAIN_STAGE2) \
+		tools/train_table1.sh out/table1
 
 template: setup
 	$(PY) tools/fetch_mediapipe.py

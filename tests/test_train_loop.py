@@ -10,7 +10,8 @@ import pytest
 import torch
 from test_train import tiny_config
 
-from ml_backend.errors import FormatError
+from ml_backend.errors import FormatError, InputError
+from ml_backend.nets.config import ABLATION_ROWS
 from ml_backend.template import load
 from ml_backend.train import loop, losses
 from ml_backend.train.checkpoint import read_metadata
@@ -69,3 +70,27 @@ def test_training_runs_resumes_exactly_and_logs(template, tmp_path: Path) -> Non
     broken.write_bytes(b"not a checkpoint")
     with pytest.raises(FormatError):
         read_metadata(broken)
+
+
+def test_warm_start_continues_another_rows_steps(template, tmp_path: Path) -> None:
+    """Table 1 rows start from one shared TrackNet warm-up: nets copied, step count continued."""
+    device = torch.device("cpu")
+    prior = dataclasses.replace(tiny_config(stage1=2, stage2=0), ablation=ABLATION_ROWS["A_prior"])
+    warm = tmp_path / "warm"
+    loop.train(prior, template, warm, device=device)
+    warm_track = {k: v for k, v in _params(warm).items() if k.startswith("tracknet.")}
+    final = tiny_config(stage1=3, stage2=1)
+    row = tmp_path / "final"
+    state = loop.train(final, template, row, device=device, init_from=warm / loop.CHECKPOINT_NAME)
+    assert state.step == 4 and state.stage == 2
+    assert [int(r["step"]) for r in read_log(row / loop.CSV_NAME)] == [3, 4]  # steps 1-2 were the warm-up
+    record = json.loads((row / loop.RECORD_NAME).read_text())
+    assert record["warm_start"]["step"] == 2 and not record["warm_start"]["ablation"]["shape_corrections"]
+    trained = _params(row)
+    assert any(not torch.equal(trained[k], v) for k, v in warm_track.items())  # it went on training
+    late = tiny_config(stage1=2, stage2=1)  # a warm-up that used up this run's stage 1 is refused
+    with pytest.raises(InputError, match="past this run's stage 1"):
+        loop.train(late, template, tmp_path / "late", device=device, init_from=warm / loop.CHECKPOINT_NAME)
+    other = dataclasses.replace(final, seed=6)
+    with pytest.raises(FormatError, match="same network dimensions, corpus settings and seed"):
+        loop.train(other, template, tmp_path / "other", device=device, init_from=warm / loop.CHECKPOINT_NAME)

@@ -164,3 +164,32 @@ def load_checkpoint(
         elapsed_s=float(state["elapsed_s"]),
         losses={k: float(v) for k, v in state["losses"].items()},
     )
+
+
+def warm_start(
+    path: Path, config: TrainingConfig, modelnet: nn.Module, tracknet: nn.Module
+) -> tuple[TrainingConfig, TrainState]:
+    """Load the nets of another run's checkpoint (no optimizer state) for a warm start.
+
+    The source may be another Table 1 row (its ablation, schedule and step count may differ),
+    but it must share the network dimensions, the corpus and its seed, so the new run continues
+    the same sample stream.  Returns the source's config and state.
+    """
+    source_config, _ = read_metadata(path)
+    for part in ("dims", "corpus", "seed"):
+        if getattr(source_config, part) != getattr(config, part):
+            raise FormatError(
+                f"warm start {path}: its {part} differ from this run's; warm-start only from a run "
+                "with the same network dimensions, corpus settings and seed"
+            )
+    tensors = load_file(str(path), device="cpu")
+    _load_net(modelnet, tensors, "modelnet", path)
+    _load_net(tracknet, tensors, "tracknet", path)
+    state = read_metadata(path)[1]
+    return source_config, TrainState(
+        step=int(state["step"]),
+        stage=int(state["stage"]),
+        template_id=str(state["template_id"]),
+        elapsed_s=float(state["elapsed_s"]),
+        losses={k: float(v) for k, v in state["losses"].items()},
+    )

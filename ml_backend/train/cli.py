@@ -37,6 +37,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--time-budget-min", type=float, help="stop (with a checkpoint) after this many minutes"
     )
     train.add_argument("--threads", type=int, help="torch CPU threads")
+    train.add_argument(
+        "--init-from",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="start from another run's nets (e.g. the shared TrackNet warm-up of the Table 1 rows), "
+        "continuing its step count; ignored when --out already has a checkpoint",
+    )
     train.add_argument("--no-bf16", action="store_true", help="disable bf16 autocast")
     train.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
     train.set_defaults(func=run_train)
@@ -87,6 +94,7 @@ def run_train(args: argparse.Namespace) -> int:
         progress=progress if env.main else None,
         time_budget_s=budget,
         command=command,
+        init_from=args.init_from,
     )
     print(f"trained {state.step} steps in {state.elapsed_s / 60:.1f} min; losses {state.losses}")
     if env.main and not args.no_export:

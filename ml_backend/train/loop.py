@@ -16,6 +16,7 @@ checkpoint.  Rank 0 alone writes files.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -37,7 +38,7 @@ from ..nets.tracknet import TrackNet
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..template import Template
 from . import losses
-from .checkpoint import RETRAIN_HINT, TrainState, load_checkpoint, read_metadata, save_checkpoint
+from .checkpoint import RETRAIN_HINT, TrainState, load_checkpoint, read_metadata, save_checkpoint, warm_start
 from .compose import FaceModelTensors, JointModel
 from .corpus import SyntheticCorpus, collate
 from .logs import CsvLog, plot_losses
@@ -48,6 +49,8 @@ CHECKPOINT_NAME = "checkpoint.safetensors"
 CSV_NAME = "train_log.csv"
 PNG_NAME = "loss_curve.png"
 RECORD_NAME = "training_record.json"
+WARM_START_NAME = "warm_start.json"
+"""Written once when a run starts from another run's nets (``init_from``); kept for the record."""
 GRADIENT_SUBSET_SALT = 7
 """Mixed into the per-step seed that picks eq. 7's blendshape subset (independent of the corpus)."""
 
@@ -147,6 +150,7 @@ def run_training(
     cancel: threading.Event | None = None,
     time_budget_s: float | None = None,
     command: str = "",
+    init_from: Path | None = None,
 ) -> tuple[TrainState, ModelNet, TrackNet]:
     """Train (or resume) into ``out_dir``; returns the final state and this process's nets.
 
@@ -160,6 +164,10 @@ def run_training(
         time_budget_s: stop (with a checkpoint) once this much training time has passed in
             this call; None = run to the end of stage 2.
         command: the command line, recorded in the training record.
+        init_from: start a new run from this checkpoint's nets (fresh optimizer), continuing
+            its step count, so its steps count towards this run's schedule and the corpus stream
+            goes on where it stopped.  Table 1 rows share one TrackNet warm-up this way.  Ignored
+            when ``out_dir`` already has a checkpoint (that run resumes).
     """
     if total_steps(config) < 1:
         raise InputError("training needs at least one step: raise stage1_steps or stage2_steps")
@@ -181,6 +189,23 @@ def run_training(
         state = load_checkpoint(checkpoint, config, modelnet, tracknet, optimizer)
         LOG.info("resuming %s at step %d (stage %d)", checkpoint, state.step, state.stage)
     else:
+        if init_from is not None:
+            source_config, source = warm_start(Path(init_from), config, modelnet, tracknet)
+            if source.step >= config.optim.stage1_steps:
+                raise InputError(
+                    f"warm start {init_from} is at step {source.step}, past this run's stage 1 "
+                    f"({config.optim.stage1_steps} steps); raise --stage1-steps above {source.step}"
+                )
+            state = replace(state, step=source.step, elapsed_s=source.elapsed_s)
+            if env.main:
+                out_dir.mkdir(parents=True, exist_ok=True)
+                info = {
+                    "checkpoint": str(init_from),
+                    "step": source.step,
+                    "ablation": dataclasses.asdict(source_config.ablation),
+                    "elapsed_s": round(source.elapsed_s, 1),
+                }
+                (out_dir / WARM_START_NAME).write_text(json.dumps(info, indent=2) + "\n")
         params = _set_trainable(modelnet, tracknet, config, 1)
         optimizer = _optimizer(params, config, 1)
     log = CsvLog(out_dir / CSV_NAME, losses.LOSS_TERMS) if env.main else None
@@ -271,6 +296,9 @@ def write_record(out_dir: Path, config: TrainingConfig, state: TrainState, comma
         "template_id": state.template_id,
         "torch_threads": torch.get_num_threads(),
     }
+    warm = out_dir / WARM_START_NAME
+    if warm.exists():
+        record["warm_start"] = json.loads(warm.read_text())
     tmp = out_dir / (RECORD_NAME + ".tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     os.replace(tmp, out_dir / RECORD_NAME)
