@@ -79,6 +79,18 @@ class RowResult:
     nme: float
     photo: float
     expression: float
+    frame_mm_per_identity: tuple[float, ...] = ()
+    """Per-identity 3D frame errors, for the paired comparisons between rows."""
+
+
+def paired_change(upper: RowResult, lower: RowResult) -> tuple[float, float] | None:
+    """Mean and standard error (mm) of the per-identity change in 3D frame error from ``upper`` to
+    ``lower`` (the same held-out identities), or None without per-identity errors."""
+    a, b = np.asarray(upper.frame_mm_per_identity), np.asarray(lower.frame_mm_per_identity)
+    if a.size < 2 or a.shape != b.shape:
+        return None
+    diff = b - a
+    return float(diff.mean()), float(diff.std(ddof=1) / np.sqrt(diff.size))
 
 
 def evaluate_checkpoint(checkpoint: Path, identities: int, frames: int, seed: int) -> RowResult:
@@ -139,6 +151,7 @@ def evaluate_checkpoint(checkpoint: Path, identities: int, frames: int, seed: in
         nme=float(np.mean(nme)),
         photo=float(np.nanmean(photo)),
         expression=float(np.mean(expression)),
+        frame_mm_per_identity=tuple(float(e) for e in frame_err),
     )
 
 
@@ -158,6 +171,14 @@ def format_table(results: dict[str, RowResult | None]) -> str:
             f"{label:<28} {r.frame_mm:12.3f} {r.frame_mm_sd:6.3f} {r.model_mm:12.3f} {r.model_mm_sd:6.3f} "
             f"{r.nme:7.3f} {r.photo:7.2f} {r.expression:7.4f}"
         )
+    present = [(row, r) for row, r in results.items() if r is not None]
+    for (upper, ra), (lower, rb) in itertools.pairwise(present):
+        change = paired_change(ra, rb)
+        if change is not None:
+            lines.append(
+                f"3D frame error {lower} vs {upper}: {change[0]:+.3f} +- {change[1]:.3f} mm "
+                "(paired mean +- standard error over identities)"
+            )
     lines.extend(check_lines(results))
     return "\n".join(lines)
 
