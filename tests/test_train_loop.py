@@ -94,3 +94,16 @@ def test_warm_start_continues_another_rows_steps(template, tmp_path: Path) -> No
     other = dataclasses.replace(final, seed=6)
     with pytest.raises(FormatError, match="same network dimensions, corpus settings and seed"):
         loop.train(other, template, tmp_path / "other", device=device, init_from=warm / loop.CHECKPOINT_NAME)
+
+
+def test_training_device_names_the_problem() -> None:
+    from ml_backend.train.cli import training_device
+
+    assert training_device("cpu") == torch.device("cpu")
+    with pytest.raises(InputError, match="not a device name"):
+        training_device("gpu-please")
+    if torch.cuda.is_available():
+        assert training_device("cuda").type == "cuda"
+    else:
+        with pytest.raises(InputError, match="no CUDA device"):
+            training_device("cuda")

@@ -11,8 +11,13 @@ import shlex
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from ..errors import InputError
 from ..nets.config import ABLATION_ROWS, TrainingConfig
+
+if TYPE_CHECKING:
+    import torch
 
 DEFAULT_OUT = Path("out/train")
 DEFAULT_MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -37,6 +42,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--time-budget-min", type=float, help="stop (with a checkpoint) after this many minutes"
     )
     train.add_argument("--threads", type=int, help="torch CPU threads")
+    train.add_argument(
+        "--device",
+        default="cpu",
+        help="where the nets and the differentiable renderer's shading run: cpu (default), cuda or "
+        "cuda:N; the corpus and the z-buffer stay on the CPU",
+    )
     train.add_argument(
         "--init-from",
         type=Path,
@@ -81,6 +92,7 @@ def run_train(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     config = config_from_args(args)
+    device = training_device(args.device)
     env = setup_distributed()
     progress = JsonLinesProgress() if args.progress_json else TerminalBar("train")
     template = load()
@@ -90,7 +102,7 @@ def run_train(args: argparse.Namespace) -> int:
         config,
         template,
         args.out,
-        device=torch.device("cpu"),
+        device=device,
         progress=progress if env.main else None,
         time_budget_s=budget,
         command=command,
@@ -103,6 +115,23 @@ def run_train(args: argparse.Namespace) -> int:
         export = [sys.executable, "-m", "ml_backend.cli", "export", str(args.out / CHECKPOINT_NAME)]
         subprocess.run([*export, "--models", str(args.models)], check=True)
     return 0
+
+
+def training_device(name: str) -> torch.device:
+    """The ``--device`` as a torch device; a clear error when it is not usable here."""
+    import torch
+
+    try:
+        device = torch.device(name)
+    except RuntimeError as error:
+        raise InputError(f"train: --device {name!r} is not a device name ({error}); use cpu or cuda") from error
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(
+            f"train: --device {name} asked for a GPU, but torch sees no CUDA device here; use --device cpu"
+        )
+    if device.type not in ("cpu", "cuda"):
+        raise InputError(f"train: --device {name}: only cpu and cuda are supported")
+    return device
 
 
 def run_export(args: argparse.Namespace) -> int:
