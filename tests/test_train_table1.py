@@ -50,7 +50,9 @@ def test_checks() -> None:
     upper = table1.RowResult(2.0, 0.1, 2.0, 0.1, 3.0, 20.0, 0.2, (2.0, 2.2, 1.8))
     lower = table1.RowResult(1.9, 0.1, 1.9, 0.1, 3.0, 20.0, 0.2, (1.9, 2.0, 1.8))
     mean, se = table1.paired_change(upper, lower)
-    assert mean == pytest.approx(-0.1) and se == pytest.approx(np.std([-0.1, -0.2, 0.0], ddof=1) / math.sqrt(3))
+    assert mean == pytest.approx(-0.1) and se == pytest.approx(
+        np.std([-0.1, -0.2, 0.0], ddof=1) / math.sqrt(3)
+    )
     assert "final vs A_prior: -0.100 +- 0.058 mm" in table1.format_table({"A_prior": upper, "final": lower})
 
 

@@ -124,7 +124,9 @@ def training_device(name: str) -> torch.device:
     try:
         device = torch.device(name)
     except RuntimeError as error:
-        raise InputError(f"train: --device {name!r} is not a device name ({error}); use cpu or cuda") from error
+        raise InputError(
+            f"train: --device {name!r} is not a device name ({error}); use cpu or cuda"
+        ) from error
     if device.type == "cuda" and not torch.cuda.is_available():
         raise InputError(
             f"train: --device {name} asked for a GPU, but torch sees no CUDA device here; use --device cpu"
