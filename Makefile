@@ -14,7 +14,7 @@ help:
 	@echo "make lint       ruff"
 	@echo "make extension  build $(EXTENSION_ZIP)"
 	@echo "make template   rebuild the template asset from MediaPipe's npm package (needs npm)"
-	@echo "make train      train ModelNet + TrackNet from scratch (~45 min on 2 cores), write the ONNX files"
+	@echo "make train      train ModelNet + TrackNet from scratch (~50 min on 2 cores), write the ONNX files"
 	@echo "make table1     train all five Table 1 rows (~100 min on 2 cores) and print the table"
 	@echo "make bench      run the benchmarks (each prints a table)"
 

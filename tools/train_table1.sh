@@ -9,7 +9,8 @@
 #   tools/train_table1.sh [ROOT]         (default out/table1; reruns resume)
 #
 # Environment: WARM_STEPS, ROW_STEPS (stage 1 steps after the warm-up), STAGE2_STEPS, BUDGET_MIN
-# (hard stop per row, minutes).  Defaults are the schedule of the shipped weights.
+# (hard stop per row, minutes), DEVICE (cpu or cuda; with a GPU the five rows share it).
+# Defaults are the schedule of the shipped weights.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -18,15 +19,16 @@ WARM_STEPS=${WARM_STEPS:-1400}
 ROW_STEPS=${ROW_STEPS:-1250}
 STAGE2_STEPS=${STAGE2_STEPS:-250}
 BUDGET_MIN=${BUDGET_MIN:-105}
+DEVICE=${DEVICE:-cpu}
 STAGE1=$((WARM_STEPS + ROW_STEPS))
 
 nice -n 5 "$PY" -m ml_backend.cli train --ablation A_prior --stage1-steps "$WARM_STEPS" --stage2-steps 0 \
-    --out "$ROOT/warm" --no-export --threads 2 --progress-json > "$ROOT/warm.log" 2>&1
+    --out "$ROOT/warm" --no-export --threads 2 --device "$DEVICE" --progress-json > "$ROOT/warm.log" 2>&1
 pids=()
 for row in A_prior B_blendshapes C_albedo D_parsing final; do
     nice -n 5 "$PY" -m ml_backend.cli train --ablation "$row" --init-from "$ROOT/warm/checkpoint.safetensors" \
         --stage1-steps "$STAGE1" --stage2-steps "$STAGE2_STEPS" --time-budget-min "$BUDGET_MIN" \
-        --out "$ROOT/$row" --no-export --threads 1 --progress-json > "$ROOT/$row.log" 2>&1 &
+        --out "$ROOT/$row" --no-export --threads 1 --device "$DEVICE" --progress-json > "$ROOT/$row.log" 2>&1 &
     pids+=($!)
 done
 for pid in "${pids[@]}"; do wait "$pid"; done
