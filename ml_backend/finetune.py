@@ -127,8 +127,7 @@ def _targets(analysis: Any, positions: np.ndarray, image_px: int) -> dict[str, A
     onehot = np.eye(NUM_REGIONS, dtype=np.float32)[parsing].transpose(0, 3, 1, 2)
     return {
         "images": torch.from_numpy(images),
-        "landmarks468": lm468,
-        "landmarks468_t": torch.from_numpy(np.ascontiguousarray(lm468)),
+        "landmarks468": torch.from_numpy(np.ascontiguousarray(lm468)),
         "parsing": torch.from_numpy(np.ascontiguousarray(onehot)),
     }
 
@@ -247,7 +246,7 @@ def evaluate(joint: Any, body: _FrozenBody, held: dict[str, Any], held_index: np
         rec = joint.reconstruct(held["images"][None])
         photometric = float(losses.photometric_l21(rec.render.image, held["images"], rec.render.mask))
         predicted = rec.render.landmarks468.numpy()
-    target = held["landmarks468"]
+    target = held["landmarks468"].numpy()
     iod = np.linalg.norm(target[:, EYE_CORNERS[0]] - target[:, EYE_CORNERS[1]], axis=1)
     nme = np.linalg.norm(predicted - target, axis=2).mean(1) / np.maximum(iod, 1e-6)
     return {"landmark_nme": float(nme.mean()), "photometric_l21": photometric}
@@ -374,7 +373,7 @@ def finetune(
         body.tracknet_bank.index = torch.as_tensor(pick)
         batch = Batch(
             images=train["images"][pick][None],
-            landmarks468=train["landmarks468_t"][pick][None],
+            landmarks468=train["landmarks468"][pick][None],
             parsing=train["parsing"][pick][None],
         )
         subset = sorted(rng.choice(config.dims.num_blendshapes, size=k_grad, replace=False).tolist())

@@ -157,6 +157,11 @@ def load_checkpoint(
             raise FormatError(
                 f"checkpoint {path}: optimizer state does not fit ({error}); {RETRAIN_HINT}"
             ) from error
+    return _train_state(state)
+
+
+def _train_state(state: dict[str, Any]) -> TrainState:
+    """The :class:`TrainState` of a checkpoint's ``state`` JSON."""
     return TrainState(
         step=int(state["step"]),
         stage=int(state["stage"]),
@@ -175,7 +180,7 @@ def warm_start(
     but it must share the network dimensions, the corpus and its seed, so the new run continues
     the same sample stream.  Returns the source's config and state.
     """
-    source_config, _ = read_metadata(path)
+    source_config, state = read_metadata(path)
     for part in ("dims", "corpus", "seed"):
         if getattr(source_config, part) != getattr(config, part):
             raise FormatError(
@@ -185,11 +190,4 @@ def warm_start(
     tensors = load_file(str(path), device="cpu")
     _load_net(modelnet, tensors, "modelnet", path)
     _load_net(tracknet, tensors, "tracknet", path)
-    state = read_metadata(path)[1]
-    return source_config, TrainState(
-        step=int(state["step"]),
-        stage=int(state["stage"]),
-        template_id=str(state["template_id"]),
-        elapsed_s=float(state["elapsed_s"]),
-        losses={k: float(v) for k, v in state["losses"].items()},
-    )
+    return source_config, _train_state(state)

@@ -24,7 +24,7 @@ from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
 from ..render.pose import pose_to_camera
 from ..render.renderer import FaceRenderer, RenderOutput
-from ..template import SKIN, Template
+from ..template import Template
 from ..template.mesh_ops import rest_frame_inverses
 from ..template.topology import unique_edges
 from ..uvmap import bilinear_stencil
@@ -82,16 +82,7 @@ class FaceModelTensors(nn.Module):
                 deformation_gradients(self.neutral + self.deltas[k], self.faces[f], self.rest_inverse[f])
                 for k, f in enumerate(self.support_faces)
             ]
-        self.renderer = FaceRenderer(
-            template.faces,
-            template.uv,
-            mask_faces=template.face_part == SKIN,
-            parsing_uv=template.parsing_uv,
-            landmarks68=template.landmarks68,
-            landmarks468=template.landmarks468,
-            size_px=dims.image_px,
-            device=device,
-        )
+        self.renderer = FaceRenderer.from_template(template, size_px=dims.image_px, device=device)
 
     def to_vertices(self, maps: torch.Tensor) -> torch.Tensor:
         """F of eq. 1: UV maps (B, C, U, U) -> per-vertex values (B, V, C), bilinear."""

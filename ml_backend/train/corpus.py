@@ -29,7 +29,7 @@ from ..nets.config import DEG, CorpusConfig, NetDims
 from ..regions import NUM_REGIONS
 from ..render.pose import pose_to_camera
 from ..render.renderer import FaceRenderer
-from ..template import SKIN, Template
+from ..template import Template
 from ..uvmap import bilinear_stencil
 from ..video.crops import apply_crop, compose, crop_transform, transform_points
 
@@ -228,15 +228,7 @@ class SyntheticCorpus:
         if self.frames < 1:
             raise InputError(f"corpus: frames per identity must be >= 1, got {self.frames}")
         self.sampler = uv_sampler(template)
-        self.renderer = FaceRenderer(
-            template.faces,
-            template.uv,
-            mask_faces=template.face_part == SKIN,
-            parsing_uv=template.parsing_uv,
-            landmarks68=template.landmarks68,
-            landmarks468=template.landmarks468,
-            size_px=corpus.source_px,
-        )
+        self.renderer = FaceRenderer.from_template(template, size_px=corpus.source_px)
 
     def __getitem__(self, index: int) -> Sample:
         rng = np.random.default_rng([self.seed, int(index)])
