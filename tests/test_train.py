@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -141,3 +142,33 @@ def test_personalize_follows_eq1_eq2_and_ablation(template) -> None:
     shape_only = personalize(corr, mean_albedo, face, ABLATION_ROWS["B_blendshapes"], 1)
     torch.testing.assert_close(frame_albedo(shape_only, face, weights)[1], mean_albedo)
     assert not torch.allclose(personal_neutral(shape_only, face)[0], face.neutral)
+
+
+def test_refit_terms_split_the_landmark_gradient(template) -> None:
+    """With landmark_refit on, the plain L_lm trains the pose only and the refit term the shapes."""
+    from ml_backend.train.compose import JointModel
+    from ml_backend.train.corpus import collate
+    from ml_backend.train.loop import build_nets
+
+    config = tiny_config()
+    modelnet, tracknet = build_nets(config, template)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss)
+    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=config.seed)
+    batch = collate([corpus[0]], torch.device("cpu"))
+    terms = joint(batch, gradient_blendshapes=[0])
+    assert {"landmark", "landmark_refit", "pose_refit"} <= set(terms)
+    decoder = [p for n, p in modelnet.named_parameters() if "shape" in n]
+    assert decoder, "ModelNet has no shape decoder parameters to check"
+    plain = torch.autograd.grad(terms["landmark"], decoder, retain_graph=True, allow_unused=True)
+    assert all(g is None or not g.abs().any() for g in plain)
+    refit = torch.autograd.grad(terms["landmark_refit"], decoder, retain_graph=True, allow_unused=True)
+    assert any(g is not None and g.abs().any() for g in refit)
+    # The refit pose explains the landmarks at least as well as TrackNet's own pose.
+    assert terms["landmark_refit"].item() <= terms["landmark"].item() + 1e-9
+    paper = JointModel(
+        modelnet, tracknet, face, config.ablation, replace(config.loss, landmark_refit=0.0, pose_refit=0.0)
+    )
+    paper_terms = paper(batch, gradient_blendshapes=[0])
+    assert "landmark_refit" not in paper_terms and "pose_refit" not in paper_terms
+    assert paper_terms["landmark"].item() == pytest.approx(terms["landmark"].item(), rel=1e-4)

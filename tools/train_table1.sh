@@ -9,8 +9,9 @@
 #   tools/train_table1.sh [ROOT]         (default out/table1; reruns resume)
 #
 # Environment: WARM_STEPS, ROW_STEPS (stage 1 steps after the warm-up), STAGE2_STEPS, BUDGET_MIN
-# (hard stop per row, minutes), DEVICE (cpu or cuda; with a GPU the five rows share it).
-# Defaults are the schedule of the shipped weights.
+# (hard stop per row, minutes), DEVICE (cpu or cuda; with a GPU the five rows share it),
+# WARM_FROM (an existing row-A checkpoint to use as the warm-up instead of training one; the
+# rows then continue from its step).  Defaults are the schedule of the shipped weights.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -20,13 +21,22 @@ ROW_STEPS=${ROW_STEPS:-1250}
 STAGE2_STEPS=${STAGE2_STEPS:-250}
 BUDGET_MIN=${BUDGET_MIN:-105}
 DEVICE=${DEVICE:-cpu}
-STAGE1=$((WARM_STEPS + ROW_STEPS))
+WARM_FROM=${WARM_FROM:-}
+mkdir -p "$ROOT"
 
-nice -n 5 "$PY" -m ml_backend.cli train --ablation A_prior --stage1-steps "$WARM_STEPS" --stage2-steps 0 \
-    --out "$ROOT/warm" --no-export --threads 2 --device "$DEVICE" --progress-json > "$ROOT/warm.log" 2>&1
+if [ -n "$WARM_FROM" ]; then
+    WARM="$WARM_FROM"
+    WARM_STEPS=$("$PY" -c "import sys; from ml_backend.train.checkpoint import read_metadata; \
+print(read_metadata(__import__('pathlib').Path(sys.argv[1]))[1]['step'])" "$WARM")
+else
+    WARM="$ROOT/warm/checkpoint.safetensors"
+    nice -n 5 "$PY" -m ml_backend.cli train --ablation A_prior --stage1-steps "$WARM_STEPS" --stage2-steps 0 \
+        --out "$ROOT/warm" --no-export --threads 2 --device "$DEVICE" --progress-json > "$ROOT/warm.log" 2>&1
+fi
+STAGE1=$((WARM_STEPS + ROW_STEPS))
 pids=()
 for row in A_prior B_blendshapes C_albedo D_parsing final; do
-    nice -n 5 "$PY" -m ml_backend.cli train --ablation "$row" --init-from "$ROOT/warm/checkpoint.safetensors" \
+    nice -n 5 "$PY" -m ml_backend.cli train --ablation "$row" --init-from "$WARM" \
         --stage1-steps "$STAGE1" --stage2-steps "$STAGE2_STEPS" --time-budget-min "$BUDGET_MIN" \
         --out "$ROOT/$row" --no-export --threads 1 --device "$DEVICE" --progress-json > "$ROOT/$row.log" 2>&1 &
     pids+=($!)

@@ -16,9 +16,11 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 2
+CONFIG_VERSION = 3
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
-2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points)."""
+2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
+3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
+which trains exactly as version 2 did; see :func:`upgrade_config`)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,22 @@ class LossWeights:
     landmarks are the 468 dense MediaPipe points (template vertices 0..467), what FaceMesh gives
     the front end at run time: they cover cheeks and forehead, where the 68 iBUG points (kept for
     the NME metric) say nothing about the identity shape.  A mean, so the weight carries over."""
+    landmark_refit: float = 40.0
+    """The shape part of L_lm (not in the paper): the same landmark error, measured after each
+    frame's rigid pose is refitted to the landmarks (``ml_backend.train.pose_refit``).  When it
+    is on, the predicted shapes (identity, blendshapes, expression weights) learn their landmark
+    term from it and the plain L_lm trains the pose only; L_lm's value is unchanged.  Why: after
+    2900 CPU steps TrackNet's pose still left 4.8 px RMS landmark error, of which refitting the
+    pose removed all but 1.3 px; the plain loss handed those 3.5 px of pose error to ModelNet as
+    shape error, and its identity correction stayed uncorrelated with the truth.  Same lambda
+    as L_lm: the same quantity, split.  0 restores the paper's single landmark loss."""
+    pose_refit: float = 0.002
+    """:func:`ml_backend.train.losses.pose_refit_l2` (not in the paper): TrackNet's pose toward
+    the refitted pose, squared in units of 3 degrees / 5 mm.  0.002 makes a 1-unit error cost
+    what ~1 px of landmark error costs in L_lm ((1 / 128)^2 x 40).  Why: 2900 CPU steps left
+    TrackNet near the mean pitch and depth (errors up to 0.35 rad and 9 cm against the refit,
+    which matched the true pose), so the landmark loss alone is slow to teach them.  0 turns
+    it off."""
     parsing: float = 0.5
     """eq. 5, lambda_pa on the per-frame RMS one-hot difference (~0.1-0.3 when misaligned);
     half of the photometric weight so it guides geometry without fighting the colors."""
@@ -221,6 +239,11 @@ class TrainingConfig:
     seed: int = 20200823
     """Training corpus seed (ECCV 2020's first day).  Held-out sets must use another seed."""
 
+    @classmethod
+    def from_versioned_dict(cls, data: dict[str, Any], version: int) -> TrainingConfig:
+        """:meth:`from_dict` of a config written at ``version`` (see :func:`upgrade_config`)."""
+        return cls.from_dict(upgrade_config(data, version))
+
     def to_dict(self) -> dict[str, Any]:
         """Nested plain dict (tuples become lists) for JSON."""
         return _to_plain(dataclasses.asdict(self))
@@ -229,6 +252,27 @@ class TrainingConfig:
     def from_dict(cls, data: dict[str, Any]) -> TrainingConfig:
         """Inverse of :meth:`to_dict`; raises :class:`FormatError` on unknown or missing keys."""
         return _build(cls, data, "config")
+
+
+OLDEST_READABLE_CONFIG = 2
+"""Configs from this version on can be upgraded (older ones predate the 468-point L_lm)."""
+
+
+def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
+    """A config dict written at ``version`` as a :data:`CONFIG_VERSION` dict (a new dict).
+
+    Version 2 had no landmark refit: its two weights read as 0, which trains as version 2 did.
+    Raises :class:`FormatError` for versions that cannot be upgraded.
+    """
+    if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
+        raise FormatError(
+            f"config version {version} cannot be read (this FacePersona reads {OLDEST_READABLE_CONFIG} to "
+            f"{CONFIG_VERSION}); retrain the model"
+        )
+    out = {**data}
+    if version < 3 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "landmark_refit": 0.0, "pose_refit": 0.0}
+    return out
 
 
 def _to_plain(value: Any) -> Any:

@@ -22,7 +22,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from ..errors import FormatError
-from ..nets.config import CONFIG_VERSION, TrainingConfig
+from ..nets.config import CONFIG_VERSION, OLDEST_READABLE_CONFIG, TrainingConfig
 
 CHECKPOINT_FORMAT = "facepersona.checkpoint"
 CHECKPOINT_VERSION = 1
@@ -95,15 +95,16 @@ def read_metadata(path: Path) -> tuple[TrainingConfig, dict[str, Any]]:
         raise FormatError(f"checkpoint {path} is unreadable ({error}); {RETRAIN_HINT}") from error
     if metadata.get("format") != CHECKPOINT_FORMAT:
         raise FormatError(f"{path} is not a FacePersona checkpoint (format {metadata.get('format')!r})")
-    if metadata.get("version") != str(CHECKPOINT_VERSION) or metadata.get("config_version") != str(
-        CONFIG_VERSION
-    ):
+    readable = {str(v) for v in range(OLDEST_READABLE_CONFIG, CONFIG_VERSION + 1)}
+    if metadata.get("version") != str(CHECKPOINT_VERSION) or metadata.get("config_version") not in readable:
         raise FormatError(
             f"checkpoint {path} has version {metadata.get('version')}/{metadata.get('config_version')}, this "
-            f"FacePersona reads {CHECKPOINT_VERSION}/{CONFIG_VERSION}; {RETRAIN_HINT}"
+            f"FacePersona reads {CHECKPOINT_VERSION}/{OLDEST_READABLE_CONFIG}-{CONFIG_VERSION}; {RETRAIN_HINT}"
         )
     try:
-        config = TrainingConfig.from_dict(json.loads(metadata["config"]))
+        config = TrainingConfig.from_versioned_dict(
+            json.loads(metadata["config"]), int(metadata["config_version"])
+        )
         state = json.loads(metadata["state"])
     except (KeyError, json.JSONDecodeError) as error:
         raise FormatError(f"checkpoint {path} has corrupt metadata ({error}); {RETRAIN_HINT}") from error

@@ -23,6 +23,7 @@ from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
 from ..render.pose import pose_to_camera
+from ..render.projection import project
 from ..render.renderer import FaceRenderer, RenderOutput
 from ..template import Template
 from ..template.mesh_ops import rest_frame_inverses
@@ -31,6 +32,7 @@ from ..uvmap import bilinear_stencil
 from . import losses
 from .corpus import Batch
 from .geometry import corner_frames, deformation_gradients
+from .pose_refit import refit_pose
 
 
 class FaceModelTensors(nn.Module):
@@ -198,7 +200,7 @@ class JointModel(nn.Module):
         weights: LossWeights,
     ) -> None:
         super().__init__()
-        self.lambda_gamma = weights.lighting_gamma
+        self.loss_weights = weights
         self.modelnet = modelnet
         self.tracknet = tracknet
         self.face = face
@@ -230,7 +232,7 @@ class JointModel(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """The eq. 3 terms of one batch; eq. 7 on ``gradient_blendshapes`` (None: all K)."""
         rec = self.reconstruct(batch.images, autocast)
-        return loss_terms(rec, batch, self.face, self.ablation, self.lambda_gamma, gradient_blendshapes)
+        return loss_terms(rec, batch, self.face, self.ablation, self.loss_weights, gradient_blendshapes)
 
 
 def loss_terms(
@@ -238,27 +240,31 @@ def loss_terms(
     batch: Batch,
     face: FaceModelTensors,
     ablation: Ablation,
-    lambda_gamma: float,
+    weights: LossWeights,
     gradient_blendshapes: list[int] | None = None,
 ) -> dict[str, torch.Tensor]:
     """Every loss term of eq. 3 that the ablation row needs (unweighted; see :func:`losses.total_loss`).
 
-    ``lambda_gamma`` is the weight inside eq. 8 (``LossWeights.lighting_gamma``).  Eq. 7 is
-    evaluated on the mask-support triangles of ``gradient_blendshapes`` (None: all K); a random
-    subset per step is an unbiased estimate of its mean at a fraction of the cost.
+    ``weights`` gives the weight inside eq. 8 and says whether the landmark refit terms are on
+    (``landmark_refit``, ``pose_refit``; with ``landmark_refit`` on, the plain landmark term
+    trains the pose only, see ``LossWeights.landmark_refit``).  Eq. 7 is evaluated on the
+    mask-support triangles of ``gradient_blendshapes`` (None: all K); a random subset per step
+    is an unbiased estimate of its mean at a fraction of the cost.
     """
     images = batch.images.reshape(-1, *batch.images.shape[2:])
     render = rec.render
     size = images.shape[-1]
+    target = batch.landmarks468.reshape(-1, *batch.landmarks468.shape[2:])
     terms = {
         "photometric": losses.photometric_l21(render.image, images, render.mask),
         "image_gradient": losses.image_gradient_l21(render.image, images, render.mask),
-        "landmark": losses.landmark_l2(
-            render.landmarks468, batch.landmarks468.reshape(-1, *batch.landmarks468.shape[2:]), size
-        ),
         "weights_l1": losses.weights_l1(rec.track.weights),
-        "lighting": losses.lighting_regularizer(rec.track.sh, lambda_gamma),
+        "lighting": losses.lighting_regularizer(rec.track.sh, weights.lighting_gamma),
     }
+    if weights.landmark_refit or weights.pose_refit:
+        terms.update(refit_landmark_terms(rec, target, face, weights))
+    else:
+        terms["landmark"] = losses.landmark_l2(render.landmarks468, target, size)
     if ablation.parsing_loss:
         terms["parsing"] = losses.parsing_loss(
             render.parsing, batch.parsing.reshape(-1, *batch.parsing.shape[2:])
@@ -269,6 +275,39 @@ def loss_terms(
             terms["blendshape_gradient"] = support_gradient_loss(
                 corrected_blendshapes(rec.model, face), face, gradient_blendshapes
             )
+    return terms
+
+
+def refit_landmark_terms(
+    rec: Reconstruction, target_px: torch.Tensor, face: FaceModelTensors, weights: LossWeights
+) -> dict[str, torch.Tensor]:
+    """L_lm split into its pose and shape parts, plus the pose pull (``ml_backend.train.pose_refit``).
+
+    Args:
+        rec: the batch's reconstruction (F = B * N frames).
+        target_px: (F, 468, 2) target landmarks, pixels.
+        face: template buffers (landmark vertices, intrinsics).
+        weights: which of the refit terms are on.
+
+    Returns:
+        ``landmark`` (the plain L_lm value; with ``landmark_refit`` on its gradient reaches the
+        pose only), ``landmark_refit`` and ``pose_refit`` when their weights are non-zero.
+    """
+    renderer = face.renderer
+    size = renderer.size_px
+    points = rec.shapes[:, renderer.landmarks468_idx]  # (F, 468, 3) unposed
+    euler, shift = rec.track.euler_rad, rec.track.translation_m
+    fit_euler, fit_shift = refit_pose(points, euler, shift, target_px, renderer.k)
+    terms: dict[str, torch.Tensor] = {}
+    if weights.landmark_refit:
+        at_pose = project(pose_to_camera(points.detach(), euler, shift), renderer.k)
+        at_fit = project(pose_to_camera(points, fit_euler, fit_shift), renderer.k)
+        terms["landmark"] = losses.landmark_l2(at_pose, target_px, size)
+        terms["landmark_refit"] = losses.landmark_l2(at_fit, target_px, size)
+    else:
+        terms["landmark"] = losses.landmark_l2(rec.render.landmarks468, target_px, size)
+    if weights.pose_refit:
+        terms["pose_refit"] = losses.pose_refit_l2(euler, shift, fit_euler, fit_shift)
     return terms
 
 

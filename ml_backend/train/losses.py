@@ -193,10 +193,45 @@ def lighting_regularizer(sh: torch.Tensor, lambda_gamma: float) -> torch.Tensor:
     return (_l2(chroma, dim=(1, 2)) + lambda_gamma * _l2(sh, dim=1)).mean()
 
 
+def pose_refit_l2(
+    euler_rad: torch.Tensor,
+    translation_m: torch.Tensor,
+    euler_target_rad: torch.Tensor,
+    translation_target_m: torch.Tensor,
+) -> torch.Tensor:
+    """Pulls TrackNet's head pose toward the landmark-refitted pose (not in the paper).
+
+    The target is ``ml_backend.train.pose_refit.refit_pose`` of the same frame (detached):
+    the rigid pose that best reprojects the predicted face onto its 2D landmarks.  A direct
+    target in parameter space, where the landmark loss's gradient confuses yaw with sideways
+    translation and depth with scale.  Squared errors in units of ``POSE_UNIT_RAD`` and
+    ``POSE_UNIT_M``, summed over the 6 parameters, mean over frames.
+
+    Args:
+        euler_rad, translation_m: (F, 3) TrackNet's pose.
+        euler_target_rad, translation_target_m: (F, 3) the refitted pose.
+    """
+    shapes = {tuple(t.shape) for t in (euler_rad, translation_m, euler_target_rad, translation_target_m)}
+    if len(shapes) != 1 or euler_rad.ndim != 2 or euler_rad.shape[1] != 3:
+        raise InputError(f"pose refit loss: all four poses must be (F, 3), got {sorted(shapes)}")
+    rot = (euler_rad - euler_target_rad.detach()) / POSE_UNIT_RAD
+    shift = (translation_m - translation_target_m.detach()) / POSE_UNIT_M
+    return (rot.square().sum(-1) + shift.square().sum(-1)).mean()
+
+
+POSE_UNIT_RAD = 0.05
+"""One unit of :func:`pose_refit_l2` in rotation: ~3 degrees, which moves a face's landmarks
+about as far as ``POSE_UNIT_M`` of translation does at the crop distance."""
+POSE_UNIT_M = 0.005
+"""One unit of :func:`pose_refit_l2` in translation: 5 mm."""
+
+
 LOSS_TERMS: tuple[str, ...] = (
     "photometric",
     "image_gradient",
     "landmark",
+    "landmark_refit",
+    "pose_refit",
     "parsing",
     "laplacian",
     "blendshape_gradient",
@@ -207,6 +242,9 @@ LOSS_TERMS: tuple[str, ...] = (
 
 REGULARIZATION_TERMS = frozenset({"weights_l1", "lighting"})
 """L_reg: dropped in stage 2, where the tracking parameters are fixed (paper section 4)."""
+
+OPTIONAL_TERMS = frozenset({"landmark_refit", "pose_refit"})
+"""Terms that are off (not computed, not required) when their lambda is 0."""
 
 
 def total_loss(
@@ -230,10 +268,11 @@ def total_loss(
         active.discard("laplacian")
     if not regularize:
         active -= REGULARIZATION_TERMS
+    lambdas = loss_lambdas(weights)
+    active -= {name for name in OPTIONAL_TERMS if lambdas[name] == 0.0}
     missing = active - set(terms)
     if missing:
         raise InputError(f"total_loss: active loss terms {sorted(missing)} were not computed")
-    lambdas = loss_lambdas(weights)
     total = next(iter(terms.values())).new_zeros(())
     for name in sorted(active):
         total = total + lambdas[name] * terms[name]
@@ -246,6 +285,8 @@ def loss_lambdas(weights: LossWeights) -> dict[str, float]:
         "photometric": weights.photometric,
         "image_gradient": weights.image_gradient,
         "landmark": weights.landmark,
+        "landmark_refit": weights.landmark_refit,
+        "pose_refit": weights.pose_refit,
         "parsing": weights.parsing,
         "laplacian": weights.laplacian,
         "blendshape_gradient": weights.blendshape_gradient,

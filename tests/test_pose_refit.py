@@ -1,0 +1,96 @@
+"""Landmark pose refit: recovers a known pose, never worsens a start, splits L_lm's gradient."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from ml_backend.errors import FormatError, InputError
+from ml_backend.nets.config import CONFIG_VERSION, LossWeights, TrainingConfig, upgrade_config
+from ml_backend.render.pose import pose_to_camera
+from ml_backend.render.projection import intrinsics_tensor, project
+from ml_backend.train import losses
+from ml_backend.train.pose_refit import refit_pose, reprojection_residuals
+
+SIZE_PX = 128
+DISTANCE_M = 1.2
+
+
+def _face_points(count: int = 60) -> torch.Tensor:
+    """(1, L, 3) points on a face-sized ellipsoid cap (Blender frame: -Y toward the camera)."""
+    gen = torch.Generator().manual_seed(3)
+    u = torch.rand(count, generator=gen) * 2 - 1
+    v = torch.rand(count, generator=gen) * 2 - 1
+    depth = 0.04 * (1 - 0.5 * (u * u + v * v))
+    return torch.stack([0.07 * u, -depth, 0.09 * v], dim=-1).unsqueeze(0)
+
+
+def _pose(euler: list[float], shift: list[float]) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.tensor([euler]), torch.tensor([shift])
+
+
+def test_refit_recovers_a_known_pose_from_a_wrong_start() -> None:
+    k = intrinsics_tensor(SIZE_PX, device=torch.device("cpu"), dtype=torch.float32)
+    points = _face_points()
+    true_euler, true_shift = _pose([0.25, -0.1, 0.4], [0.01, -0.02, DISTANCE_M])
+    target = project(pose_to_camera(points, true_euler, true_shift), k)
+    start_euler, start_shift = _pose([0.0, 0.0, 0.2], [0.0, 0.0, DISTANCE_M + 0.1])
+    euler, shift = refit_pose(points, start_euler, start_shift, target, k, iterations=30)
+    assert torch.allclose(euler, true_euler, atol=2e-3)
+    assert torch.allclose(shift, true_shift, atol=2e-3)
+    assert not euler.requires_grad
+
+
+def test_refit_never_worsens_the_start_and_checks_shapes() -> None:
+    k = intrinsics_tensor(SIZE_PX, device=torch.device("cpu"), dtype=torch.float32)
+    points = _face_points()
+    euler0, shift0 = _pose([0.1, 0.0, 0.0], [0.0, 0.0, DISTANCE_M])
+    target = project(pose_to_camera(points, euler0, shift0), k)
+    noisy = target + torch.randn(target.shape, generator=torch.Generator().manual_seed(1))
+    start = torch.cat([euler0, shift0], 1)
+    before = reprojection_residuals(points, start, noisy, k).square().sum()
+    euler, shift = refit_pose(points, euler0, shift0, noisy, k, iterations=1)
+    after = reprojection_residuals(points, torch.cat([euler, shift], 1), noisy, k).square().sum()
+    assert after <= before
+    with pytest.raises(InputError):
+        refit_pose(points, euler0, shift0, noisy[:, :5], k)
+
+
+def test_pose_refit_loss_units() -> None:
+    euler, shift = _pose([0.0, 0.0, 0.0], [0.0, 0.0, DISTANCE_M])
+    tilted, _ = _pose([losses.POSE_UNIT_RAD, 0.0, 0.0], [0.0, 0.0, 0.0])
+    moved = shift + torch.tensor([[0.0, losses.POSE_UNIT_M, 0.0]])
+    assert losses.pose_refit_l2(tilted, shift, euler, shift).item() == pytest.approx(1.0)
+    assert losses.pose_refit_l2(euler, moved, euler, shift).item() == pytest.approx(1.0)
+    with pytest.raises(InputError):
+        losses.pose_refit_l2(euler, shift[:, :2], euler, shift)
+
+
+def test_total_loss_skips_refit_terms_whose_weight_is_zero() -> None:
+    paper = LossWeights(landmark_refit=0.0, pose_refit=0.0)
+    terms = {n: torch.tensor(1.0) for n in losses.LOSS_TERMS if n not in losses.OPTIONAL_TERMS}
+    from ml_backend.nets.config import ABLATION_ROWS
+
+    total = losses.total_loss(terms, paper, ABLATION_ROWS["final"])
+    lambdas = losses.loss_lambdas(paper)
+    assert total.item() == pytest.approx(sum(lambdas[n] for n in terms), rel=1e-6)
+    with pytest.raises(InputError):
+        losses.total_loss(terms, LossWeights(), ABLATION_ROWS["final"])
+
+
+def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
+    current = TrainingConfig().to_dict()
+    old = {
+        **current,
+        "loss": {k: v for k, v in current["loss"].items() if k not in ("landmark_refit", "pose_refit")},
+    }
+    config = TrainingConfig.from_versioned_dict(old, 2)
+    assert config.loss.landmark_refit == 0.0 and config.loss.pose_refit == 0.0
+    assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
+    with pytest.raises(FormatError):
+        upgrade_config(old, 1)
+    with pytest.raises(FormatError):
+        TrainingConfig.from_dict(old)  # unversioned reads stay strict
+    assert math.isfinite(LossWeights().pose_refit)
