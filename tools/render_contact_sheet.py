@@ -19,6 +19,8 @@ import numpy as np
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
+from workbench_scene import use_workbench  # noqa: E402  (beside this script)
+
 from ml_backend import template  # noqa: E402
 
 DEFAULT_OUT = REPO_ROOT / "docs" / "template_blendshapes.png"
@@ -77,15 +79,7 @@ def build_scene(tpl: template.Template, names: list[str], tile: int):
     camera.rotation_euler = (math.pi / 2 - pitch, 0.0, yaw)
     scene.camera = camera
 
-    scene.render.engine = "BLENDER_WORKBENCH"
-    shading = scene.display.shading
-    shading.light = "STUDIO"
-    shading.color_type = "TEXTURE"
-    shading.show_specular_highlight = False
-    shading.background_type = "VIEWPORT"
-    shading.background_color = BACKGROUND_RGB
-    scene.render.resolution_x = scene.render.resolution_y = tile
-    scene.render.image_settings.file_format = "PNG"
+    use_workbench(scene, color_type="TEXTURE", size_px=tile, background_rgb=BACKGROUND_RGB, specular=False)
     return scene, obj
 
 

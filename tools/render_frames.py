@@ -23,6 +23,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))  # run as a script in a child Python: find facepersona_addon
 
+from workbench_scene import use_workbench  # noqa: E402  (beside this script)
+
 LENS_MM = 85.0
 DISTANCE_M = 0.75
 """Camera distance: the face (~0.16 m) fills about half of the frame at 85 mm."""
@@ -68,15 +70,7 @@ def build_scene(
     camera.location = (0.0, -distance, FACE_CENTER_Z_M)
     camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = camera
-    scene.render.engine = "BLENDER_WORKBENCH"
-    shading = scene.display.shading
-    shading.light = "STUDIO"
-    shading.color_type = "TEXTURE"
-    shading.show_specular_highlight = False
-    shading.background_type = "VIEWPORT"
-    shading.background_color = BACKGROUND_RGB
-    scene.render.resolution_x = scene.render.resolution_y = size
-    scene.render.image_settings.file_format = "PNG"
+    use_workbench(scene, color_type="TEXTURE", size_px=size, background_rgb=BACKGROUND_RGB, specular=False)
     return scene, obj, mesh
 
 

@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from workbench_scene import use_workbench  # beside this script
 
 LENS_MM = 85.0
 MARGIN = 1.35
@@ -52,15 +53,7 @@ def setup(size: int):
     camera.location = (center[0], center[1] - distance - float(np.ptp(corners[:, 1])), center[2])
     camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = camera
-    scene.render.engine = "BLENDER_WORKBENCH"
-    shading = scene.display.shading
-    shading.light = "STUDIO"
-    shading.color_type = "MATERIAL"
-    shading.background_type = "VIEWPORT"
-    shading.background_color = BACKGROUND_RGB
-    scene.render.resolution_x = scene.render.resolution_y = size
-    scene.render.resolution_percentage = 100
-    scene.render.image_settings.file_format = "PNG"
+    use_workbench(scene, color_type="MATERIAL", size_px=size, background_rgb=BACKGROUND_RGB)
     return scene
 
 

@@ -23,6 +23,8 @@ from mathutils import Vector
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from workbench_scene import use_workbench  # noqa: E402  (beside this script)
+
 from facepersona_addon.animation.motion_io import shape_key_names  # noqa: E402
 from ml_backend.retarget import match_channels  # noqa: E402
 
@@ -72,9 +74,7 @@ def setup_camera(obj: bpy.types.Object, engine: str) -> None:
         sun.rotation_euler = (math.radians(60), 0.0, math.radians(-30))
         scene.collection.objects.link(sun)
     else:
-        scene.render.engine = "BLENDER_WORKBENCH"
-        scene.display.shading.light = "STUDIO"
-        scene.display.shading.color_type = "MATERIAL"
+        use_workbench(scene, color_type="MATERIAL", png=False)
     corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
     center = sum(corners, Vector()) / 8
     yaw = math.radians(CAMERA_YAW_DEG)
