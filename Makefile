@@ -14,7 +14,7 @@ help:
 	@echo "make lint       ruff"
 	@echo "make extension  build $(EXTENSION_ZIP)"
 	@echo "make template   rebuild the template asset from MediaPipe's npm package (needs npm)"
-	@echo "make train      train ModelNet + TrackNet from scratch (~50 min on 2 cores), write the ONNX files"
+	@echo "make train      train ModelNet + TrackNet from scratch (~65 min on 2 cores), write the ONNX files"
 	@echo "make table1     train all five Table 1 rows (~100 min on 2 cores) and print the table"
 	@echo "make bench      run the benchmarks (each prints a table)"
 
@@ -46,9 +46,10 @@ demo: setup
 
 # The shipped weights' schedule: a TrackNet warm-up with the template prior (row A's switches),
 # then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2 steps).
-TRAIN_WARM := 1400
-TRAIN_STAGE1 := 2650
-TRAIN_STAGE2 := 250
+# ~31 min + ~30 min on the 2-core CPU; make table1 trains the five rows in parallel (~2.5 h).
+TRAIN_WARM := 2900
+TRAIN_STAGE1 := 4050
+TRAIN_STAGE2 := 200
 
 train: setup
 	nice -n 5 $(PY) -m ml_backend.cli train --ablation A_prior --stage1-steps $(TRAIN_WARM) --stage2-steps 0 \

@@ -270,7 +270,7 @@ def _build(options: FinetuneOptions, template: Any) -> tuple[Any, Any, Any, str]
 
         nets = FaceNets(options.models_dir, 1)
         meta = json.loads((Path(options.models_dir) / "facepersona_nets.json").read_text())
-        config = TrainingConfig.from_dict(meta["config"])
+        config = TrainingConfig.from_versioned_dict(meta["config"], int(meta.get("config_version", 0)))
         modelnet, tracknet = build_nets(config, template)
         load_onnx_weights(modelnet, tracknet, nets)
         return config, modelnet, tracknet, nets.info.describe()

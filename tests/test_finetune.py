@@ -125,3 +125,28 @@ def test_finetuning_helps_on_held_out_frames(workdir: Path, models: Path, tmp_pa
     assert result.after["landmark_nme"] < result.before["landmark_nme"]
     assert result.after["photometric_l21"] < result.before["photometric_l21"]
     assert np.isfinite(result.seconds) and result.seconds < 200
+
+
+def test_a_version2_models_folder_still_fine_tunes(models: Path, tmp_path: Path) -> None:
+    """Nets exported before config version 3 read with the landmark refit off (as they trained)."""
+    import shutil
+
+    from ml_backend.finetune import FinetuneOptions, _build
+    from ml_backend.template import load
+
+    old = tmp_path / "v2"
+    shutil.copytree(models, old)
+    meta_path = old / "facepersona_nets.json"
+    meta = json.loads(meta_path.read_text())
+    meta["config_version"] = 2
+    for key in ("landmark_refit", "pose_refit"):
+        meta["config"]["loss"].pop(key)
+    meta_path.write_text(json.dumps(meta))
+    config, _, _, _ = _build(FinetuneOptions(models_dir=old), load())
+    assert config.loss.landmark_refit == 0.0 and config.loss.pose_refit == 0.0
+    meta["config_version"] = 1
+    meta_path.write_text(json.dumps(meta))
+    from ml_backend.errors import FormatError
+
+    with pytest.raises(FormatError, match="retrain"):
+        _build(FinetuneOptions(models_dir=old), load())
