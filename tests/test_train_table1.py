@@ -47,6 +47,8 @@ def test_checks() -> None:
     lines = table1.check_lines(bad)
     assert any("FAIL" in line and "20%" in line for line in lines)
     assert any("monotone rows: FAIL" in line and "B_blendshapes" in line for line in lines)
+    worse = table1.check_lines({"A_prior": _row(2.0), "final": _row(2.1)})
+    assert any("5.0% worse" in line and "FAIL" in line for line in worse)
     upper = table1.RowResult(2.0, 0.1, 2.0, 0.1, 3.0, 20.0, 0.2, (2.0, 2.2, 1.8))
     lower = table1.RowResult(1.9, 0.1, 1.9, 0.1, 3.0, 20.0, 0.2, (1.9, 2.0, 1.8))
     mean, se = table1.paired_change(upper, lower)

@@ -190,9 +190,8 @@ def check_lines(results: dict[str, RowResult | None]) -> list[str]:
     if prior is not None and final is not None:
         gain = 1.0 - final.frame_mm / prior.frame_mm
         verdict = "PASS" if gain >= MIN_IMPROVEMENT else "FAIL"
-        out.append(
-            f"final vs prior 3D error: {gain * PERCENT:+.1f}% better (need >= {MIN_IMPROVEMENT:.0%}): {verdict}"
-        )
+        change = f"{gain * PERCENT:+.1f}% better" if gain >= 0 else f"{-gain * PERCENT:.1f}% worse"
+        out.append(f"final vs prior 3D error: {change} (need >= {MIN_IMPROVEMENT:.0%} better): {verdict}")
     present = [(row, r) for row, r in results.items() if r is not None]
     worse = [b for (_, ra), (b, rb) in itertools.pairwise(present) if rb.frame_mm > ra.frame_mm]
     if len(present) > 1:
