@@ -95,19 +95,19 @@ def read_metadata(path: Path) -> tuple[TrainingConfig, dict[str, Any]]:
         raise FormatError(f"checkpoint {path} is unreadable ({error}); {RETRAIN_HINT}") from error
     if metadata.get("format") != CHECKPOINT_FORMAT:
         raise FormatError(f"{path} is not a FacePersona checkpoint (format {metadata.get('format')!r})")
-    readable = {str(v) for v in range(OLDEST_READABLE_CONFIG, CONFIG_VERSION + 1)}
-    if metadata.get("version") != str(CHECKPOINT_VERSION) or metadata.get("config_version") not in readable:
+    config_version = metadata.get("config_version", "")
+    if metadata.get("version") != str(CHECKPOINT_VERSION) or not config_version.isdigit():
         raise FormatError(
-            f"checkpoint {path} has version {metadata.get('version')}/{metadata.get('config_version')}, this "
+            f"checkpoint {path} has version {metadata.get('version')}/{config_version}, this "
             f"FacePersona reads {CHECKPOINT_VERSION}/{OLDEST_READABLE_CONFIG}-{CONFIG_VERSION}; {RETRAIN_HINT}"
         )
     try:
-        config = TrainingConfig.from_versioned_dict(
-            json.loads(metadata["config"]), int(metadata["config_version"])
-        )
+        config = TrainingConfig.from_versioned_dict(json.loads(metadata["config"]), int(config_version))
         state = json.loads(metadata["state"])
     except (KeyError, json.JSONDecodeError) as error:
         raise FormatError(f"checkpoint {path} has corrupt metadata ({error}); {RETRAIN_HINT}") from error
+    except FormatError as error:
+        raise FormatError(f"checkpoint {path}: {error}") from error
     return config, state
 
 

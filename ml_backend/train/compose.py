@@ -253,7 +253,6 @@ def loss_terms(
     """
     images = batch.images.reshape(-1, *batch.images.shape[2:])
     render = rec.render
-    size = images.shape[-1]
     target = batch.landmarks468.reshape(-1, *batch.landmarks468.shape[2:])
     terms = {
         "photometric": losses.photometric_l21(render.image, images, render.mask),
@@ -261,10 +260,7 @@ def loss_terms(
         "weights_l1": losses.weights_l1(rec.track.weights),
         "lighting": losses.lighting_regularizer(rec.track.sh, weights.lighting_gamma),
     }
-    if weights.landmark_refit or weights.pose_refit:
-        terms.update(refit_landmark_terms(rec, target, face, weights))
-    else:
-        terms["landmark"] = losses.landmark_l2(render.landmarks468, target, size)
+    terms.update(landmark_terms(rec, target, face, weights))
     if ablation.parsing_loss:
         terms["parsing"] = losses.parsing_loss(
             render.parsing, batch.parsing.reshape(-1, *batch.parsing.shape[2:])
@@ -278,10 +274,13 @@ def loss_terms(
     return terms
 
 
-def refit_landmark_terms(
+def landmark_terms(
     rec: Reconstruction, target_px: torch.Tensor, face: FaceModelTensors, weights: LossWeights
 ) -> dict[str, torch.Tensor]:
-    """L_lm split into its pose and shape parts, plus the pose pull (``ml_backend.train.pose_refit``).
+    """L_lm; with the refit weights on, split into its pose and shape parts plus the pose pull.
+
+    With ``landmark_refit`` and ``pose_refit`` both 0 this is the paper's single L_lm and no
+    pose is refitted (``ml_backend.train.pose_refit``).
 
     Args:
         rec: the batch's reconstruction (F = B * N frames).
@@ -297,15 +296,17 @@ def refit_landmark_terms(
     size = renderer.size_px
     points = rec.shapes[:, renderer.landmarks468_idx]  # (F, 468, 3) unposed
     euler, shift = rec.track.euler_rad, rec.track.translation_m
-    fit_euler, fit_shift = refit_pose(points, euler, shift, target_px, renderer.k)
-    terms: dict[str, torch.Tensor] = {}
+    # With landmark_refit on, the plain term sees the shapes detached: it trains the pose only.
+    at_pose = rec.render.landmarks468
     if weights.landmark_refit:
         at_pose = project(pose_to_camera(points.detach(), euler, shift), renderer.k)
+    terms = {"landmark": losses.landmark_l2(at_pose, target_px, size)}
+    if not (weights.landmark_refit or weights.pose_refit):
+        return terms
+    fit_euler, fit_shift = refit_pose(points, euler, shift, target_px, renderer.k)
+    if weights.landmark_refit:
         at_fit = project(pose_to_camera(points, fit_euler, fit_shift), renderer.k)
-        terms["landmark"] = losses.landmark_l2(at_pose, target_px, size)
         terms["landmark_refit"] = losses.landmark_l2(at_fit, target_px, size)
-    else:
-        terms["landmark"] = losses.landmark_l2(rec.render.landmarks468, target_px, size)
     if weights.pose_refit:
         terms["pose_refit"] = losses.pose_refit_l2(euler, shift, fit_euler, fit_shift)
     return terms
