@@ -63,7 +63,7 @@ def probe(checkpoint: Path, identities: int) -> str:
         images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).unsqueeze(0).contiguous()
         target = torch.from_numpy(sample.landmarks468)
         with torch.no_grad():
-            rec = joint.reconstruct(images)
+            rec = joint.reconstruct(images, landmarks468=target[None])
         euler, shift = rec.track.euler_rad, rec.track.translation_m
         true_e, true_t = refit_pose(
             torch.from_numpy(sample.vertices)[:, idx], euler, shift, target, k, TRUE_POSE_ITERATIONS

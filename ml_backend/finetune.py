@@ -108,6 +108,17 @@ class FinetuneResult:
         return data
 
 
+def _person_lift(joint: Any, body: _FrozenBody, train: dict[str, Any]) -> Any:
+    """(1, 3, U, U) landmark lift of all training frames (what ``personalize`` adds at run time)."""
+    import torch
+
+    body.tracknet_bank.index = torch.arange(len(train["images"]))
+    with torch.no_grad():
+        track = joint.tracknet(train["images"])
+    weights = track.weights[None]
+    return joint.face.lift(weights, track.euler_rad, track.translation_m, train["landmarks468"][None])
+
+
 def _targets(analysis: Any, positions: np.ndarray, image_px: int) -> dict[str, Any]:
     import cv2
     import torch
@@ -349,6 +360,8 @@ def finetune(
     tracknet.eval()  # frozen BatchNorm statistics (and exact for ONNX-loaded folded BatchNorms)
     progress(0.05, "caching the frozen layers")
     body = _FrozenBody(modelnet, tracknet, train["images"], torch.cat([train["images"], held["images"]]))
+    if face.lift is not None and config.ablation.shape_corrections:
+        joint.fixed_lift = _person_lift(joint, body, train)
     before = evaluate(joint, body, held, held_index)
     progress(0.08, f"held-out NME {before['landmark_nme']:.4f} before fine-tuning")
     params = body.params

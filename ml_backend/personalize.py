@@ -14,19 +14,23 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import __version__
+from .camera import CROP_SIZE, intrinsics
 from .errors import InputError, NoFaceError
 from .facemodel_np import personalized_blendshapes
+from .landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
 from .persona import Persona
 from .progress import ProgressCallback, null_progress
 from .runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
 from .template import Template
 from .template import load as load_template
+from .track.refine import refit_rigid
 from .uvmap import sample_uv_map
 
 LOG = logging.getLogger(__name__)
@@ -112,6 +116,35 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
     )
 
 
+def identity_lift_uv(
+    template: Template, nets: FaceNets, images: np.ndarray, crop_landmarks: np.ndarray
+) -> np.ndarray:
+    """The landmark lift (``ml_backend.landmark_lift``) of N frames as a (U, U, 3) UV map, meters.
+
+    TrackNet gives each frame's expression and starting pose; the template with that expression
+    is refitted and lifted against the frames' FaceMesh landmarks, as in training
+    (``ml_backend.train.lift``).
+
+    Args:
+        template: the prior; nets: the models folder's nets (``info.landmark_lift``).
+        images: (N, 3, P, P) net inputs; crop_landmarks: (N, 468, 2) the same crops' FaceMesh
+            landmarks in crop pixels (``ml_backend.camera.CROP_SIZE``).
+    """
+    if crop_landmarks.shape != (len(images), len(template.landmarks468), 2):
+        raise InputError(
+            f"landmark lift: need ({len(images)}, {len(template.landmarks468)}, 2) crop landmarks for the "
+            f"{len(images)} frames, got {crop_landmarks.shape}; re-run the analysis"
+        )
+    track = nets.track(images)
+    idx = template.landmarks468
+    points = template.neutral[idx][None] + np.einsum("fk,kvc->fvc", track.weights, template.deltas[:, idx])
+    offsets = lift_identity(
+        points, track.euler_rad, track.translation_m, crop_landmarks, intrinsics(CROP_SIZE), refit_rigid
+    )
+    spread = uv_spread_matrix(template.uv[idx], nets.info.uv_size)
+    return lift_to_uv(offsets, spread).transpose(1, 2, 0)
+
+
 def personalize(
     workdir: str | Path,
     frames: Sequence[int] | None = None,
@@ -160,6 +193,11 @@ def personalize(
     features = nets.encode_mean(images)
     progress(0.6, "decoding corrections")
     output = nets.decode(features)
+    if nets.info.landmark_lift:
+        progress(0.7, "lifting the landmarks")
+        lift = identity_lift_uv(template, nets, images, np.asarray(analysis.crop_landmarks[positions]))
+        output = replace(output, shape_identity=output.shape_identity + lift)
+        metadata["landmark_lift_frames"] = len(used)
     metadata["model"] = nets.info.describe()
     metadata["models_dir"] = str(nets.info.models_dir)
     persona = persona_from_output(template, output, metadata)

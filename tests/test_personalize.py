@@ -18,12 +18,15 @@ JAW_CORRECTION_M = (0.0, 0.0, -0.004)
 ALBEDO_GAIN = 0.1
 
 
-def export_nets(out_dir: Path, biased: bool = False) -> Path:
+def export_nets(out_dir: Path, biased: bool = False, landmark_lift: bool = False) -> Path:
     """Export freshly initialised ModelNet / TrackNet to ``out_dir`` (the training engineer's export).
 
     ``biased``: the decoder heads output constant corrections (an identity shift, a jawOpen
     correction and a brighter albedo), so the persona's arithmetic can be checked exactly.
+    ``landmark_lift``: the nets' config says Delta_0^S includes the landmark lift.
     """
+    from dataclasses import replace
+
     import torch
 
     from ml_backend.nets.config import TrainingConfig
@@ -31,7 +34,8 @@ def export_nets(out_dir: Path, biased: bool = False) -> Path:
     from ml_backend.train.loop import build_nets
 
     template = load_template()
-    config = TrainingConfig()
+    default = TrainingConfig()
+    config = replace(default, dims=replace(default.dims, landmark_lift=landmark_lift))
     modelnet, tracknet = build_nets(config, template)
     if biased:
         scale = config.dims.shape_scale_m
@@ -111,3 +115,44 @@ def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_
     np.savez(copy / "analysis.npz", **arrays)
     with pytest.raises(NoFaceError):
         personalize(copy, models_dir=biased_models)
+
+
+def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) -> float:
+    """RMS px of the analysis's FaceMesh landmarks against ``neutral`` with TrackNet's expressions,
+    each frame's rigid pose refitted."""
+    from ml_backend.camera import CROP_SIZE, intrinsics
+    from ml_backend.landmark_lift import camera_rotations
+    from ml_backend.personalize import usable_positions
+    from ml_backend.runtime.nets import FaceNets, prepare_images
+    from ml_backend.track.refine import refit_rigid
+    from ml_backend.video import load_analysis
+
+    template = load_template()
+    analysis = load_analysis(workdir)
+    positions = usable_positions(analysis, None)
+    nets = FaceNets(models)
+    track = nets.track(prepare_images(np.asarray(analysis.crops[positions]), nets.info.image_px))
+    target = np.asarray(analysis.crop_landmarks[positions], np.float64)
+    idx = template.landmarks468
+    points = neutral[idx][None] + np.einsum("fk,kvc->fvc", track.weights, template.deltas[:, idx])
+    euler, shift = refit_rigid(points, track.euler_rad, track.translation_m, target)
+    cam = np.einsum("fij,fvj->fvi", camera_rotations(euler), points) + shift[:, None]
+    k = intrinsics(CROP_SIZE)
+    pixels = cam[..., :2] / cam[..., 2:3] * k[0, 0] + k[:2, 2]
+    return float(np.sqrt(((pixels - target) ** 2).sum(-1).mean()))
+
+
+def test_the_landmark_lift_fits_the_persona_to_the_persons_landmarks(workdir: Path, tmp_path: Path) -> None:
+    from ml_backend.runtime.nets import read_info
+
+    models = export_nets(tmp_path / "models", landmark_lift=True)
+    assert read_info(models).landmark_lift
+    persona = personalize(workdir, models_dir=models)
+    assert persona.metadata["landmark_lift_frames"] == len(persona.metadata["frames_used"])
+    template = load_template()
+    before = _landmark_rms_after_refit(workdir, models, template.neutral)
+    after = _landmark_rms_after_refit(workdir, models, persona.neutral)
+    assert after < 0.6 * before, (after, before)
+    plain = personalize(workdir, models_dir=export_nets(tmp_path / "plain"))
+    assert "landmark_lift_frames" not in plain.metadata
+    np.testing.assert_allclose(plain.neutral, template.neutral, atol=1e-6)

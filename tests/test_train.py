@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import torch
 
+from ml_backend.errors import InputError
 from ml_backend.nets.config import ABLATION_ROWS, CorpusConfig, NetDims, OptimConfig, TrainingConfig
-from ml_backend.template import load, mesh_ops
+from ml_backend.template import SKIN, load, mesh_ops
 from ml_backend.train.compose import (
     FaceModelTensors,
     corrected_blendshapes,
@@ -172,3 +173,36 @@ def test_refit_terms_split_the_landmark_gradient(template) -> None:
     paper_terms = paper(batch, gradient_blendshapes=[0])
     assert "landmark_refit" not in paper_terms and "pose_refit" not in paper_terms
     assert paper_terms["landmark"].item() == pytest.approx(terms["landmark"].item(), rel=1e-4)
+
+
+def test_the_landmark_lift_is_part_of_delta0(template) -> None:
+    """NetDims.landmark_lift: Delta_0^S = D_S's output + the lift of the batch's landmarks."""
+    from ml_backend.train.compose import JointModel
+    from ml_backend.train.corpus import collate
+    from ml_backend.train.loop import build_nets
+
+    config = tiny_config()
+    assert config.dims.landmark_lift
+    modelnet, tracknet = build_nets(config, template)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss).eval()
+    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=config.seed)
+    sample = corpus[0]
+    batch = collate([sample], torch.device("cpu"))
+    with torch.no_grad():
+        rec = joint.reconstruct(batch.images, landmarks468=batch.landmarks468)
+        with pytest.raises(InputError, match="pass the frames' 468 landmarks"):
+            joint.reconstruct(batch.images)
+    # Fresh heads output zero: Delta_0^S is the lift alone, and it moves the neutral toward the truth.
+    truth = sample.identity.neutral - template.neutral
+    lifted = rec.model.delta0[0].numpy()
+    skin = template.vertex_part == SKIN
+    assert np.abs(lifted).max() > 1e-4
+    assert np.sqrt(((lifted - truth)[skin] ** 2).mean()) < np.sqrt((truth[skin] ** 2).mean())
+    joint.fixed_lift = torch.zeros(1, 3, config.dims.uv_size, config.dims.uv_size)
+    with torch.no_grad():
+        fixed = joint.reconstruct(batch.images)
+    assert fixed.model.delta0.abs().max() == 0
+    prior = JointModel(modelnet, tracknet, face, ABLATION_ROWS["A_prior"], config.loss).eval()
+    with torch.no_grad():
+        assert prior.reconstruct(batch.images).model.delta0.abs().max() == 0

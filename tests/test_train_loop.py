@@ -91,6 +91,11 @@ def test_warm_start_continues_another_rows_steps(template, tmp_path: Path) -> No
     late = tiny_config(stage1=2, stage2=1)  # a warm-up that used up this run's stage 1 is refused
     with pytest.raises(InputError, match="past this run's stage 1"):
         loop.train(late, template, tmp_path / "late", device=device, init_from=warm / loop.CHECKPOINT_NAME)
+    # Nets trained without the landmark lift warm-start a run with it (it adds no weights).
+    lifted = dataclasses.replace(
+        final, dims=dataclasses.replace(final.dims, landmark_lift=not prior.dims.landmark_lift)
+    )
+    loop.train(lifted, template, tmp_path / "lifted", device=device, init_from=warm / loop.CHECKPOINT_NAME)
     other = dataclasses.replace(final, seed=6)
     with pytest.raises(FormatError, match="same network dimensions, corpus settings and seed"):
         loop.train(other, template, tmp_path / "other", device=device, init_from=warm / loop.CHECKPOINT_NAME)

@@ -16,11 +16,13 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 3
+CONFIG_VERSION = 4
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
-which trains exactly as version 2 did; see :func:`upgrade_config`)."""
+which trains exactly as version 2 did; see :func:`upgrade_config`).
+4: ``NetDims.landmark_lift`` (older configs read it as False: ModelNet's Delta_0^S is its
+decoder output alone, as before)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,13 @@ class NetDims:
     """Translation (camera frame) at zero output: the face centered at the crop distance."""
     ambient_init: float = 0.8
     """SH band-0 coefficient at zero output (the renderer's neutral light, AMBIENT_INIT)."""
+    landmark_lift: bool = True
+    """Not in the paper: Delta_0^S is D_S's output plus the landmark lift
+    (``ml_backend.landmark_lift``), the identity offset triangulated from the N frames'
+    landmark residuals after a rigid pose refit.  Why: from zero-initialised heads the
+    frame-averaged features taught D_S no identity in 4250 CPU steps (per-identity part 0.03 mm
+    against 1.6 mm); the lift alone takes the held-out neutral error from 2.3 to 1.0 mm
+    (8 frames), and D_S learns the rest as a residual.  False: the paper's D_S alone."""
 
 
 @dataclass(frozen=True)
@@ -262,6 +271,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     """A config dict written at ``version`` as a :data:`CONFIG_VERSION` dict (a new dict).
 
     Version 2 had no landmark refit: its two weights read as 0, which trains as version 2 did.
+    Versions 2-3 had no landmark lift: ``dims.landmark_lift`` reads as False.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -272,6 +282,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     out = {**data}
     if version < 3 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "landmark_refit": 0.0, "pose_refit": 0.0}
+    if version < 4 and isinstance(out.get("dims"), dict):
+        out["dims"] = {**out["dims"], "landmark_lift": False}
     return out
 
 

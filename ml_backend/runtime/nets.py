@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..errors import FormatError, InputError, MissingDependencyError
+from ..nets.config import upgrade_config
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 """The shipped models folder."""
@@ -53,6 +54,9 @@ class NetsInfo:
     template_id: str
     feature_names: tuple[str, ...]
     training: dict[str, Any]
+    landmark_lift: bool = False
+    """``NetDims.landmark_lift``: Delta_0^S is the decoder's output plus the landmark lift of the
+    frames (``ml_backend.landmark_lift``), which the caller adds (see ``personalize``)."""
 
     @property
     def trained(self) -> bool:
@@ -108,6 +112,7 @@ def read_info(models_dir: Path | str = MODELS_DIR) -> NetsInfo:
             if not file.is_file() or _sha256(file) != expected:
                 raise FormatError(f"{file} is missing or does not match {METADATA_FILE}; {EXPORT_HINT}")
         features = tuple(files[ENCODER_KEY]["outputs"])
+        config = upgrade_config(data["config"], int(data["config_version"]))
         return NetsInfo(
             models_dir=models_dir,
             image_px=int(data["image_px"]),
@@ -116,8 +121,9 @@ def read_info(models_dir: Path | str = MODELS_DIR) -> NetsInfo:
             template_id=str(data["template_id"]),
             feature_names=features,
             training=dict(data.get("training") or {}),
+            landmark_lift=bool(config["dims"]["landmark_lift"]),
         )
-    except (KeyError, TypeError, ValueError) as error:
+    except (KeyError, TypeError, ValueError, FormatError) as error:
         raise FormatError(f"{path}: missing or malformed field ({error}); {EXPORT_HINT}") from error
 
 

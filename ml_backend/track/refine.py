@@ -173,3 +173,24 @@ def fit_frame(
             break
     predicted = residual.reshape(-1, 2) + target_px
     return Fit(w, e, t, cost, nme(predicted, target_px))
+
+
+def refit_rigid(
+    points_m: np.ndarray, euler: np.ndarray, translation: np.ndarray, target_px: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid pose per frame of fixed landmark points (F, 468, 3) to crop landmarks (F, 468, 2).
+
+    :func:`fit_frame` with no free weights, from the starting poses (F, 3) rad / (F, 3) m;
+    returns the refitted (euler, translation).  The ``PoseRefit`` of
+    ``ml_backend.landmark_lift`` at run time.
+    """
+    no_weights = np.zeros(0)
+    eulers, translations = [], []
+    for f in range(len(points_m)):
+        model = FitModel(
+            np.asarray(points_m[f], np.float64), np.zeros((0, *np.shape(points_m[f]))), no_weights > 0
+        )
+        fit = fit_frame(model, np.asarray(target_px[f], np.float64), no_weights, euler[f], translation[f])
+        eulers.append(fit.euler)
+        translations.append(fit.translation)
+    return np.stack(eulers), np.stack(translations)

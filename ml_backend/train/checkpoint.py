@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -182,8 +182,12 @@ def warm_start(
     the same sample stream.  Returns the source's config and state.
     """
     source_config, state = read_metadata(path)
+    # The landmark lift adds no weights, so a run may switch it on over nets trained without it.
+    comparable = replace(
+        source_config, dims=replace(source_config.dims, landmark_lift=config.dims.landmark_lift)
+    )
     for part in ("dims", "corpus", "seed"):
-        if getattr(source_config, part) != getattr(config, part):
+        if getattr(comparable, part) != getattr(config, part):
             raise FormatError(
                 f"warm start {path}: its {part} differ from this run's; warm-start only from a run "
                 "with the same network dimensions, corpus settings and seed"

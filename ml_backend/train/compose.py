@@ -11,7 +11,7 @@ DistributedDataParallel can wrap it as one module.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -32,6 +32,7 @@ from ..uvmap import bilinear_stencil
 from . import losses
 from .corpus import Batch
 from .geometry import corner_frames, deformation_gradients
+from .lift import LandmarkLift
 from .pose_refit import refit_pose
 
 
@@ -85,6 +86,12 @@ class FaceModelTensors(nn.Module):
                 for k, f in enumerate(self.support_faces)
             ]
         self.renderer = FaceRenderer.from_template(template, size_px=dims.image_px, device=device)
+        self.lift = (
+            LandmarkLift(template, self.renderer.landmarks468_idx, self.renderer.k, dims.uv_size)
+            if dims.landmark_lift
+            else None
+        )
+        """``NetDims.landmark_lift``: the identity offset triangulated from the landmarks, or None."""
 
     def to_vertices(self, maps: torch.Tensor) -> torch.Tensor:
         """F of eq. 1: UV maps (B, C, U, U) -> per-vertex values (B, V, C), bilinear."""
@@ -206,9 +213,18 @@ class JointModel(nn.Module):
         self.face = face
         self.ablation = ablation
         self.uses_corrections = ablation.shape_corrections or ablation.albedo_corrections
+        self.fixed_lift: torch.Tensor | None = None
+        """(1, 3, U, U): when set, the landmark lift of every batch (fine-tuning one person, whose
+        lift comes from all their frames, not the few of a step)."""
 
-    def reconstruct(self, images: torch.Tensor, autocast: bool = False) -> Reconstruction:
-        """images (B, N, 3, P, P) in [0, 1] -> :class:`Reconstruction` (renders at P px)."""
+    def reconstruct(
+        self, images: torch.Tensor, autocast: bool = False, landmarks468: torch.Tensor | None = None
+    ) -> Reconstruction:
+        """images (B, N, 3, P, P) in [0, 1] -> :class:`Reconstruction` (renders at P px).
+
+        ``landmarks468`` (B, N, 468, 2) pixels: the frames' dense landmarks, needed when the
+        nets use the landmark lift (``NetDims.landmark_lift``) and the row has shape corrections.
+        """
         b, n = images.shape[:2]
         with torch.autocast(images.device.type, dtype=torch.bfloat16, enabled=autocast):
             corrections = self.modelnet(images) if self.uses_corrections else None
@@ -220,8 +236,19 @@ class JointModel(nn.Module):
                     for t in (corrections.shape0, corrections.shape, corrections.albedo0, corrections.albedo)
                 )
             )
-        model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
         weights = track.weights.reshape(b, n, -1)
+        if corrections is not None and self.ablation.shape_corrections and self.face.lift is not None:
+            if self.fixed_lift is not None:
+                lift = self.fixed_lift.expand(b, -1, -1, -1)
+            elif landmarks468 is None:
+                raise InputError(
+                    "these nets add the landmark lift to Delta_0^S (NetDims.landmark_lift): pass the frames' "
+                    "468 landmarks to reconstruct()"
+                )
+            else:
+                lift = self.face.lift(weights, track.euler_rad, track.translation_m, landmarks468)
+            corrections = replace(corrections, shape0=corrections.shape0 + lift)
+        model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
         shapes = frame_shapes(model, self.face, weights)
         cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
         render = self.face.renderer(cam, frame_albedo(model, self.face, weights), track.sh)
@@ -231,7 +258,7 @@ class JointModel(nn.Module):
         self, batch: Batch, gradient_blendshapes: list[int] | None = None, autocast: bool = False
     ) -> dict[str, torch.Tensor]:
         """The eq. 3 terms of one batch; eq. 7 on ``gradient_blendshapes`` (None: all K)."""
-        rec = self.reconstruct(batch.images, autocast)
+        rec = self.reconstruct(batch.images, autocast, batch.landmarks468)
         return loss_terms(rec, batch, self.face, self.ablation, self.loss_weights, gradient_blendshapes)
 
 

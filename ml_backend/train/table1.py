@@ -122,7 +122,7 @@ def evaluate_checkpoint(checkpoint: Path, identities: int, frames: int, seed: in
         sample = corpus[index]
         images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).unsqueeze(0).contiguous()
         with torch.no_grad():
-            rec = joint.reconstruct(images)
+            rec = joint.reconstruct(images, landmarks468=torch.from_numpy(sample.landmarks468)[None])
         shapes = rec.shapes.numpy()
         frame_err.append(
             np.mean([aligned_error_mm(shapes[f], sample.vertices[f], skin) for f in range(frames)])
