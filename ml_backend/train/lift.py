@@ -37,7 +37,7 @@ class LandmarkLift:
         self.spread = torch.from_numpy(uv_spread_matrix(template.uv[idx], uv_size))
         self.uv_size = uv_size
 
-    def _refit(
+    def refit(
         self, points: np.ndarray, euler: np.ndarray, shift: np.ndarray, target: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """:data:`ml_backend.landmark_lift.PoseRefit` with the training's batched torch LM."""
@@ -78,7 +78,7 @@ class LandmarkLift:
             rows = slice(i * n, (i + 1) * n)
             offsets.append(
                 lift_identity(
-                    points[rows], euler[rows], shift[rows], target[rows], self.k.numpy(), self._refit
+                    points[rows], euler[rows], shift[rows], target[rows], self.k.numpy(), self.refit
                 )
             )
         maps = torch.einsum("tl,blc->bct", self.spread, torch.from_numpy(np.stack(offsets)).float())
