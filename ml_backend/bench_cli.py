@@ -1,6 +1,7 @@
 """``facepersona bench``: one table of the engine's speed and accuracy on this machine.
 
-Rows: analyze fps, personalize time, fine-tune time and held-out gain, tracking ms/frame and
+Rows: analyze fps, personalize time, the persona's neutral against the sample's true face (in mm;
+the sample is a Workbench render of a corpus identity), fine-tune time and held-out gain, tracking ms/frame and
 landmark NME (per inter-ocular distance; the tracked model projected into the source frames
 vs FaceMesh) on the embedded sample and on a jittered astronaut clip (scikit-image's public
 domain photo, random small rotations / scales / shifts per frame), with the machine described
@@ -71,6 +72,33 @@ def _track(workdir: Path, persona: Any, models: Path) -> tuple[float, float, int
     return 1000 * elapsed / motion.num_frames, float(report.nme_source.mean()), motion.num_frames
 
 
+def sample_neutral_error(persona: Any) -> str:
+    """The persona's neutral against the embedded sample's true identity (skin, rigid alignment,
+    mean mm), next to the template's; the sample's identity is the corpus generator's at the seed
+    in ``sample_expressions.json`` (needs torch for the generator; said when it is missing)."""
+    import json
+
+    from .demo import SAMPLE_VIDEO
+    from .template import SKIN
+    from .template import load as load_template
+
+    try:
+        from .nets.config import CorpusConfig
+        from .train.corpus import make_identity, uv_sampler
+        from .train.table1 import aligned_error_mm
+    except ImportError as error:
+        return f"not measured ({error}; install the training extras)"
+    truth = json.loads(SAMPLE_VIDEO.with_suffix(".json").read_text())
+    template = load_template()
+    identity = make_identity(
+        template, CorpusConfig(), np.random.default_rng(truth["seed"]), uv_sampler(template)
+    )
+    skin = template.vertex_part == SKIN
+    ours = aligned_error_mm(np.asarray(persona.neutral, np.float64), identity.neutral, skin)
+    prior = aligned_error_mm(template.neutral, identity.neutral, skin)
+    return f"{ours:.3f} mm (template {prior:.3f} mm; skin, after rigid alignment)"
+
+
 def run_bench(finetune_seconds: float, models: Path | None, video: Path | None) -> list[tuple[str, str]]:
     """Run every measurement; returns the table rows (name, value)."""
     from .demo import SAMPLE_VIDEO, SELECT_FRAMES
@@ -101,6 +129,8 @@ def run_bench(finetune_seconds: float, models: Path | None, video: Path | None) 
                 f"{time.monotonic() - start:.2f} s",
             )
         )
+        if video == SAMPLE_VIDEO:
+            rows.append(("persona neutral vs the sample's true face", sample_neutral_error(persona)))
         track_models = models
         if finetune_seconds > 0:
             from .finetune import FinetuneOptions, finetune
@@ -120,6 +150,8 @@ def run_bench(finetune_seconds: float, models: Path | None, video: Path | None) 
                 )
             )
             persona, track_models = load_persona(result.persona_path), result.models_dir
+            if video == SAMPLE_VIDEO:
+                rows.append(("fine-tuned persona neutral vs the true face", sample_neutral_error(persona)))
         ms, nme, frames = _track(root / "work", persona, track_models)
         rows.append((f"track ({video.name}, {frames} frames)", f"{ms:.1f} ms/frame, NME {nme:.4f}"))
         clip = astronaut_clip(root / "astronaut.mp4")

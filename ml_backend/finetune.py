@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError, NoFaceError
+from .errors import FormatError, InputError, NoFaceError
 from .progress import ProgressCallback, check_cancel, null_progress
 from .runtime.nets import MODELS_DIR, has_nets
 
@@ -109,14 +109,24 @@ class FinetuneResult:
 
 
 def _person_lift(joint: Any, body: _FrozenBody, train: dict[str, Any]) -> Any:
-    """(1, 3, U, U) landmark lift of all training frames (what ``personalize`` adds at run time)."""
+    """(1, 3, U, U) FaceMesh-calibrated landmark lift of all training frames (what ``personalize``
+    adds at run time); zero, with a warning, when the calibration cannot be read."""
     import torch
+
+    from .lift_calibration import load as load_calibration
 
     body.tracknet_bank.index = torch.arange(len(train["images"]))
     with torch.no_grad():
         track = joint.tracknet(train["images"])
-    weights = track.weights[None]
-    return joint.face.lift(weights, track.euler_rad, track.translation_m, train["landmarks468"][None])
+    try:
+        calibration = load_calibration()
+    except FormatError as error:
+        LOG.warning("landmark lift skipped: %s", error)
+        size = joint.face.uv_size
+        return torch.zeros(1, 3, size, size)
+    return joint.face.lift(
+        track.weights[None], track.euler_rad, track.translation_m, train["landmarks468"][None], calibration
+    )
 
 
 def _targets(analysis: Any, positions: np.ndarray, image_px: int) -> dict[str, Any]:

@@ -22,9 +22,11 @@ import numpy as np
 
 from . import __version__
 from .camera import CROP_SIZE, intrinsics
-from .errors import InputError, NoFaceError
+from .errors import FormatError, InputError, NoFaceError
 from .facemodel_np import personalized_blendshapes
 from .landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
+from .lift_calibration import RECALIBRATE_HINT, LiftCalibration
+from .lift_calibration import load as load_calibration
 from .persona import Persona
 from .progress import ProgressCallback, null_progress
 from .runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
@@ -116,17 +118,17 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
     )
 
 
-def identity_lift_uv(
+def raw_lift_offsets(
     template: Template, nets: FaceNets, images: np.ndarray, crop_landmarks: np.ndarray
 ) -> np.ndarray:
-    """The landmark lift (``ml_backend.landmark_lift``) of N frames as a (U, U, 3) UV map, meters.
+    """The uncalibrated landmark lift (``ml_backend.landmark_lift``) of N frames, (468, 3) meters.
 
     TrackNet gives each frame's expression and starting pose; the template with that expression
     is refitted and lifted against the frames' FaceMesh landmarks, as in training
     (``ml_backend.train.lift``).
 
     Args:
-        template: the prior; nets: the models folder's nets (``info.landmark_lift``).
+        template: the prior; nets: the models folder's nets.
         images: (N, 3, P, P) net inputs; crop_landmarks: (N, 468, 2) the same crops' FaceMesh
             landmarks in crop pixels (``ml_backend.camera.CROP_SIZE``).
     """
@@ -138,10 +140,27 @@ def identity_lift_uv(
     track = nets.track(images)
     idx = template.landmarks468
     points = template.neutral[idx][None] + np.einsum("fk,kvc->fvc", track.weights, template.deltas[:, idx])
-    offsets = lift_identity(
+    return lift_identity(
         points, track.euler_rad, track.translation_m, crop_landmarks, intrinsics(CROP_SIZE), refit_rigid
     )
-    spread = uv_spread_matrix(template.uv[idx], nets.info.uv_size)
+
+
+def identity_lift_uv(
+    template: Template,
+    nets: FaceNets,
+    images: np.ndarray,
+    crop_landmarks: np.ndarray,
+    calibration: LiftCalibration,
+) -> np.ndarray:
+    """:func:`raw_lift_offsets` corrected for FaceMesh (``ml_backend.lift_calibration``), as a
+    (U, U, 3) UV map in meters."""
+    if calibration.template_id != template.template_id:
+        raise FormatError(
+            f"the FaceMesh lift calibration was made for template {calibration.template_id!r}, this "
+            f"FacePersona ships {template.template_id!r}; {RECALIBRATE_HINT}"
+        )
+    offsets = calibration.apply(raw_lift_offsets(template, nets, images, crop_landmarks))
+    spread = uv_spread_matrix(template.uv[template.landmarks468], nets.info.uv_size)
     return lift_to_uv(offsets, spread).transpose(1, 2, 0)
 
 
@@ -152,6 +171,7 @@ def personalize(
     *,
     models_dir: str | Path = MODELS_DIR,
     threads: int = DEFAULT_THREADS,
+    lift_calibration: LiftCalibration | None = None,
 ) -> Persona:
     """ModelNet over the chosen frames of an analysis -> a personalized :class:`Persona`.
 
@@ -162,6 +182,8 @@ def personalize(
         models_dir: folder with ``facepersona_nets.json`` and the ONNX files; without them
             the persona is the template prior (said in ``metadata["model"]``).
         threads: onnxruntime intra-op threads.
+        lift_calibration: the FaceMesh calibration of the landmark lift (None: the shipped
+            ``ml_backend/assets/facemesh_lift_v1.npz``), used when the nets have the lift.
     """
     from .video import load_analysis
 
@@ -195,9 +217,19 @@ def personalize(
     output = nets.decode(features)
     if nets.info.landmark_lift:
         progress(0.7, "lifting the landmarks")
-        lift = identity_lift_uv(template, nets, images, np.asarray(analysis.crop_landmarks[positions]))
-        output = replace(output, shape_identity=output.shape_identity + lift)
-        metadata["landmark_lift_frames"] = len(used)
+        try:
+            calibration = lift_calibration or load_calibration()
+        except FormatError as error:
+            LOG.warning("landmark lift skipped: %s", error)
+            metadata["landmark_lift"] = f"skipped: {error}"
+        else:
+            lift = identity_lift_uv(
+                template, nets, images, np.asarray(analysis.crop_landmarks[positions]), calibration
+            )
+            output = replace(output, shape_identity=output.shape_identity + lift)
+            metadata["landmark_lift"] = (
+                f"{len(used)} frames, FaceMesh calibration gain {calibration.gain:.2f}"
+            )
     metadata["model"] = nets.info.describe()
     metadata["models_dir"] = str(nets.info.models_dir)
     persona = persona_from_output(template, output, metadata)

@@ -143,6 +143,11 @@ def test_bench_prints_one_table(capsys: pytest.CaptureFixture[str]) -> None:
     text = "\n".join(table)
     for key in ("machine", "analyze", "personalize", "track (", "ms/frame", "NME", "CPUs"):
         assert key in text
+    import re
+
+    # Without nets the persona is the template: its error against the sample's true face is the template's.
+    found = re.search(r"true face\s*\|\s*([0-9.]+) mm \(template ([0-9.]+) mm", text)
+    assert found and found.group(1) == found.group(2) and float(found.group(1)) > 0.5, text
 
 
 def test_inference_modules_do_not_import_torch() -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from video_synth import jittered_video
 
-from ml_backend.errors import InputError, NoFaceError
+from ml_backend.errors import FormatError, InputError, NoFaceError
 from ml_backend.personalize import personalize
 from ml_backend.template import load as load_template
 from ml_backend.uvmap import sample_uv_map
@@ -143,16 +143,31 @@ def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) 
 
 
 def test_the_landmark_lift_fits_the_persona_to_the_persons_landmarks(workdir: Path, tmp_path: Path) -> None:
+    from ml_backend.lift_calibration import LiftCalibration
+    from ml_backend.lift_calibration import load as load_calibration
     from ml_backend.runtime.nets import read_info
 
+    template = load_template()
     models = export_nets(tmp_path / "models", landmark_lift=True)
     assert read_info(models).landmark_lift
-    persona = personalize(workdir, models_dir=models)
-    assert persona.metadata["landmark_lift_frames"] == len(persona.metadata["frames_used"])
-    template = load_template()
+    uncorrected = LiftCalibration(np.zeros((468, 3)), 1.0, template.template_id)
+    persona = personalize(workdir, models_dir=models, lift_calibration=uncorrected)
+    assert persona.metadata["landmark_lift"].startswith(f"{len(persona.metadata['frames_used'])} frames")
     before = _landmark_rms_after_refit(workdir, models, template.neutral)
     after = _landmark_rms_after_refit(workdir, models, persona.neutral)
     assert after < 0.6 * before, (after, before)
+    # The shipped calibration scales and shifts the same lift.
+    shipped = load_calibration()
+    calibrated = personalize(workdir, models_dir=models)
+    assert f"gain {shipped.gain:.2f}" in calibrated.metadata["landmark_lift"]
+    lifted = persona.neutral - template.neutral
+    if shipped.gain == 0.0:
+        np.testing.assert_allclose(calibrated.neutral, template.neutral, atol=1e-6)
+    else:
+        assert not np.allclose(calibrated.neutral - template.neutral, lifted, atol=1e-5)
+    wrong = LiftCalibration(np.zeros((468, 3)), 1.0, "another-template")
+    with pytest.raises(FormatError, match=r"made for template 'another-template'"):
+        personalize(workdir, models_dir=models, lift_calibration=wrong)
     plain = personalize(workdir, models_dir=export_nets(tmp_path / "plain"))
-    assert "landmark_lift_frames" not in plain.metadata
+    assert "landmark_lift" not in plain.metadata
     np.testing.assert_allclose(plain.neutral, template.neutral, atol=1e-6)

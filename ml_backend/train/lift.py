@@ -14,6 +14,7 @@ import torch
 
 from ..errors import InputError
 from ..landmark_lift import lift_identity, uv_spread_matrix
+from ..lift_calibration import LiftCalibration
 from ..template import Template
 from .pose_refit import refit_pose
 
@@ -52,6 +53,7 @@ class LandmarkLift:
         euler_rad: torch.Tensor,
         translation_m: torch.Tensor,
         target_px: torch.Tensor,
+        calibration: LiftCalibration | None = None,
     ) -> torch.Tensor:
         """UV lift maps of B identities.
 
@@ -59,6 +61,8 @@ class LandmarkLift:
             weights: (B, N, K) expression weights per frame.
             euler_rad, translation_m: (B * N, 3) starting poses, identity-major.
             target_px: (B, N, L, 2) target landmarks.
+            calibration: applied to each identity's offsets when the landmarks come from
+                FaceMesh (fine-tuning); None for the corpus's exact landmarks.
 
         Returns:
             (B, 3, U, U) float32 on ``weights``' device, detached.
@@ -76,11 +80,10 @@ class LandmarkLift:
         offsets = []
         for i in range(b):
             rows = slice(i * n, (i + 1) * n)
-            offsets.append(
-                lift_identity(
-                    points[rows], euler[rows], shift[rows], target[rows], self.k.numpy(), self.refit
-                )
+            lifted = lift_identity(
+                points[rows], euler[rows], shift[rows], target[rows], self.k.numpy(), self.refit
             )
+            offsets.append(lifted if calibration is None else calibration.apply(lifted))
         maps = torch.einsum("tl,blc->bct", self.spread, torch.from_numpy(np.stack(offsets)).float())
         out = maps.reshape(b, 3, self.uv_size, self.uv_size)
         return out.to(weights.device)
