@@ -10,7 +10,8 @@ For each calibration identity (corpus generator, seeds from :data:`FIRST_SEED`, 
 elsewhere) this renders FRAMES random head poses and sparse expressions with Blender Workbench
 (``tools/render_frames.py``), runs the real front end (``facepersona analyze``: BlazeFace,
 FaceMesh, frame selection) and lifts the selected frames with the shipped TrackNet, as
-``personalize`` does.  The calibration is ``offset = gain * (lift - bias)``: ``bias (468, 3)``
+``personalize`` does (``--models``: another nets folder's TrackNet; recalibrate whenever the
+shipped nets change).  The calibration is ``offset = gain * (lift - bias)``: ``bias (468, 3)``
 is the mean of (lift - true offset) over the identities and ``gain`` the value in [0, 1] with
 the lowest leave-one-out neutral error (each identity corrected with the others' bias).  The
 table printed shows that error per identity; with gain 0 the lift is switched off for FaceMesh.
@@ -48,7 +49,7 @@ SELECT = 16
 """Frames ``analyze`` selects per identity (the demo's SELECT_FRAMES)."""
 
 
-def render_identity(seed: int, frames: int, work: Path) -> tuple[np.ndarray, np.ndarray]:
+def render_identity(seed: int, frames: int, work: Path, models: Path) -> tuple[np.ndarray, np.ndarray]:
     """Render, analyze and lift one identity; returns (raw lift, true offset), both (468, 3) m."""
     from ml_backend.nets.config import CorpusConfig
     from ml_backend.personalize import raw_lift_offsets, usable_positions
@@ -99,7 +100,7 @@ def render_identity(seed: int, frames: int, work: Path) -> tuple[np.ndarray, np.
     analyze(video, work / "analysis", select=SELECT)
     analysis = load_analysis(work / "analysis")
     positions_used = usable_positions(analysis, None)
-    nets = FaceNets()
+    nets = FaceNets(models)
     images = prepare_images(np.asarray(analysis.crops[positions_used]), nets.info.image_px)
     lift = raw_lift_offsets(template, nets, images, np.asarray(analysis.crop_landmarks[positions_used]))
     idx = template.landmarks468
@@ -120,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--identities", type=int, default=12)
     parser.add_argument("--frames", type=int, default=24)
+    parser.add_argument("--models", type=Path, default=None, help="nets folder (default: the shipped nets)")
     parser.add_argument(
         "--out", type=Path, default=REPO_ROOT / "ml_backend" / "assets" / "facemesh_lift_v1.npz"
     )
@@ -128,16 +130,17 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--identities must be at least 3 (the gain is chosen leave-one-out)")
     from ml_backend.landmark_lift import uv_spread_matrix
     from ml_backend.lift_calibration import LiftCalibration, save
-    from ml_backend.runtime.nets import read_info
+    from ml_backend.runtime.nets import MODELS_DIR, read_info
     from ml_backend.template import load
 
+    models = args.models or MODELS_DIR
     template = load()
     spread = uv_spread_matrix(template.uv[template.landmarks468], template.masks.shape[-1])
     seeds = [FIRST_SEED + i for i in range(args.identities)]
     lifts, truths = [], []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
-            lift, truth = render_identity(seed, args.frames, Path(tmp))
+            lift, truth = render_identity(seed, args.frames, Path(tmp), models)
         lifts.append(lift)
         truths.append(truth)
         print(f"identity {seed}: rendered and lifted", flush=True)
@@ -169,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         template_id=template.template_id,
         note=(
             f"{len(seeds)} Workbench-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
-            f"{read_info().describe()}; leave-one-out neutral error {np.mean(template_err):.3f} mm (template) -> "
+            f"{read_info(models).describe()}; leave-one-out neutral error {np.mean(template_err):.3f} mm (template) -> "
             f"{np.mean(table[best]):.3f} mm (gain {best:.1f}); raw lift {np.mean(raw):.3f} mm"
         ),
     )
