@@ -110,10 +110,14 @@ class FinetuneResult:
 
 def _person_lift(joint: Any, body: _FrozenBody, train: dict[str, Any]) -> Any:
     """(1, 3, U, U) FaceMesh-calibrated landmark lift of all training frames (what ``personalize``
-    adds at run time); zero, with a warning, when the calibration cannot be read."""
+    adds at run time); zero, with a warning, when the calibration cannot be read.  With the
+    calibration, the training frames' landmark targets are debiased in place
+    (``ml_backend.train.lift.debias_landmarks``); the held-out frames keep FaceMesh's own, so the
+    reported NME stays comparable."""
     import torch
 
     from .lift_calibration import load as load_calibration
+    from .train.lift import debias_landmarks
 
     body.tracknet_bank.index = torch.arange(len(train["images"]))
     with torch.no_grad():
@@ -124,9 +128,18 @@ def _person_lift(joint: Any, body: _FrozenBody, train: dict[str, Any]) -> Any:
         LOG.warning("landmark lift skipped: %s", error)
         size = joint.face.uv_size
         return torch.zeros(1, 3, size, size)
-    return joint.face.lift(
+    lift = joint.face.lift(
         track.weights[None], track.euler_rad, track.translation_m, train["landmarks468"][None], calibration
     )
+    train["landmarks468"] = debias_landmarks(
+        joint.face.lift,
+        track.weights,
+        track.euler_rad,
+        track.translation_m,
+        train["landmarks468"],
+        torch.from_numpy(calibration.bias_m),
+    )
+    return lift
 
 
 def _targets(analysis: Any, positions: np.ndarray, image_px: int) -> dict[str, Any]:

@@ -127,3 +127,28 @@ def test_bad_frames_are_refused_with_the_fix() -> None:
         lift_offsets(s["points"], s["euler"], behind, s["target"], s["k"])
     with pytest.raises(InputError, match=r"need points \(F, V, 3\)"):
         lift_offsets(s["points"], s["euler"][:2], s["shift"], s["target"], s["k"])
+
+
+def test_debiased_landmarks_are_those_of_the_face_without_the_shared_error() -> None:
+    torch = pytest.importorskip("torch")
+    from ml_backend.train.lift import LandmarkLift, debias_landmarks
+
+    template = load_template()
+    s = _scene()  # landmarks of the template moved by a known offset: here, the "shared error"
+    lift = LandmarkLift(
+        template, torch.as_tensor(np.array(template.landmarks468)), torch.as_tensor(s["k"]), 32
+    )
+    weights = torch.zeros(len(YAWS_RAD), template.num_blendshapes, dtype=torch.float64)
+    debiased = debias_landmarks(
+        lift,
+        weights,
+        torch.as_tensor(s["euler"] + 0.01),
+        torch.as_tensor(s["shift"]),
+        torch.as_tensor(s["target"]),
+        torch.as_tensor(s["offsets"]),
+    ).numpy()
+    cam = np.einsum("fij,fvj->fvi", camera_rotations(s["euler"]), s["points"]) + s["shift"][:, None]
+    unbiased = cam[..., :2] / cam[..., 2:3] * s["k"][0, 0] + s["k"][:2, 2]
+    before = np.sqrt(((s["target"] - unbiased) ** 2).sum(-1).mean())
+    after = np.sqrt(((debiased - unbiased) ** 2).sum(-1).mean())
+    assert after < 0.1 * before, (after, before)

@@ -87,3 +87,41 @@ class LandmarkLift:
         maps = torch.einsum("tl,blc->bct", self.spread, torch.from_numpy(np.stack(offsets)).float())
         out = maps.reshape(b, 3, self.uv_size, self.uv_size)
         return out.to(weights.device)
+
+
+def debias_landmarks(
+    lift: LandmarkLift,
+    weights: torch.Tensor,
+    euler_rad: torch.Tensor,
+    translation_m: torch.Tensor,
+    target_px: torch.Tensor,
+    bias_m: torch.Tensor,
+) -> torch.Tensor:
+    """FaceMesh landmarks with their shared error (``LiftCalibration.bias_m``) taken out.
+
+    The calibration measured that FaceMesh's landmarks of a face look like the projection of
+    that face moved by ``bias_m`` at each landmark vertex.  Per frame, the template with the
+    frame's expression is refitted rigidly to the landmarks, and the pixel shift the bias causes
+    at that pose is subtracted, so fine-tuning's landmark loss does not fit the bias back into
+    the identity.
+
+    Args:
+        weights: (N, K); euler_rad, translation_m: (N, 3) starting poses; target_px: (N, L, 2);
+        bias_m: (L, 3) meters, template frame.
+
+    Returns:
+        (N, L, 2) debiased landmarks, the dtype and device of ``target_px``.
+    """
+    from ..render.pose import pose_to_camera
+    from ..render.projection import project
+
+    with torch.no_grad():
+        w = weights.detach().cpu().double()
+        points = lift.neutral + torch.einsum("fk,kvc->fvc", w, lift.deltas)
+        target = target_px.detach().cpu().double()
+        euler, shift = refit_pose(
+            points, euler_rad.detach().cpu().double(), translation_m.detach().cpu().double(), target, lift.k
+        )
+        moved = project(pose_to_camera(points + bias_m.double(), euler, shift), lift.k)
+        still = project(pose_to_camera(points, euler, shift), lift.k)
+        return (target - (moved - still)).to(target_px.dtype).to(target_px.device)
