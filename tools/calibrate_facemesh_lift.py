@@ -24,7 +24,6 @@ Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24]
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -35,7 +34,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from make_sample_video import SIZE_PX, encode, person  # noqa: E402  (beside this script)
+from make_sample_video import person, render_video  # noqa: E402  (beside this script)
 
 FIRST_SEED = 9000
 """Calibration identities use seeds FIRST_SEED, FIRST_SEED + 1, ... (not the sample's 2026, the
@@ -71,32 +70,8 @@ def render_identity(seed: int, frames: int, work: Path, models: Path) -> tuple[n
     rotation = np.radians(
         rng.uniform(-1.0, 1.0, (frames, 3)) * np.array([PITCH_DEG, ROLL_DEG, YAW_DEG])
     ).astype(np.float32)
-    deltas = identity.blendshapes - identity.neutral[None]
-    positions = identity.neutral[None] + np.einsum("tk,kvc->tvc", weights, deltas)
-    sequence = work / "sequence.npz"
-    np.savez(
-        sequence,
-        faces=template.faces,
-        uv=template.uv,
-        positions=positions.astype(np.float32),
-        rotation=rotation,
-        albedo=albedo,
-    )
-    subprocess.run(
-        [
-            sys.executable,
-            str(REPO_ROOT / "tools" / "render_frames.py"),
-            str(sequence),
-            str(work / "frames"),
-            "--size",
-            str(SIZE_PX),
-        ],
-        check=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
     video = work / "calibration.mp4"
-    encode(work / "frames", video)
+    render_video(template, identity, albedo, weights, rotation, video, work)
     analyze(video, work / "analysis", select=SELECT)
     analysis = load_analysis(work / "analysis")
     positions_used = usable_positions(analysis, None)

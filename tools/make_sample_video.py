@@ -98,6 +98,39 @@ def encode(frames_dir: Path, path: Path) -> None:
     writer.release()
 
 
+def render_video(
+    template, identity, albedo: np.ndarray, weights: np.ndarray, rotation: np.ndarray, video: Path, work: Path
+) -> None:
+    """Render ``identity`` with per-frame ``weights (T, K)`` and head ``rotation (T, 3)`` with
+    Workbench (``tools/render_frames.py`` in a child Python) into the MPEG-4 ``video``; ``work``
+    holds the intermediate sequence and frames."""
+    deltas = identity.blendshapes - identity.neutral[None]
+    positions = identity.neutral[None] + np.einsum("tk,kvc->tvc", weights, deltas)
+    sequence = work / "sequence.npz"
+    np.savez(
+        sequence,
+        faces=template.faces,
+        uv=template.uv,
+        positions=positions.astype(np.float32),
+        rotation=rotation,
+        albedo=albedo,
+    )
+    frames = work / "frames"
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO_ROOT / "tools" / "render_frames.py"),
+            str(sequence),
+            str(frames),
+            "--size",
+            str(SIZE_PX),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    encode(frames, video)
+
+
 def verify(video: Path) -> int:
     from ml_backend.video import analyze
 
@@ -118,34 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     template, identity, albedo = person(args.seed)
     weights = scripted_weights(template.names)
     rotation = head_rotation()
-    deltas = identity.blendshapes - identity.neutral[None]
-    positions = identity.neutral[None] + np.einsum("tk,kvc->tvc", weights, deltas)
     args.out.mkdir(parents=True, exist_ok=True)
     video = args.out / f"{NAME}.mp4"
     with tempfile.TemporaryDirectory() as tmp:
-        sequence = Path(tmp) / "sequence.npz"
-        np.savez(
-            sequence,
-            faces=template.faces,
-            uv=template.uv,
-            positions=positions.astype(np.float32),
-            rotation=rotation,
-            albedo=albedo,
-        )
-        frames = Path(tmp) / "frames"
-        subprocess.run(
-            [
-                sys.executable,
-                str(REPO_ROOT / "tools" / "render_frames.py"),
-                str(sequence),
-                str(frames),
-                "--size",
-                str(SIZE_PX),
-            ],
-            check=True,
-            stdout=subprocess.DEVNULL,
-        )
-        encode(frames, video)
+        render_video(template, identity, albedo, weights, rotation, video, Path(tmp))
     truth = {
         "format": "facepersona.sample_truth",
         "version": 1,
