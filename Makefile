@@ -44,18 +44,22 @@ test-slow: setup extension
 demo: setup
 	$(PY) -m ml_backend.cli demo --out out/demo
 
-# The shipped weights' schedule: a TrackNet warm-up with the template prior (row A's switches),
-# then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2 steps).
-# ~31 min + ~30 min on the 2-core CPU; make table1 trains the five rows in parallel (~2.5 h).
+# From scratch with the current recipe: a TrackNet warm-up with the template prior (row A's
+# switches), then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2
+# steps), exported to TRAIN_MODELS.  ~31 min + ~30 min on the 2-core CPU.  The shipped nets came
+# from a three-session chain instead (docs/training.md).  make table1 trains the five rows in
+# parallel (~2.5 h).
 TRAIN_WARM := 2900
 TRAIN_STAGE1 := 4050
 TRAIN_STAGE2 := 200
+TRAIN_MODELS ?= ml_backend/models
 
 train: setup
 	nice -n 5 $(PY) -m ml_backend.cli train --ablation A_prior --stage1-steps $(TRAIN_WARM) --stage2-steps 0 \
 		--out out/train/warm --no-export --threads 2
 	nice -n 5 $(PY) -m ml_backend.cli train --init-from out/train/warm/checkpoint.safetensors \
-		--stage1-steps $(TRAIN_STAGE1) --stage2-steps $(TRAIN_STAGE2) --out out/train/final --threads 2
+		--stage1-steps $(TRAIN_STAGE1) --stage2-steps $(TRAIN_STAGE2) --out out/train/final --threads 2 \
+		--models $(TRAIN_MODELS)
 
 table1: setup
 	WARM_STEPS=$(TRAIN_WARM) ROW_STEPS=$$(($(TRAIN_STAGE1) - $(TRAIN_WARM))) STAGE2_STEPS=$(TRAIN_STAGE2) \
