@@ -70,8 +70,8 @@ class NetDims:
     (``ml_backend.landmark_lift``), the identity offset triangulated from the N frames'
     landmark residuals after a rigid pose refit.  Why: from zero-initialised heads the
     frame-averaged features taught D_S no identity in 4250 CPU steps (per-identity part 0.03 mm
-    against 1.6 mm); the lift alone takes the held-out neutral error from 2.3 to 1.0 mm
-    (8 frames), and D_S learns the rest as a residual.  False: the paper's D_S alone."""
+    against 1.6 mm); the lift alone takes the held-out neutral error from 2.3 to 0.9 mm
+    (8 frames, exact landmarks; FaceMesh's need ``ml_backend.lift_calibration``), and D_S learns the rest as a residual.  False: the paper's D_S alone."""
 
 
 @dataclass(frozen=True)
