@@ -8,6 +8,8 @@ Prints three tables for each checkpoint given:
   reprojects them to ~0.07 px.
 * Landmark RMS (px at the net's input size) at TrackNet's pose and after refitting the pose to
   the landmarks with the predicted shape: how much of the error is pose.
+* Table 1's 3D frame error with TrackNet's expression weights and with the true ones (what
+  part of the error is tracking, what part the personalized model).
 * ModelNet's identity correction Delta_0^S on the skin against the truth, split into its
   identity-independent part (the mean over identities: a bias the template does not have) and
   its per-identity part (what personalization is for): RMS, correlation, least-squares gain.
@@ -43,10 +45,11 @@ def probe(checkpoint: Path, identities: int) -> str:
     from ml_backend.render.projection import project
     from ml_backend.template import SKIN, load
     from ml_backend.train.checkpoint import load_checkpoint, read_metadata
-    from ml_backend.train.compose import FaceModelTensors, JointModel
+    from ml_backend.train.compose import FaceModelTensors, JointModel, frame_shapes
     from ml_backend.train.corpus import SyntheticCorpus
     from ml_backend.train.loop import build_nets
     from ml_backend.train.pose_refit import refit_pose
+    from ml_backend.train.table1 import aligned_error_mm
 
     config, state = read_metadata(checkpoint)
     template = load()
@@ -58,6 +61,7 @@ def probe(checkpoint: Path, identities: int) -> str:
     skin = template.vertex_part == SKIN
     idx, k = face.renderer.landmarks468_idx, face.renderer.k
     predicted_pose, true_pose, at_track, at_refit, delta_pred, delta_true = [], [], [], [], [], []
+    frame_mm, frame_mm_true_weights = [], []
     for index in range(identities):
         sample = corpus[index]
         images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).unsqueeze(0).contiguous()
@@ -79,11 +83,25 @@ def probe(checkpoint: Path, identities: int) -> str:
         truth = (sample.identity.neutral - template.neutral)[skin]
         delta_pred.append(pred - pred.mean(0))
         delta_true.append(truth - truth.mean(0))
+        with torch.no_grad():
+            true_weights = torch.from_numpy(sample.weights)[None].float()
+            with_truth = frame_shapes(rec.model, face, true_weights).numpy()
+        shapes = rec.shapes.numpy()
+        frame_mm.append(
+            np.mean([aligned_error_mm(shapes[f], sample.vertices[f], skin) for f in range(FRAMES)])
+        )
+        frame_mm_true_weights.append(
+            np.mean([aligned_error_mm(with_truth[f], sample.vertices[f], skin) for f in range(FRAMES)])
+        )
     row = next((name for name, a in ABLATION_ROWS.items() if a == config.ablation), str(config.ablation))
     lines = [f"{checkpoint}: step {state['step']}, row {row}, {identities} identities x {FRAMES}"]
     lines += _pose_table(np.concatenate(predicted_pose), np.concatenate(true_pose))
     lines.append(
         f"landmark RMS px: at TrackNet's pose {np.mean(at_track):.2f}, after the pose refit {np.mean(at_refit):.2f}"
+    )
+    lines.append(
+        f"3D frame error mm: with TrackNet's weights {np.mean(frame_mm):.3f}, with the true weights "
+        f"{np.mean(frame_mm_true_weights):.3f} (the rest is the personalized model)"
     )
     lines += _identity_table(np.stack(delta_pred), np.stack(delta_true))
     return "\n".join(lines)
