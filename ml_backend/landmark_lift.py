@@ -4,10 +4,12 @@ Why: trained from zero-initialised heads on frame-averaged image features, Model
 correction Delta_0^S stayed at a shared bias (session 3: the per-identity part was 0.03 mm RMS
 against 1.6 mm true, correlation 0).  The identity signal is in the landmarks: after a rigid
 pose refit the template still misses them by ~1.3 px where the true shape fits to 0.07 px.
-Every template vertex is one of the 468 MediaPipe landmarks, so the residuals of N frames seen
-from different head poses triangulate an offset for each vertex.  ModelNet's shape decoder gets
-that lift as an extra UV input (``ml_backend.nets.modelnet``) and learns how far to trust it;
-its losses are unchanged and nothing but the 2D landmarks enters (still self-supervised).
+The template's first 468 vertices are the MediaPipe landmarks, so the residuals of N frames seen
+from different head poses triangulate an offset for each of them.  Spread over the UV map, the
+lift is added to D_S's Delta_0^S output (``NetDims.landmark_lift``; ``ml_backend.train.lift`` in
+training, ``ml_backend.personalize`` at run time), and D_S learns the residual; the losses are
+unchanged and nothing but the 2D landmarks enters (still self-supervised).  FaceMesh's landmarks
+need a calibration first (``ml_backend.lift_calibration``).
 
 Model, per frame f and vertex v: camera point ``P = A_f (x_fv + d_v) + t_f`` with
 ``A_f = BLENDER_TO_CAMERA R(e_f)``; pixel ``pi(P)``.  Linearised at d = 0 the residual
