@@ -18,7 +18,8 @@ table printed shows that error per identity; with gain 0 the lift is switched of
 
 Writes ``ml_backend/assets/facemesh_lift_v1.npz`` (read by ``ml_backend.lift_calibration``).
 
-Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]``
+Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]
+[--models DIR] [--engine cycles] [--check CALIBRATION]``
 """
 
 from __future__ import annotations
@@ -43,12 +44,16 @@ YAW_DEG, PITCH_DEG, ROLL_DEG = 35.0, 15.0, 8.0
 """Uniform head-pose ranges of the calibration frames: a turning head, as an artist films."""
 NEUTRAL_FRACTION = 0.5
 """Share of frames with no expression (the rest: the corpus's sparse expressions)."""
+CHECK_SEED = 9500
+"""``--check`` identities start here (not calibration seeds)."""
 GAINS = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
 SELECT = 16
 """Frames ``analyze`` selects per identity (the demo's SELECT_FRAMES)."""
 
 
-def render_identity(seed: int, frames: int, work: Path, models: Path) -> tuple[np.ndarray, np.ndarray]:
+def render_identity(
+    seed: int, frames: int, work: Path, models: Path, engine: str = "workbench"
+) -> tuple[np.ndarray, np.ndarray]:
     """Render, analyze and lift one identity; returns (raw lift, true offset), both (468, 3) m."""
     from ml_backend.nets.config import CorpusConfig
     from ml_backend.personalize import raw_lift_offsets, usable_positions
@@ -71,7 +76,7 @@ def render_identity(seed: int, frames: int, work: Path, models: Path) -> tuple[n
         rng.uniform(-1.0, 1.0, (frames, 3)) * np.array([PITCH_DEG, ROLL_DEG, YAW_DEG])
     ).astype(np.float32)
     video = work / "calibration.mp4"
-    render_video(template, identity, albedo, weights, rotation, video, work)
+    render_video(template, identity, albedo, weights, rotation, video, work, engine)
     analyze(video, work / "analysis", select=SELECT)
     analysis = load_analysis(work / "analysis")
     positions_used = usable_positions(analysis, None)
@@ -92,34 +97,63 @@ def neutral_error_mm(template, offsets: np.ndarray, truth_neutral: np.ndarray, s
     return aligned_error_mm(template.neutral + dense, truth_neutral, template.vertex_part == SKIN)
 
 
+def check(calibration, template, seeds: list[int], lifts: np.ndarray, spread: np.ndarray, args) -> int:
+    """Print the neutral error of the template, the raw lift and the calibrated lift on ``seeds``."""
+    rows: dict[str, list[float]] = {"template": [], "raw lift": [], "calibrated lift": []}
+    for seed, lift in zip(seeds, lifts, strict=True):
+        truth = person(seed)[1].neutral
+        rows["template"].append(neutral_error_mm(template, np.zeros_like(lift), truth, spread))
+        rows["raw lift"].append(neutral_error_mm(template, lift, truth, spread))
+        rows["calibrated lift"].append(neutral_error_mm(template, calibration.apply(lift), truth, spread))
+    print(
+        f"{args.check} on {len(seeds)} new identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
+        f"{args.engine} renders; neutral error mm (skin, rigid alignment):"
+    )
+    for name, values in rows.items():
+        print(f"  {name:<16} {np.mean(values):.3f} (SD {np.std(values):.3f})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--identities", type=int, default=12)
     parser.add_argument("--frames", type=int, default=24)
     parser.add_argument("--models", type=Path, default=None, help="nets folder (default: the shipped nets)")
+    parser.add_argument("--engine", choices=("workbench", "cycles"), default="workbench", help="renderer")
+    parser.add_argument(
+        "--check",
+        type=Path,
+        metavar="CALIBRATION",
+        help="do not calibrate: measure this calibration file on new identities (seeds from "
+        f"{CHECK_SEED}), e.g. rendered with --engine cycles",
+    )
     parser.add_argument(
         "--out", type=Path, default=REPO_ROOT / "ml_backend" / "assets" / "facemesh_lift_v1.npz"
     )
     args = parser.parse_args(argv)
-    if args.identities < 3:
+    if args.identities < (1 if args.check else 3):
         raise SystemExit("--identities must be at least 3 (the gain is chosen leave-one-out)")
     from ml_backend.landmark_lift import uv_spread_matrix
     from ml_backend.lift_calibration import LiftCalibration, save
+    from ml_backend.lift_calibration import load as load_calibration
     from ml_backend.runtime.nets import MODELS_DIR, read_info
     from ml_backend.template import load
 
     models = args.models or MODELS_DIR
     template = load()
     spread = uv_spread_matrix(template.uv[template.landmarks468], template.masks.shape[-1])
-    seeds = [FIRST_SEED + i for i in range(args.identities)]
+    first = CHECK_SEED if args.check else FIRST_SEED
+    seeds = [first + i for i in range(args.identities)]
     lifts, truths = [], []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
-            lift, truth = render_identity(seed, args.frames, Path(tmp), models)
+            lift, truth = render_identity(seed, args.frames, Path(tmp), models, args.engine)
         lifts.append(lift)
         truths.append(truth)
         print(f"identity {seed}: rendered and lifted", flush=True)
     lift_all, truth_all = np.stack(lifts), np.stack(truths)
+    if args.check:
+        return check(load_calibration(args.check), template, seeds, lift_all, spread, args)
     errors = lift_all - truth_all
     neutral = template.neutral[template.landmarks468]
     table = {g: [] for g in GAINS}

@@ -99,11 +99,18 @@ def encode(frames_dir: Path, path: Path) -> None:
 
 
 def render_video(
-    template, identity, albedo: np.ndarray, weights: np.ndarray, rotation: np.ndarray, video: Path, work: Path
+    template,
+    identity,
+    albedo: np.ndarray,
+    weights: np.ndarray,
+    rotation: np.ndarray,
+    video: Path,
+    work: Path,
+    engine: str = "workbench",
 ) -> None:
     """Render ``identity`` with per-frame ``weights (T, K)`` and head ``rotation (T, 3)`` with
-    Workbench (``tools/render_frames.py`` in a child Python) into the MPEG-4 ``video``; ``work``
-    holds the intermediate sequence and frames."""
+    Workbench, or Cycles (``tools/render_frames.py --engine``, in a child Python), into the
+    MPEG-4 ``video``; ``work`` holds the intermediate sequence and frames."""
     deltas = identity.blendshapes - identity.neutral[None]
     positions = identity.neutral[None] + np.einsum("tk,kvc->tvc", weights, deltas)
     sequence = work / "sequence.npz"
@@ -124,6 +131,8 @@ def render_video(
             str(frames),
             "--size",
             str(SIZE_PX),
+            "--engine",
+            engine,
         ],
         check=True,
         stdout=subprocess.DEVNULL,

@@ -7,7 +7,7 @@ Input: an ``.npz`` with ``faces (F, 3)`` int, ``uv (V, 2)`` (Blender convention)
 from -Y (the template's front, ``ml_backend.camera``'s convention).  Used by
 ``tools/make_sample_video.py`` (the sample's renders) and the demo (the reconstruction panel).
 
-Usage: ``python tools/render_frames.py SEQUENCE.npz OUT_DIR [--size PX] [--lens MM] [--distance M]``
+Usage: ``python tools/render_frames.py SEQUENCE.npz OUT_DIR [--size PX] [--lens MM] [--distance M] [--engine cycles]``
 """
 
 from __future__ import annotations
@@ -30,6 +30,11 @@ DISTANCE_M = 0.75
 """Camera distance: the face (~0.16 m) fills about half of the frame at 85 mm."""
 FACE_CENTER_Z_M = 0.0
 BACKGROUND_RGB = (0.32, 0.34, 0.38)
+CYCLES_SAMPLES = 16
+CYCLES_WORLD_STRENGTH = 0.6
+CYCLES_KEY_W = 60.0
+CYCLES_KEY_SIZE_M = 0.5
+"""Cycles (``--engine cycles``): path tracing, a soft key light above and beside the camera."""
 
 
 def build_scene(
@@ -40,6 +45,7 @@ def build_scene(
     size: int,
     lens: float,
     distance: float,
+    engine: str = "workbench",
 ):
     import bpy
 
@@ -70,11 +76,45 @@ def build_scene(
     camera.location = (0.0, -distance, FACE_CENTER_Z_M)
     camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = camera
-    use_workbench(scene, color_type="TEXTURE", size_px=size, background_rgb=BACKGROUND_RGB, specular=False)
+    if engine == "cycles":
+        use_cycles(scene, size, distance)
+    else:
+        use_workbench(
+            scene, color_type="TEXTURE", size_px=size, background_rgb=BACKGROUND_RGB, specular=False
+        )
     return scene, obj, mesh
 
 
-def render(sequence: Path, out_dir: Path, size: int, lens: float, distance: float) -> int:
+def use_cycles(scene, size: int, distance: float) -> None:
+    """Path-traced alternative to Workbench (another renderer for the same face): Cycles on the
+    CPU, a key light above the camera and a dim grey world, :data:`CYCLES_SAMPLES` samples."""
+    import bpy
+
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = CYCLES_SAMPLES
+    scene.cycles.use_denoising = False
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    world = bpy.data.worlds.new("world")
+    if world.node_tree is None:
+        world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (*BACKGROUND_RGB, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = CYCLES_WORLD_STRENGTH
+    scene.world = world
+    light_data = bpy.data.lights.new("key", "AREA")
+    light_data.energy = CYCLES_KEY_W
+    light_data.size = CYCLES_KEY_SIZE_M
+    light = bpy.data.objects.new("key", light_data)
+    light.location = (0.25, -distance, 0.35)
+    light.rotation_euler = (math.radians(60.0), 0.0, math.radians(20.0))
+    scene.collection.objects.link(light)
+
+
+def render(
+    sequence: Path, out_dir: Path, size: int, lens: float, distance: float, engine: str = "workbench"
+) -> int:
     import bpy
 
     data = np.load(sequence, allow_pickle=False)
@@ -83,7 +123,7 @@ def render(sequence: Path, out_dir: Path, size: int, lens: float, distance: floa
     rotation = data["rotation"] if "rotation" in data else np.zeros((count, 3))
     location = data["location"] if "location" in data else np.zeros((count, 3))
     scene, obj, mesh = build_scene(
-        data["faces"], data["uv"], positions[0], data["albedo"], size, lens, distance
+        data["faces"], data["uv"], positions[0], data["albedo"], size, lens, distance, engine
     )
     out_dir.mkdir(parents=True, exist_ok=True)
     for t in range(count):
@@ -103,8 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=480)
     parser.add_argument("--lens", type=float, default=LENS_MM)
     parser.add_argument("--distance", type=float, default=DISTANCE_M)
+    parser.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
     args = parser.parse_args(argv)
-    count = render(args.sequence, args.out_dir, args.size, args.lens, args.distance)
+    count = render(args.sequence, args.out_dir, args.size, args.lens, args.distance, args.engine)
     print(f"rendered {count} frames to {args.out_dir}")
     return 0
 
