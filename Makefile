@@ -44,11 +44,10 @@ test-slow: setup extension
 demo: setup
 	$(PY) -m ml_backend.cli demo --out out/demo
 
-# From scratch with the current recipe: a TrackNet warm-up with the template prior (row A's
-# switches), then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2
-# steps), exported to TRAIN_MODELS.  ~31 min + ~30 min on the 2-core CPU.  The shipped nets came
-# from a three-session chain instead (docs/training.md).  make table1 trains the five rows in
-# parallel (~2.5 h).
+# The shipped nets, from scratch: a TrackNet warm-up with the template prior (row A's switches),
+# then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2 steps),
+# exported to TRAIN_MODELS.  ~70 min on the 2-core CPU (session 4).  make table1 trains the five
+# rows in parallel (~2.5 h).
 TRAIN_WARM := 2900
 TRAIN_STAGE1 := 4050
 TRAIN_STAGE2 := 200
