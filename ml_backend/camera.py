@@ -69,3 +69,15 @@ def project(points_cam: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Perspective projection Phi: camera-frame points (..., 3) -> pixels (..., 2)."""
     homog = points_cam @ k.T
     return homog[..., :2] / homog[..., 2:3]
+
+
+def projection_jacobian(points_cam: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """d pixel / d point of :func:`project` at camera-frame points (..., 3): (..., 2, 3)."""
+    x, y, z = points_cam[..., 0], points_cam[..., 1], points_cam[..., 2]
+    fx, fy = k[0, 0], k[1, 1]
+    out = np.zeros((*z.shape, 2, 3))
+    out[..., 0, 0] = fx / z
+    out[..., 1, 1] = fy / z
+    out[..., 0, 2] = -fx * x / (z * z)
+    out[..., 1, 2] = -fy * y / (z * z)
+    return out

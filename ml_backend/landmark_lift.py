@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .camera import BLENDER_TO_CAMERA
+from .camera import BLENDER_TO_CAMERA, project, projection_jacobian
 from .errors import InputError
 from .motion import euler_xyz_to_matrix
 from .uvmap import uv_to_pixel
@@ -99,15 +99,8 @@ def lift_offsets(
     z = cam[..., 2]
     if (z <= 0).any():
         raise InputError("lift_offsets: a landmark lies behind the camera; check the pose of those frames")
-    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
-    pixel = np.stack([cam[..., 0] / z * fx + cx, cam[..., 1] / z * fy + cy], axis=-1)
-    residual = target - pixel  # (F, V, 2)
-    dproj = np.zeros((*z.shape, 2, 3))
-    dproj[..., 0, 0] = fx / z
-    dproj[..., 1, 1] = fy / z
-    dproj[..., 0, 2] = -fx * cam[..., 0] / (z * z)
-    dproj[..., 1, 2] = -fy * cam[..., 1] / (z * z)
-    jac = np.einsum("fvij,fjk->fvik", dproj, rot)  # (F, V, 2, 3)
+    residual = target - project(cam, k)  # (F, V, 2)
+    jac = np.einsum("fvij,fjk->fvik", projection_jacobian(cam, k), rot)  # (F, V, 2, 3)
     normal = np.einsum("fvij,fvik->vjk", jac, jac)  # (V, 3, 3)
     rhs = np.einsum("fvij,fvi->vj", jac, residual)  # (V, 3)
     scale = np.trace(normal, axis1=1, axis2=2).mean() / (3.0 * frames)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ml_backend.camera import CROP_SIZE, DEFAULT_DISTANCE_M, intrinsics
+from ml_backend.camera import CROP_SIZE, DEFAULT_DISTANCE_M, intrinsics, project
 from ml_backend.errors import InputError
 from ml_backend.landmark_lift import (
     camera_rotations,
@@ -32,7 +32,7 @@ def _scene(yaws: tuple[float, ...] = YAWS_RAD) -> dict[str, np.ndarray]:
     shift = np.tile([0.003, -0.002, DEFAULT_DISTANCE_M], (len(yaws), 1))
     k = intrinsics(CROP_SIZE)
     cam = np.einsum("fij,vj->fvi", camera_rotations(euler), points + offsets) + shift[:, None]
-    target = cam[..., :2] / cam[..., 2:3] * k[0, 0] + k[:2, 2]
+    target = project(cam, k)
     frames = np.repeat(points[None], len(yaws), axis=0)
     return {"points": frames, "offsets": offsets, "euler": euler, "shift": shift, "target": target, "k": k}
 
@@ -148,7 +148,7 @@ def test_debiased_landmarks_are_those_of_the_face_without_the_shared_error() -> 
         torch.as_tensor(s["offsets"]),
     ).numpy()
     cam = np.einsum("fij,fvj->fvi", camera_rotations(s["euler"]), s["points"]) + s["shift"][:, None]
-    unbiased = cam[..., :2] / cam[..., 2:3] * s["k"][0, 0] + s["k"][:2, 2]
+    unbiased = project(cam, s["k"])
     before = np.sqrt(((s["target"] - unbiased) ** 2).sum(-1).mean())
     after = np.sqrt(((debiased - unbiased) ** 2).sum(-1).mean())
     assert after < 0.1 * before, (after, before)

@@ -120,7 +120,7 @@ def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_
 def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) -> float:
     """RMS px of the analysis's FaceMesh landmarks against ``neutral`` with TrackNet's expressions,
     each frame's rigid pose refitted."""
-    from ml_backend.camera import CROP_SIZE, intrinsics
+    from ml_backend.camera import CROP_SIZE, intrinsics, project
     from ml_backend.landmark_lift import camera_rotations
     from ml_backend.personalize import usable_positions
     from ml_backend.runtime.nets import FaceNets, prepare_images
@@ -138,7 +138,7 @@ def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) 
     euler, shift = refit_rigid(points, track.euler_rad, track.translation_m, target)
     cam = np.einsum("fij,fvj->fvi", camera_rotations(euler), points) + shift[:, None]
     k = intrinsics(CROP_SIZE)
-    pixels = cam[..., :2] / cam[..., 2:3] * k[0, 0] + k[:2, 2]
+    pixels = project(cam, k)
     return float(np.sqrt(((pixels - target) ** 2).sum(-1).mean()))
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics
+from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics, projection_jacobian
 from ..motion import euler_xyz_to_matrix
 
 UNFITTED_PREFIXES = ("eyeLook", "tongueOut")
@@ -93,11 +93,7 @@ def _residual_and_jacobian(
     p = x @ r.T + t
     z = p[:, 2:3]
     residual = (p[:, :2] / z * f + c - target).reshape(-1)
-    # d(pixel)/dP: (V, 2, 3)
-    dproj = np.zeros((len(p), 2, 3))
-    dproj[:, 0, 0] = f / z[:, 0]
-    dproj[:, 1, 1] = f / z[:, 0]
-    dproj[:, :, 2] = -f * p[:, :2] / (z * z)
+    dproj = projection_jacobian(p, kmat)  # (V, 2, 3)
     columns = []
     for axis in range(3):
         step = np.zeros(3)
