@@ -54,7 +54,8 @@ SELECT = 16
 def render_identity(
     seed: int, frames: int, work: Path, models: Path, engine: str = "workbench"
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Render, analyze and lift one identity; returns (raw lift, true offset), both (468, 3) m."""
+    """Render, analyze and lift one identity; returns its raw lift (468, 3) m and its true
+    neutral (V, 3) m."""
     from ml_backend.nets.config import CorpusConfig
     from ml_backend.personalize import raw_lift_offsets, usable_positions
     from ml_backend.runtime.nets import FaceNets, prepare_images
@@ -83,8 +84,7 @@ def render_identity(
     nets = FaceNets(models)
     images = prepare_images(np.asarray(analysis.crops[positions_used]), nets.info.image_px)
     lift = raw_lift_offsets(template, nets, images, np.asarray(analysis.crop_landmarks[positions_used]))
-    idx = template.landmarks468
-    return lift, (identity.neutral - template.neutral)[idx]
+    return lift, identity.neutral
 
 
 def neutral_error_mm(template, offsets: np.ndarray, truth_neutral: np.ndarray, spread: np.ndarray) -> float:
@@ -144,29 +144,26 @@ def main(argv: list[str] | None = None) -> int:
     spread = uv_spread_matrix(template.uv[template.landmarks468], template.masks.shape[-1])
     first = CHECK_SEED if args.check else FIRST_SEED
     seeds = [first + i for i in range(args.identities)]
-    lifts, truths = [], []
+    lifts, neutrals = [], []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
-            lift, truth = render_identity(seed, args.frames, Path(tmp), models, args.engine)
+            lift, neutral = render_identity(seed, args.frames, Path(tmp), models, args.engine)
         lifts.append(lift)
-        truths.append(truth)
+        neutrals.append(neutral)
         print(f"identity {seed}: rendered and lifted", flush=True)
-    lift_all, truth_all = np.stack(lifts), np.stack(truths)
+    lift_all, neutral_all = np.stack(lifts), np.stack(neutrals)
     if args.check:
-        return check(load_calibration(args.check), template, seeds, lift_all, spread, args)
-    errors = lift_all - truth_all
-    neutral = template.neutral[template.landmarks468]
+        return check(load_calibration(args.check), template, seeds, lift_all, neutral_all, spread, args)
+    idx = template.landmarks468
+    errors = lift_all - (neutral_all - template.neutral[None])[:, idx]
     table = {g: [] for g in GAINS}
-    template_err = []
-    for i, seed in enumerate(seeds):
+    template_err, raw = [], []
+    for i, truth in enumerate(neutral_all):
         others = np.delete(errors, i, axis=0).mean(0)
-        _, identity, _ = person(seed)
-        template_err.append(neutral_error_mm(template, np.zeros_like(neutral), identity.neutral, spread))
+        template_err.append(neutral_error_mm(template, np.zeros_like(lift_all[i]), truth, spread))
+        raw.append(neutral_error_mm(template, lift_all[i], truth, spread))
         for gain in GAINS:
-            table[gain].append(
-                neutral_error_mm(template, gain * (lift_all[i] - others), identity.neutral, spread)
-            )
-    raw = [neutral_error_mm(template, lift_all[i], person(s)[1].neutral, spread) for i, s in enumerate(seeds)]
+            table[gain].append(neutral_error_mm(template, gain * (lift_all[i] - others), truth, spread))
     best = min(GAINS, key=lambda g: float(np.mean(table[g])))
     print(
         f"held-out neutral error (mm, skin, leave-one-out over {len(seeds)} identities x {args.frames} frames):"
