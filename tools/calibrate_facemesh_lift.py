@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         gain=float(best),
         template_id=template.template_id,
         note=(
-            f"{len(seeds)} Workbench-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
+            f"{len(seeds)} {args.engine}-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
             f"{read_info(models).describe()}; leave-one-out neutral error {np.mean(template_err):.3f} mm (template) -> "
             f"{np.mean(table[best]):.3f} mm (gain {best:.1f}); raw lift {np.mean(raw):.3f} mm"
         ),
