@@ -38,6 +38,10 @@ class LandmarkLift:
         self.spread = torch.from_numpy(uv_spread_matrix(template.uv[idx], uv_size))
         self.uv_size = uv_size
 
+    def expression_points(self, weights: torch.Tensor) -> torch.Tensor:
+        """(F, L, 3) float64 landmark vertices of the template with expression ``weights (F, K)``."""
+        return self.neutral + torch.einsum("fk,kvc->fvc", weights.detach().cpu().double(), self.deltas)
+
     def refit(
         self, points: np.ndarray, euler: np.ndarray, shift: np.ndarray, target: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -73,8 +77,7 @@ class LandmarkLift:
                 f"landmark lift: need weights (B, N, K), poses (B*N, 3) and landmarks (B, N, {len(self.idx)}, 2); "
                 f"got {tuple(weights.shape)}, {tuple(euler_rad.shape)}, {tuple(target_px.shape)}"
             )
-        w = weights.detach().cpu().double().reshape(b * n, k)
-        points = (self.neutral + torch.einsum("fk,kvc->fvc", w, self.deltas)).numpy()
+        points = self.expression_points(weights.reshape(b * n, k)).numpy()
         target = target_px.detach().cpu().double().reshape(b * n, -1, 2).numpy()
         euler, shift = (t.detach().cpu().double().numpy() for t in (euler_rad, translation_m))
         offsets = []
@@ -116,8 +119,7 @@ def debias_landmarks(
     from ..render.projection import project
 
     with torch.no_grad():
-        w = weights.detach().cpu().double()
-        points = lift.neutral + torch.einsum("fk,kvc->fvc", w, lift.deltas)
+        points = lift.expression_points(weights)
         target = target_px.detach().cpu().double()
         euler, shift = refit_pose(
             points, euler_rad.detach().cpu().double(), translation_m.detach().cpu().double(), target, lift.k
