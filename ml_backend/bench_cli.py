@@ -11,6 +11,7 @@ domain photo, random small rotations / scales / shifts per frame), with the mach
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import platform
 import tempfile
@@ -72,30 +73,37 @@ def _track(workdir: Path, persona: Any, models: Path) -> tuple[float, float, int
     return 1000 * elapsed / motion.num_frames, float(report.nme_source.mean()), motion.num_frames
 
 
-def sample_neutral_error(persona: Any) -> str:
-    """The persona's neutral against the embedded sample's true identity (skin, rigid alignment,
-    mean mm), next to the template's; the sample's identity is the corpus generator's at the seed
-    in ``sample_expressions.json`` (needs torch for the generator; said when it is missing)."""
+@functools.cache
+def _sample_truth() -> tuple[Any, np.ndarray, np.ndarray]:
+    """The template, the embedded sample's true neutral (V, 3) and the skin mask, built once:
+    the sample's identity is the corpus generator's at the seed in ``sample_expressions.json``."""
     import json
 
     from .demo import SAMPLE_VIDEO
+    from .nets.config import CorpusConfig
     from .template import SKIN
     from .template import load as load_template
+    from .train.corpus import make_identity, uv_sampler
 
-    try:
-        from .nets.config import CorpusConfig
-        from .train.corpus import make_identity, uv_sampler
-        from .train.table1 import aligned_error_mm
-    except ImportError as error:
-        return f"not measured ({error}; install the training extras)"
     truth = json.loads(SAMPLE_VIDEO.with_suffix(".json").read_text())
     template = load_template()
     identity = make_identity(
         template, CorpusConfig(), np.random.default_rng(truth["seed"]), uv_sampler(template)
     )
-    skin = template.vertex_part == SKIN
-    ours = aligned_error_mm(np.asarray(persona.neutral, np.float64), identity.neutral, skin)
-    prior = aligned_error_mm(template.neutral, identity.neutral, skin)
+    return template, identity.neutral, template.vertex_part == SKIN
+
+
+def sample_neutral_error(persona: Any) -> str:
+    """The persona's neutral against the embedded sample's true identity (skin, rigid alignment,
+    mean mm), next to the template's (needs torch for the corpus generator; said when it is
+    missing)."""
+    try:
+        template, neutral, skin = _sample_truth()
+        from .train.table1 import aligned_error_mm
+    except ImportError as error:
+        return f"not measured ({error}; install the training extras)"
+    ours = aligned_error_mm(np.asarray(persona.neutral, np.float64), neutral, skin)
+    prior = aligned_error_mm(template.neutral, neutral, skin)
     return f"{ours:.3f} mm (template {prior:.3f} mm; skin, after rigid alignment)"
 
 
