@@ -86,12 +86,19 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
         **current,
         "loss": {k: v for k, v in current["loss"].items() if k not in ("landmark_refit", "pose_refit")},
     }
+    old["loss"].pop("dynamic_albedo_to_weights")
     old["dims"] = {k: v for k, v in current["dims"].items() if k != "landmark_lift"}
     config = TrainingConfig.from_versioned_dict(old, 2)
     assert config.loss.landmark_refit == 0.0 and config.loss.pose_refit == 0.0
     assert not config.dims.landmark_lift and TrainingConfig().dims.landmark_lift
     version3 = {**current, "dims": old["dims"]}
     assert not TrainingConfig.from_versioned_dict(version3, 3).dims.landmark_lift
+    version4 = {
+        **current,
+        "loss": {k: v for k, v in current["loss"].items() if k != "dynamic_albedo_to_weights"},
+    }
+    assert TrainingConfig.from_versioned_dict(version4, 4).loss.dynamic_albedo_to_weights == 1.0
+    assert TrainingConfig().loss.dynamic_albedo_to_weights == 0.0
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

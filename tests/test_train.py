@@ -206,3 +206,39 @@ def test_the_landmark_lift_is_part_of_delta0(template) -> None:
     prior = JointModel(modelnet, tracknet, face, ABLATION_ROWS["A_prior"], config.loss).eval()
     with torch.no_grad():
         assert prior.reconstruct(batch.images).model.delta0.abs().max() == 0
+
+
+def test_scale_gradient_keeps_the_value_and_scales_the_gradient() -> None:
+    from ml_backend.train.compose import scale_gradient
+
+    for scale in (0.0, 0.25, 1.0):
+        x = torch.tensor([0.5, -2.0], requires_grad=True)
+        y = scale_gradient(x, scale)
+        assert torch.equal(y, x.detach())
+        (grad,) = torch.autograd.grad((3.0 * y).sum() + 0.0 * x.sum(), x)
+        assert torch.allclose(grad, torch.full_like(x, 3.0 * scale))
+
+
+def test_dynamic_albedo_sends_the_weights_only_the_configured_gradient(template) -> None:
+    """LossWeights.dynamic_albedo_to_weights: eq. 2's gradient into the weights is scaled, the render is not."""
+    from ml_backend.train.compose import JointModel
+    from ml_backend.train.corpus import collate
+    from ml_backend.train.loop import build_nets
+
+    config = tiny_config()
+    modelnet, tracknet = build_nets(config, template)
+    with torch.no_grad():  # fresh heads predict no dynamic albedo: give it some
+        modelnet.decoder.albedo_decoder.head.bias.uniform_(-1.0, 1.0)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=config.seed)
+    batch = collate([corpus[0]], torch.device("cpu"))
+    head = [p for n, p in tracknet.named_parameters() if n.startswith("fc.2")]
+    results = {}
+    for scale in (0.0, 1.0):
+        loss = replace(config.loss, dynamic_albedo_to_weights=scale)
+        joint = JointModel(modelnet, tracknet, face, config.ablation, loss).eval()
+        terms = joint(batch, gradient_blendshapes=[0])
+        grads = torch.autograd.grad(terms["photometric"], head)
+        results[scale] = (terms["photometric"].item(), torch.cat([g.flatten() for g in grads]))
+    assert results[0.0][0] == pytest.approx(results[1.0][0], rel=1e-6)
+    assert not torch.allclose(results[0.0][1], results[1.0][1])

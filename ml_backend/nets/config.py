@@ -16,13 +16,15 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 4
+CONFIG_VERSION = 5
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
 which trains exactly as version 2 did; see :func:`upgrade_config`).
 4: ``NetDims.landmark_lift`` (older configs read it as False: ModelNet's Delta_0^S is its
-decoder output alone, as before)."""
+decoder output alone, as before).
+5: ``LossWeights.dynamic_albedo_to_weights`` (older configs read it as 1.0, the full gradient
+they trained with)."""
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,17 @@ class LossWeights:
     """lambda of eq. 8 as a whole (L_reg^gamma): keeps the light nearly monochromatic."""
     lighting_gamma: float = 0.1
     """lambda_gamma inside eq. 8 on ||gamma||_2: a weak pull that bounds the overall light."""
+    dynamic_albedo_to_weights: float = 0.0
+    """Scale of the gradient that eq. 2 (the dynamic albedo, mixed by the expression weights)
+    sends back to TrackNet's weights; the forward pass is unchanged (not in the paper, which
+    trains both jointly; 1.0 is its full gradient).  Why 0: a dynamic albedo map that is
+    always switched on acts as a second static albedo, so the photometric loss rewards turning
+    every weight up, which trains the map further -- a loop.  Measured in session 4's Table 1
+    runs (held-out probe, 6 identities): with albedo corrections and no eq. 7, the mean
+    predicted weight rose from 0.03 (the truth's 0.034) to 0.09, and then the unconstrained
+    blendshape corrections grew to 13-23 cm (rows C and D; row B, without albedo corrections,
+    stayed at 0.03 and 1 cm).  With 0 the weights learn from the geometry (landmarks, shading,
+    parsing) only, and the albedo maps still learn from the weights they are given."""
 
 
 @dataclass(frozen=True)
@@ -272,6 +285,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
 
     Version 2 had no landmark refit: its two weights read as 0, which trains as version 2 did.
     Versions 2-3 had no landmark lift: ``dims.landmark_lift`` reads as False.
+    Versions 2-4 trained eq. 2's full gradient into the weights: ``loss.dynamic_albedo_to_weights``
+    reads as 1.0.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -284,6 +299,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["loss"] = {**out["loss"], "landmark_refit": 0.0, "pose_refit": 0.0}
     if version < 4 and isinstance(out.get("dims"), dict):
         out["dims"] = {**out["dims"], "landmark_lift": False}
+    if version < 5 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "dynamic_albedo_to_weights": 1.0}
     return out
 
 

@@ -185,6 +185,14 @@ def frame_albedo(model: Personalized, face: FaceModelTensors, weights: torch.Ten
     return torch.cat(albedo)
 
 
+def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """``x`` in the forward pass; its gradient times ``scale`` in the backward pass (0: detached)."""
+    if scale == 1.0:
+        return x
+    frozen = x.detach()
+    return frozen if scale == 0.0 else frozen + scale * (x - frozen)
+
+
 @dataclass(frozen=True)
 class Reconstruction:
     """One batch's predictions: the personalized models, per-frame parameters and renders."""
@@ -251,7 +259,8 @@ class JointModel(nn.Module):
         model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
         shapes = frame_shapes(model, self.face, weights)
         cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
-        render = self.face.renderer(cam, frame_albedo(model, self.face, weights), track.sh)
+        albedo_weights = scale_gradient(weights, self.loss_weights.dynamic_albedo_to_weights)
+        render = self.face.renderer(cam, frame_albedo(model, self.face, albedo_weights), track.sh)
         return Reconstruction(model, track, shapes, render)
 
     def forward(
