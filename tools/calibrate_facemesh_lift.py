@@ -97,11 +97,13 @@ def neutral_error_mm(template, offsets: np.ndarray, truth_neutral: np.ndarray, s
     return aligned_error_mm(template.neutral + dense, truth_neutral, template.vertex_part == SKIN)
 
 
-def check(calibration, template, seeds: list[int], lifts: np.ndarray, spread: np.ndarray, args) -> int:
-    """Print the neutral error of the template, the raw lift and the calibrated lift on ``seeds``."""
+def check(
+    calibration, template, seeds: list[int], lifts: np.ndarray, neutrals: np.ndarray, spread: np.ndarray, args
+) -> int:
+    """Print the neutral error of the template, the raw lift and the calibrated lift on ``seeds``
+    (``lifts (I, 468, 3)`` raw, ``neutrals (I, V, 3)`` the identities' true neutrals)."""
     rows: dict[str, list[float]] = {"template": [], "raw lift": [], "calibrated lift": []}
-    for seed, lift in zip(seeds, lifts, strict=True):
-        truth = person(seed)[1].neutral
+    for lift, truth in zip(lifts, neutrals, strict=True):
         rows["template"].append(neutral_error_mm(template, np.zeros_like(lift), truth, spread))
         rows["raw lift"].append(neutral_error_mm(template, lift, truth, spread))
         rows["calibrated lift"].append(neutral_error_mm(template, calibration.apply(lift), truth, spread))
