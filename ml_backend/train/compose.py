@@ -19,6 +19,7 @@ from torch import nn
 
 from ..errors import InputError
 from ..facemodel import face_albedo, face_shape
+from ..lift_calibration import LiftCalibration
 from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
@@ -224,6 +225,9 @@ class JointModel(nn.Module):
         self.fixed_lift: torch.Tensor | None = None
         """(1, 3, U, U): when set, the landmark lift of every batch (fine-tuning one person, whose
         lift comes from all their frames, not the few of a step)."""
+        self.lift_calibration: LiftCalibration | None = None
+        """When set, the lift's offsets are corrected with it (``ml_backend.lift_calibration``):
+        for FaceMesh landmarks, as at run time; None for exact landmarks (the corpus's)."""
 
     def reconstruct(
         self, images: torch.Tensor, autocast: bool = False, landmarks468: torch.Tensor | None = None
@@ -254,7 +258,9 @@ class JointModel(nn.Module):
                     "468 landmarks to reconstruct()"
                 )
             else:
-                lift = self.face.lift(weights, track.euler_rad, track.translation_m, landmarks468)
+                lift = self.face.lift(
+                    weights, track.euler_rad, track.translation_m, landmarks468, self.lift_calibration
+                )
             corrections = replace(corrections, shape0=corrections.shape0 + lift)
         model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
         shapes = frame_shapes(model, self.face, weights)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..nets.config import ABLATION_ROWS
+from .heldout import HeldoutSet
+from .heldout import load as load_heldout
 
 HELDOUT_SEED = 31337
 """Seed of the held-out set: distinct from TrainingConfig.seed and the parity seed."""
@@ -93,52 +96,116 @@ def paired_change(upper: RowResult, lower: RowResult) -> tuple[float, float] | N
     return float(diff.mean()), float(diff.std(ddof=1) / np.sqrt(diff.size))
 
 
-def evaluate_checkpoint(checkpoint: Path, identities: int, frames: int, seed: int) -> RowResult:
-    """All Table 1 metrics of one checkpoint on the held-out set."""
+@dataclass(frozen=True)
+class EvalSample:
+    """One held-out identity as Table 1 reads it (P: the nets' input side).
+
+    images (N, P, P, 3) float32 in [0, 1]; landmarks468 (N, 468, 2) and landmarks68 (N, 68, 2)
+    crop px at P; weights (N, K) true; vertices (N, V, 3) m true unposed frames; neutral (V, 3)
+    and blendshapes (K, V, 3) m the true personalized model.
+    """
+
+    images: np.ndarray
+    landmarks468: np.ndarray
+    landmarks68: np.ndarray
+    weights: np.ndarray
+    vertices: np.ndarray
+    neutral: np.ndarray
+    blendshapes: np.ndarray
+
+
+def corpus_samples(template, config, identities: int, frames: int, seed: int) -> Iterator[EvalSample]:
+    """The synthetic held-out identities (``SyntheticCorpus`` at ``seed``, our renderer)."""
+    from .corpus import SyntheticCorpus
+
+    if seed == config.seed:
+        raise InputError(
+            f"bench table1: seed {seed} is the training seed; evaluate on another (held-out) seed"
+        )
+    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=seed, frames=frames)
+    return (_corpus_sample(corpus[index]) for index in range(identities))
+
+
+def _corpus_sample(s) -> EvalSample:
+    identity = s.identity
+    return EvalSample(
+        s.images, s.landmarks468, s.landmarks68, s.weights, s.vertices, identity.neutral, identity.blendshapes
+    )
+
+
+def heldout_samples(heldout: HeldoutSet, image_px: int) -> Iterator[EvalSample]:
+    """A held-out set file's identities at the nets' input size (crops resized as at run time)."""
+    from ..runtime.nets import prepare_images
+
+    scale = image_px / heldout.crops.shape[2]
+    for i in range(heldout.identities):
+        yield EvalSample(
+            prepare_images(heldout.crops[i], image_px).transpose(0, 2, 3, 1),
+            heldout.landmarks468[i] * scale,
+            heldout.landmarks68[i] * scale,
+            heldout.weights[i],
+            heldout.vertices[i],
+            heldout.neutral[i],
+            heldout.blendshapes[i],
+        )
+
+
+def evaluate_checkpoint(
+    checkpoint: Path, identities: int, frames: int, seed: int, heldout: HeldoutSet | None = None
+) -> RowResult:
+    """All Table 1 metrics of one checkpoint on the held-out set: the synthetic one at ``seed``
+    (``identities`` x ``frames``), or ``heldout`` (all of it).  With a set's FaceMesh landmarks
+    the landmark lift is corrected by the shipped calibration, as ``personalize`` does."""
     import torch
 
+    from ..lift_calibration import load as load_calibration
     from ..template import SKIN, load
     from .checkpoint import load_checkpoint, read_metadata
     from .compose import FaceModelTensors, JointModel, corrected_blendshapes, personal_neutral
-    from .corpus import SyntheticCorpus
     from .loop import build_nets
 
     config, _ = read_metadata(checkpoint)
-    if seed == config.seed:
-        raise InputError(
-            f"bench table1: seed {seed} trained {checkpoint}; evaluate on another (held-out) seed"
-        )
     template = load()
+    if heldout is None:
+        samples = corpus_samples(template, config, identities, frames, seed)
+    else:
+        if heldout.template_id != template.template_id:
+            raise InputError(
+                f"bench table1: the held-out set was made on template {heldout.template_id!r}, this "
+                f"FacePersona ships {template.template_id!r}; regenerate it with tools/make_heldout_set.py"
+            )
+        samples = heldout_samples(heldout, config.dims.image_px)
     modelnet, tracknet = build_nets(config, template)
     load_checkpoint(checkpoint, config, modelnet, tracknet, None)
     modelnet.eval()
     tracknet.eval()
     face = FaceModelTensors(template, config.dims, torch.device("cpu"))
     joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss).eval()
-    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=seed, frames=frames)
+    if heldout is not None and heldout.landmark_source == "facemesh" and config.dims.landmark_lift:
+        joint.lift_calibration = load_calibration()
     skin = template.vertex_part == SKIN
     frame_err, model_err, nme, photo, expression = [], [], [], [], []
-    for index in range(identities):
-        sample = corpus[index]
-        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).unsqueeze(0).contiguous()
+    for sample in samples:
+        count = len(sample.images)
+        images = torch.from_numpy(np.ascontiguousarray(sample.images)).permute(0, 3, 1, 2).unsqueeze(0)
         with torch.no_grad():
-            rec = joint.reconstruct(images, landmarks468=torch.from_numpy(sample.landmarks468)[None])
+            rec = joint.reconstruct(
+                images.contiguous().float(), landmarks468=torch.from_numpy(sample.landmarks468).float()[None]
+            )
         shapes = rec.shapes.numpy()
         frame_err.append(
-            np.mean([aligned_error_mm(shapes[f], sample.vertices[f], skin) for f in range(frames)])
+            np.mean([aligned_error_mm(shapes[f], sample.vertices[f], skin) for f in range(count)])
         )
         neutral = personal_neutral(rec.model, face)[0].numpy()
         blend = corrected_blendshapes(rec.model, face)[0].numpy() + (neutral - template.neutral)
-        rotation, shift = rigid_align(neutral[skin], sample.identity.neutral[skin])
-        errors = [
-            np.linalg.norm(neutral[skin] @ rotation.T + shift - sample.identity.neutral[skin], axis=1).mean()
-        ]
+        rotation, shift = rigid_align(neutral[skin], sample.neutral[skin])
+        errors = [np.linalg.norm(neutral[skin] @ rotation.T + shift - sample.neutral[skin], axis=1).mean()]
         for k in range(template.num_blendshapes):
             moved = blend[k][skin] @ rotation.T + shift
-            errors.append(np.linalg.norm(moved - sample.identity.blendshapes[k][skin], axis=1).mean())
+            errors.append(np.linalg.norm(moved - sample.blendshapes[k][skin], axis=1).mean())
         model_err.append(float(np.mean(errors)) * MM_PER_M)
         lm = rec.render.landmarks68.numpy()
-        nme.append(np.mean([landmark_nme(lm[f], sample.landmarks68[f]) for f in range(frames)]))
+        nme.append(np.mean([landmark_nme(lm[f], sample.landmarks68[f]) for f in range(count)]))
         mask = rec.render.mask.numpy()[:, 0] > 0
         diff = np.linalg.norm(rec.render.image.numpy().transpose(0, 2, 3, 1) - sample.images, axis=-1)
         photo.append(float(diff[mask].mean() * PIXEL_SCALE) if mask.any() else float("nan"))
@@ -219,6 +286,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--identities", type=int, default=DEFAULT_IDENTITIES)
     table.add_argument("--frames", type=int, default=DEFAULT_FRAMES)
     table.add_argument("--seed", type=int, default=HELDOUT_SEED, help="held-out seed (never a training seed)")
+    table.add_argument(
+        "--set",
+        type=Path,
+        default=None,
+        metavar="HELDOUT.npz",
+        help="evaluate on this held-out set file (another renderer's frames, tools/make_heldout_set.py) "
+        "instead of the synthetic one; --identities, --frames and --seed are then ignored",
+    )
     table.set_defaults(func=run_table1)
 
 
@@ -236,12 +311,20 @@ def run_table1(args: argparse.Namespace) -> int:
                 f"bench table1: --row must be ROW=CHECKPOINT with ROW in {sorted(ABLATION_ROWS)}"
             )
         paths[row] = Path(path)
+    heldout = load_heldout(args.set) if args.set is not None else None
     results: dict[str, RowResult | None] = {}
     for row, path in paths.items():
         results[row] = (
-            evaluate_checkpoint(path, args.identities, args.frames, args.seed) if path.exists() else None
+            evaluate_checkpoint(path, args.identities, args.frames, args.seed, heldout)
+            if path.exists()
+            else None
         )
-    print(f"held-out synthetic set: seed {args.seed}, {args.identities} identities x {args.frames} frames")
+    if heldout is None:
+        print(
+            f"held-out synthetic set: seed {args.seed}, {args.identities} identities x {args.frames} frames"
+        )
+    else:
+        print(f"held-out set {args.set}: {heldout.describe()}")
     print(format_table(results))
     if not math.isfinite(sum(r.frame_mm for r in results.values() if r is not None) or 0.0):
         return 1
