@@ -21,6 +21,7 @@ its viewing ray, and the ridge keeps the unseen depth component at zero.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -153,14 +154,24 @@ def uv_spread_matrix(
     """(size * size, L) float32 normalised Gaussian weights from L landmark uvs to the texels.
 
     ``matrix @ values (L, C)`` is a smooth (Shepard) interpolation of per-landmark values over
-    the UV map (texel rows top to bottom, ``ml_backend.uvmap`` conventions).
+    the UV map (texel rows top to bottom, ``ml_backend.uvmap`` conventions).  Cached (read-only
+    result): every personalize call and training run asks for the same matrix (~30 MB, ~0.2 s).
     """
-    pixel = uv_to_pixel(np.asarray(landmark_uv, np.float64), size, size)  # (L, 2) col, row
+    uv = np.ascontiguousarray(landmark_uv, np.float64)
+    return _spread_matrix(uv.tobytes(), uv.shape, int(size), float(spread_texels))
+
+
+@functools.lru_cache(maxsize=4)
+def _spread_matrix(uv_bytes: bytes, shape: tuple[int, ...], size: int, spread_texels: float) -> np.ndarray:
+    landmark_uv = np.frombuffer(uv_bytes, np.float64).reshape(shape)
+    pixel = uv_to_pixel(landmark_uv, size, size)  # (L, 2) col, row
     cols, rows = np.meshgrid(np.arange(size, dtype=np.float64), np.arange(size, dtype=np.float64))
     texels = np.stack([cols.ravel(), rows.ravel()], axis=1)
     dist2 = ((texels[:, None, :] - pixel[None]) ** 2).sum(-1)
     weights = np.exp(-0.5 * (dist2 - dist2.min(1, keepdims=True)) / spread_texels**2)
-    return (weights / weights.sum(1, keepdims=True)).astype(np.float32)
+    matrix = (weights / weights.sum(1, keepdims=True)).astype(np.float32)
+    matrix.flags.writeable = False
+    return matrix
 
 
 def lift_to_uv(offsets_m: np.ndarray, spread: np.ndarray) -> np.ndarray:

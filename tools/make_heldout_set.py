@@ -15,7 +15,7 @@ landmarks lie from the projected truth, in % of the eye distance: a check that t
 here matches the render.
 
 Usage: ``python tools/make_heldout_set.py OUT.npz [--identities 16] [--frames 8]
-[--engine workbench|cycles] [--landmarks facemesh|truth]``
+[--engine workbench|cycles] [--landmarks facemesh|truth] [--other-out OTHER.npz]``
 """
 
 from __future__ import annotations
@@ -118,11 +118,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--engine", choices=("workbench", "cycles"), default="workbench", help="renderer")
     parser.add_argument("--landmarks", choices=("facemesh", "truth"), default="facemesh")
     parser.add_argument("--first-seed", type=int, default=FIRST_SEED)
+    parser.add_argument(
+        "--other-out",
+        type=Path,
+        default=None,
+        help="also write the same frames with the other landmark source (truth for facemesh and back)",
+    )
     args = parser.parse_args(argv)
     if args.identities < 1 or args.frames < 1:
         raise SystemExit("--identities and --frames must be at least 1")
     from ml_backend.template import load
-    from ml_backend.train.heldout import HeldoutSet, save
+    from ml_backend.train.heldout import save
 
     template = load()
     kept: list[dict[str, np.ndarray]] = []
@@ -149,21 +155,32 @@ def main(argv: list[str] | None = None) -> int:
         f"FaceMesh vs the projected true vertices: {100 * np.median(miss):.2f}% of the eye distance "
         f"(median over frames; the front end's known error is 3-8%)"
     )
-    heldout = HeldoutSet(
+    for path, source in ((args.out, args.landmarks), (args.other_out, OTHER_SOURCE[args.landmarks])):
+        if path is not None:
+            heldout = make_set(stack, source, template, args.engine, seeds)
+            print(f"wrote {save(heldout, path)}: {heldout.describe()}")
+    return 0
+
+
+OTHER_SOURCE = {"facemesh": "truth", "truth": "facemesh"}
+
+
+def make_set(stack: dict[str, np.ndarray], source: str, template, engine: str, seeds: list[int]):
+    from ml_backend.train.heldout import HeldoutSet
+
+    return HeldoutSet(
         crops=stack["crops"],
-        landmarks468=stack["facemesh468" if args.landmarks == "facemesh" else "truth468"],
+        landmarks468=stack["facemesh468" if source == "facemesh" else "truth468"],
         landmarks68=stack["landmarks68"],
         weights=stack["weights"],
         vertices=stack["vertices"],
         neutral=stack["neutral"],
         blendshapes=stack["blendshapes"],
         template_id=template.template_id,
-        renderer=f"Blender {args.engine}",
-        landmark_source=args.landmarks,
+        renderer=f"Blender {engine}",
+        landmark_source=source,
         note=f"tools/make_heldout_set.py, seeds {seeds[0]}-{seeds[-1]}, {SIZE_PX} px frames",
     )
-    print(f"wrote {save(heldout, args.out)}: {heldout.describe()}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ class LandmarkLift:
         self.neutral = torch.as_tensor(template.neutral[idx], dtype=torch.float64)
         self.deltas = torch.as_tensor(template.deltas[:, idx], dtype=torch.float64)
         self.k = k.detach().cpu().double()
-        self.spread = torch.from_numpy(uv_spread_matrix(template.uv[idx], uv_size))
+        self.spread = torch.from_numpy(uv_spread_matrix(template.uv[idx], uv_size).copy())
         self.uv_size = uv_size
 
     def expression_points(self, weights: torch.Tensor) -> torch.Tensor:
