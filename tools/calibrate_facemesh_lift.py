@@ -35,7 +35,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from make_sample_video import person, render_video  # noqa: E402  (beside this script)
+from make_sample_video import person, random_takes, render_video  # noqa: E402  (beside this script)
 
 FIRST_SEED = 9000
 """Calibration identities use seeds FIRST_SEED, FIRST_SEED + 1, ... (not the sample's 2026, the
@@ -56,26 +56,14 @@ def render_identity(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render, analyze and lift one identity; returns its raw lift (468, 3) m and its true
     neutral (V, 3) m."""
-    from ml_backend.nets.config import CorpusConfig
     from ml_backend.personalize import raw_lift_offsets, usable_positions
     from ml_backend.runtime.nets import FaceNets, prepare_images
-    from ml_backend.train.corpus import sparse_weights
     from ml_backend.video import analyze, load_analysis
 
     template, identity, albedo = person(seed)
-    rng = np.random.default_rng(seed + 1)
-    cfg = CorpusConfig()
-    weights = np.stack(
-        [
-            np.zeros(template.num_blendshapes, np.float32)
-            if rng.random() < NEUTRAL_FRACTION
-            else sparse_weights(rng, template.num_blendshapes, cfg)
-            for _ in range(frames)
-        ]
+    weights, rotation = random_takes(
+        np.random.default_rng(seed + 1), frames, (PITCH_DEG, ROLL_DEG, YAW_DEG), NEUTRAL_FRACTION
     )
-    rotation = np.radians(
-        rng.uniform(-1.0, 1.0, (frames, 3)) * np.array([PITCH_DEG, ROLL_DEG, YAW_DEG])
-    ).astype(np.float32)
     video = work / "calibration.mp4"
     render_video(template, identity, albedo, weights, rotation, video, work, engine)
     analyze(video, work / "analysis", select=SELECT)

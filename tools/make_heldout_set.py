@@ -21,7 +21,6 @@ Usage: ``python tools/make_heldout_set.py OUT.npz [--identities 16] [--frames 8]
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 from pathlib import Path
@@ -32,7 +31,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from make_sample_video import SIZE_PX, person, render_video  # noqa: E402  (beside this script)
+from make_sample_video import SIZE_PX, person, random_takes, render_video  # noqa: E402  (beside this script)
 from render_frames import DISTANCE_M, LENS_MM  # noqa: E402
 
 FIRST_SEED = 9800
@@ -46,20 +45,12 @@ EYE_OUTER = (33, 263)
 """MediaPipe landmarks of the outer eye corners (subject's right, left): the distance unit."""
 
 
-def euler_xyz_matrix(rotation: np.ndarray) -> np.ndarray:
-    """Blender 'XYZ' Euler (3,) radians -> (3, 3): X applied first, then Y, then Z."""
-    x, y, z = (float(a) for a in rotation)
-    rx = np.array([[1, 0, 0], [0, math.cos(x), -math.sin(x)], [0, math.sin(x), math.cos(x)]])
-    ry = np.array([[math.cos(y), 0, math.sin(y)], [0, 1, 0], [-math.sin(y), 0, math.cos(y)]])
-    rz = np.array([[math.cos(z), -math.sin(z), 0], [math.sin(z), math.cos(z), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
 def project_render(vertices: np.ndarray, rotation: np.ndarray, size: int) -> np.ndarray:
     """Pixels (V, 2) of unposed vertices (V, 3) m in a ``render_frames`` frame of ``size`` px."""
     from ml_backend.camera import blender_to_camera, intrinsics, project
+    from ml_backend.motion import euler_xyz_to_matrix
 
-    posed = vertices @ euler_xyz_matrix(rotation).T
+    posed = vertices @ euler_xyz_to_matrix(rotation).T
     focal = LENS_MM / SENSOR_WIDTH_MM * size
     return project(blender_to_camera(posed, DISTANCE_M), intrinsics(size, focal_px=focal))
 
@@ -72,17 +63,10 @@ def to_crop(points_px: np.ndarray, crop_matrix: np.ndarray) -> np.ndarray:
 def render_identity(seed: int, frames: int, engine: str, work: Path) -> dict[str, np.ndarray] | None:
     """One identity's arrays (the held-out set's, without the identity axis), or None when the
     front end missed a frame."""
-    from ml_backend.nets.config import CorpusConfig
-    from ml_backend.train.corpus import sparse_weights
     from ml_backend.video import analyze, load_analysis
 
     template, identity, albedo = person(seed)
-    rng = np.random.default_rng(seed + 1)
-    cfg = CorpusConfig()
-    weights = np.stack([sparse_weights(rng, template.num_blendshapes, cfg) for _ in range(frames)])
-    rotation = np.radians(
-        rng.uniform(-1.0, 1.0, (frames, 3)) * np.array([PITCH_DEG, ROLL_DEG, YAW_DEG])
-    ).astype(np.float32)
+    weights, rotation = random_takes(np.random.default_rng(seed + 1), frames, (PITCH_DEG, ROLL_DEG, YAW_DEG))
     video = work / "heldout.mp4"
     render_video(template, identity, albedo, weights, rotation, video, work, engine)
     analyze(video, work / "analysis", select=frames)

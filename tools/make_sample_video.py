@@ -87,6 +87,30 @@ def person(seed: int):
     return template, identity, np.clip(hires * ratio, 0.0, 1.0).astype(np.float32)
 
 
+def random_takes(
+    rng: np.random.Generator, frames: int, pose_deg: tuple[float, float, float], neutral_fraction: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random frames of a turning head: ``weights (T, K)`` (the corpus's sparse expressions, or
+    none with probability ``neutral_fraction``) and Blender 'XYZ' ``rotation (T, 3)`` radians,
+    uniform within +-``pose_deg`` (pitch, roll, yaw)."""
+    from ml_backend.nets.config import CorpusConfig
+    from ml_backend.template import load
+    from ml_backend.train.corpus import sparse_weights
+
+    k = load().num_blendshapes
+    cfg = CorpusConfig()
+    weights = np.stack(
+        [
+            np.zeros(k, np.float32)
+            if neutral_fraction > 0.0 and rng.random() < neutral_fraction
+            else sparse_weights(rng, k, cfg)
+            for _ in range(frames)
+        ]
+    )
+    rotation = np.radians(rng.uniform(-1.0, 1.0, (frames, 3)) * np.array(pose_deg)).astype(np.float32)
+    return weights, rotation
+
+
 def encode(frames_dir: Path, path: Path) -> None:
     import cv2
 
