@@ -5,7 +5,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 EXTENSION_ZIP := dist/facepersona-$(VERSION)-linux_x64.zip
 PYTEST_ARGS ?=
 
-.PHONY: help setup test test-fast test-slow lint format extension demo template train table1 bench lock clean
+.PHONY: help setup test test-fast test-slow lint format extension demo template train table1 heldout bench lock clean
 
 help:
 	@echo "make demo       run the main job on the embedded sample (writes out/demo/)"
@@ -16,6 +16,7 @@ help:
 	@echo "make template   rebuild the template asset from MediaPipe's npm package (needs npm)"
 	@echo "make train      train ModelNet + TrackNet from scratch (~65 min on 2 cores), write the ONNX files"
 	@echo "make table1     train all five Table 1 rows (~100 min on 2 cores) and print the table"
+	@echo "make heldout    Table 1 of out/table1's rows on Cycles renders through the real front end"
 	@echo "make bench      run the benchmarks (each prints a table)"
 
 setup:
@@ -63,6 +64,16 @@ train: setup
 table1: setup
 	WARM_STEPS=$(TRAIN_WARM) ROW_STEPS=$$(($(TRAIN_STAGE1) - $(TRAIN_WARM))) STAGE2_STEPS=$(TRAIN_STAGE2) \
 		tools/train_table1.sh out/table1
+
+# Table 1 on frames from another renderer: 24 new identities x 8 frames rendered by Cycles, run
+# through the real front end (FaceMesh landmarks; a twin set with the true landmarks), then every
+# row of out/table1 on both (~25 min of rendering on 2 cores).
+HELDOUT := out/heldout/cycles_facemesh.npz
+heldout: setup
+	$(PY) tools/make_heldout_set.py $(HELDOUT) --other-out out/heldout/cycles_truth.npz --engine cycles \
+		--identities 24 --frames 8
+	$(PY) -m ml_backend.cli bench table1 --root out/table1 --set $(HELDOUT)
+	$(PY) -m ml_backend.cli bench table1 --root out/table1 --set out/heldout/cycles_truth.npz
 
 template: setup
 	$(PY) tools/fetch_mediapipe.py
