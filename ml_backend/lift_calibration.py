@@ -4,9 +4,13 @@ Training lifts exact landmarks; at run time the landmarks come from FaceMesh, wh
 true vertices by a per-landmark error mostly shared by every face.  ``tools/calibrate_facemesh_lift.py``
 measures that shared error (``bias``, model frame, meters) on Blender renders of synthetic
 identities run through the real front end, and the ``gain`` with the lowest held-out neutral
-error.  Stored as ``ml_backend/assets/facemesh_lift_v1.npz`` (zip of .npy, never pickled):
-``format`` / ``version`` / ``template_id`` / ``note`` strings, ``bias_m (468, 3)`` float32,
-``gain ()`` float64.
+error -- both per number of frames lifted, since the lift of few frames is noisier (it wants a
+smaller gain) and more shrunk by its ridge (a smaller bias).  Between the measured frame counts
+both are interpolated linearly in 1 / frames (the lift's noise variance goes as 1 / frames);
+outside they are held.  Stored as ``ml_backend/assets/facemesh_lift.npz`` (zip of .npy, never
+pickled): ``format`` / ``version`` / ``template_id`` / ``note`` strings, ``frames (M,)`` int64
+ascending, ``bias_m (M, 468, 3)`` float32, ``gains (M,)`` float64.  Version 1 files (one bias
+and gain, ``gain ()``) read as one row for every frame count.
 """
 
 from __future__ import annotations
@@ -21,24 +25,53 @@ from .errors import FormatError
 from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
 
 CALIBRATION_FORMAT = "facepersona.facemesh_lift"
-CALIBRATION_VERSION = 1
-DEFAULT_PATH = Path(__file__).resolve().parent / "assets" / "facemesh_lift_v1.npz"
+CALIBRATION_VERSION = 2
+"""2: bias and gain per number of frames (``frames``, ``gains``); 1: one ``gain``."""
+DEFAULT_PATH = Path(__file__).resolve().parent / "assets" / "facemesh_lift.npz"
 LANDMARKS = 468
 RECALIBRATE_HINT = "re-run `python tools/calibrate_facemesh_lift.py`"
 
 
 @dataclass(frozen=True)
 class LiftCalibration:
-    """``bias_m (468, 3)`` FaceMesh's mean lift error, ``gain`` in [0, 1], for ``template_id``."""
+    """Per measured frame count ``frames (M,)``: FaceMesh's mean lift error ``bias_m (M, 468, 3)``
+    and the ``gains (M,)`` in [0, 1], for ``template_id``."""
 
+    frames: np.ndarray
     bias_m: np.ndarray
-    gain: float
+    gains: np.ndarray
     template_id: str
     note: str = ""
 
-    def apply(self, offsets_m: np.ndarray) -> np.ndarray:
-        """(468, 3) raw lift of FaceMesh landmarks -> calibrated offsets."""
-        return self.gain * (np.asarray(offsets_m, np.float64) - self.bias_m)
+    @classmethod
+    def constant(cls, bias_m: np.ndarray, gain: float, template_id: str, note: str = "") -> LiftCalibration:
+        """One bias (468, 3) and gain for every frame count."""
+        bias = np.asarray(bias_m, np.float64)[None]
+        return cls(np.array([1]), bias, np.array([float(gain)]), template_id, note)
+
+    def at(self, frames: int) -> tuple[np.ndarray, float]:
+        """Bias (468, 3) and gain for a lift of ``frames`` frames."""
+        counts = np.asarray(self.frames, np.float64)
+        if len(counts) == 1:
+            return np.asarray(self.bias_m[0], np.float64), float(self.gains[0])
+        inverse = 1.0 / np.clip(float(frames), counts[0], counts[-1])
+        # np.interp wants increasing x: 1 / frames decreases with frames, so reverse.
+        xs = 1.0 / counts[::-1]
+        j = int(np.clip(np.searchsorted(xs, inverse) - 1, 0, len(xs) - 2))
+        t = (inverse - xs[j]) / (xs[j + 1] - xs[j])
+        lo, hi = len(counts) - 1 - j, len(counts) - 2 - j
+        bias = (1.0 - t) * np.asarray(self.bias_m[lo], np.float64) + t * np.asarray(
+            self.bias_m[hi], np.float64
+        )
+        return bias, float((1.0 - t) * self.gains[lo] + t * self.gains[hi])
+
+    def apply(self, offsets_m: np.ndarray, frames: int) -> np.ndarray:
+        """(468, 3) raw lift of ``frames`` frames' FaceMesh landmarks -> calibrated offsets."""
+        bias, gain = self.at(frames)
+        return gain * (np.asarray(offsets_m, np.float64) - bias)
+
+    def describe(self, frames: int) -> str:
+        return f"FaceMesh calibration gain {self.at(frames)[1]:.2f} at {frames} frames"
 
 
 def _string(archive: zipfile.ZipFile, name: str, label: str) -> str:
@@ -57,8 +90,9 @@ def save(calibration: LiftCalibration, path: Path = DEFAULT_PATH) -> Path:
             write_npy_member(archive, "version.npy", np.array(CALIBRATION_VERSION))
             write_npy_member(archive, "template_id.npy", np.array(calibration.template_id))
             write_npy_member(archive, "note.npy", np.array(calibration.note))
+            write_npy_member(archive, "frames.npy", np.asarray(calibration.frames, np.int64))
             write_npy_member(archive, "bias_m.npy", np.asarray(calibration.bias_m, np.float32))
-            write_npy_member(archive, "gain.npy", np.array(float(calibration.gain)))
+            write_npy_member(archive, "gains.npy", np.asarray(calibration.gains, np.float64))
 
     return atomic_write(path, write)
 
@@ -71,12 +105,19 @@ def load(path: Path = DEFAULT_PATH) -> LiftCalibration:
             if _string(archive, "format", label) != CALIBRATION_FORMAT:
                 raise FormatError(f"{label} is not a {CALIBRATION_FORMAT} file; {RECALIBRATE_HINT}")
             version = read_npy_member(archive, "version.npy", None, (), label)
-            if version.dtype.kind not in "iu" or int(version) != CALIBRATION_VERSION:
+            if version.dtype.kind not in "iu" or int(version) not in (1, CALIBRATION_VERSION):
                 raise FormatError(
-                    f"{label}: version {version} (this FacePersona reads {CALIBRATION_VERSION}); {RECALIBRATE_HINT}"
+                    f"{label}: version {version} (this FacePersona reads 1 to {CALIBRATION_VERSION}); {RECALIBRATE_HINT}"
                 )
-            bias = read_npy_member(archive, "bias_m.npy", np.float32, (LANDMARKS, 3), label)
-            gain = float(read_npy_member(archive, "gain.npy", np.float64, (), label))
+            if int(version) == 1:
+                frames = np.array([1], np.int64)
+                bias = read_npy_member(archive, "bias_m.npy", np.float32, (LANDMARKS, 3), label)[None]
+                gains = read_npy_member(archive, "gain.npy", np.float64, (), label)[None]
+            else:
+                frames = read_npy_member(archive, "frames.npy", np.int64, (None,), label)
+                rows = len(frames)
+                bias = read_npy_member(archive, "bias_m.npy", np.float32, (rows, LANDMARKS, 3), label)
+                gains = read_npy_member(archive, "gains.npy", np.float64, (rows,), label)
             template_id = _string(archive, "template_id", label)
             note = _string(archive, "note", label)
     except FileNotFoundError:
@@ -85,6 +126,12 @@ def load(path: Path = DEFAULT_PATH) -> LiftCalibration:
         ) from None
     except ZIP_READ_ERRORS as error:
         raise FormatError(f"{label} cannot be read ({error}); {RECALIBRATE_HINT}") from None
-    if not (np.isfinite(bias).all() and 0.0 <= gain <= 1.0):
-        raise FormatError(f"{label}: bias must be finite and gain in [0, 1] (got {gain}); {RECALIBRATE_HINT}")
-    return LiftCalibration(bias_m=bias.astype(np.float64), gain=gain, template_id=template_id, note=note)
+    if len(frames) < 1 or (np.diff(frames) <= 0).any() or frames[0] < 1:
+        raise FormatError(
+            f"{label}: frames must be positive and increasing (got {frames}); {RECALIBRATE_HINT}"
+        )
+    if not (np.isfinite(bias).all() and ((gains >= 0.0) & (gains <= 1.0)).all()):
+        raise FormatError(
+            f"{label}: bias must be finite and gain in [0, 1] (got {gains}); {RECALIBRATE_HINT}"
+        )
+    return LiftCalibration(frames, bias.astype(np.float64), gains, template_id, note)

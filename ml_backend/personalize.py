@@ -159,7 +159,7 @@ def identity_lift_uv(
             f"the FaceMesh lift calibration was made for template {calibration.template_id!r}, this "
             f"FacePersona ships {template.template_id!r}; {RECALIBRATE_HINT}"
         )
-    offsets = calibration.apply(raw_lift_offsets(template, nets, images, crop_landmarks))
+    offsets = calibration.apply(raw_lift_offsets(template, nets, images, crop_landmarks), len(images))
     spread = uv_spread_matrix(template.uv[template.landmarks468], nets.info.uv_size)
     return lift_to_uv(offsets, spread).transpose(1, 2, 0)
 
@@ -183,7 +183,7 @@ def personalize(
             the persona is the template prior (said in ``metadata["model"]``).
         threads: onnxruntime intra-op threads.
         lift_calibration: the FaceMesh calibration of the landmark lift (None: the shipped
-            ``ml_backend/assets/facemesh_lift_v1.npz``), used when the nets have the lift.
+            ``ml_backend/assets/facemesh_lift.npz``), used when the nets have the lift.
     """
     from .video import load_analysis
 
@@ -227,9 +227,7 @@ def personalize(
                 template, nets, images, np.asarray(analysis.crop_landmarks[positions]), calibration
             )
             output = replace(output, shape_identity=output.shape_identity + lift)
-            metadata["landmark_lift"] = (
-                f"{len(used)} frames, FaceMesh calibration gain {calibration.gain:.2f}"
-            )
+            metadata["landmark_lift"] = f"{len(used)} frames, {calibration.describe(len(used))}"
     metadata["model"] = nets.info.describe()
     metadata["models_dir"] = str(nets.info.models_dir)
     persona = persona_from_output(template, output, metadata)

@@ -14,20 +14,53 @@ from ml_backend.template import load as load_template
 
 
 def test_round_trip_and_application(tmp_path: Path) -> None:
-    bias = np.random.default_rng(0).normal(0, 1e-3, (468, 3))
-    calibration = LiftCalibration(bias, 0.5, "template-x", "a note")
-    path = save(calibration, tmp_path / "cal.npz")
-    back = load(path)
+    rng = np.random.default_rng(0)
+    bias = rng.normal(0, 1e-3, (3, 468, 3))
+    calibration = LiftCalibration(
+        np.array([2, 4, 16]), bias, np.array([0.2, 0.4, 0.8]), "template-x", "a note"
+    )
+    back = load(save(calibration, tmp_path / "cal.npz"))
     np.testing.assert_allclose(back.bias_m, bias, atol=1e-9)
-    assert (back.gain, back.template_id, back.note) == (0.5, "template-x", "a note")
+    np.testing.assert_array_equal(back.frames, [2, 4, 16])
+    assert (back.template_id, back.note) == ("template-x", "a note")
     lift = np.full((468, 3), 2e-3)
-    np.testing.assert_allclose(back.apply(lift), 0.5 * (lift - back.bias_m))
+    # At a measured count: that row; between counts: linear in 1 / frames; outside: held.
+    np.testing.assert_allclose(back.apply(lift, 4), 0.4 * (lift - back.bias_m[1]))
+    at8_bias, at8_gain = back.at(8)  # 1/8 is 2/3 of the way from 1/4 to 1/16
+    assert at8_gain == pytest.approx(0.4 + 2.0 / 3.0 * 0.4)
+    np.testing.assert_allclose(
+        at8_bias, back.bias_m[1] + 2.0 / 3.0 * (back.bias_m[2] - back.bias_m[1]), atol=1e-12
+    )
+    assert back.at(1)[1] == pytest.approx(0.2) and back.at(100)[1] == pytest.approx(0.8)
+    assert back.describe(16) == "FaceMesh calibration gain 0.80 at 16 frames"
+    constant = LiftCalibration.constant(bias[0], 0.5, "t")
+    np.testing.assert_allclose(constant.apply(lift, 3), 0.5 * (lift - bias[0]))
+
+
+def test_version1_files_read_as_one_row(tmp_path: Path) -> None:
+    from ml_backend.npzio import write_npy_member
+
+    bias = np.full((468, 3), 1e-3, np.float32)
+    path = tmp_path / "v1.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, value in {
+            "format": np.array("facepersona.facemesh_lift"),
+            "version": np.array(1),
+            "template_id": np.array("t"),
+            "note": np.array("old"),
+            "bias_m": bias,
+            "gain": np.array(0.7),
+        }.items():
+            write_npy_member(archive, f"{name}.npy", value)
+    old = load(path)
+    assert old.at(3)[1] == pytest.approx(0.7) and old.at(40)[1] == pytest.approx(0.7)
+    np.testing.assert_allclose(old.at(5)[0], bias, atol=1e-9)
 
 
 def test_the_shipped_calibration_is_valid_and_for_this_template() -> None:
     shipped = load(DEFAULT_PATH)
     assert shipped.template_id == load_template().template_id
-    assert 0.0 <= shipped.gain <= 1.0 and "identities" in shipped.note
+    assert ((shipped.gains >= 0.0) & (shipped.gains <= 1.0)).all() and "identities" in shipped.note
 
 
 def test_bad_files_name_the_fix(tmp_path: Path) -> None:
@@ -36,9 +69,12 @@ def test_bad_files_name_the_fix(tmp_path: Path) -> None:
     (tmp_path / "junk.npz").write_bytes(b"junk")
     with pytest.raises(FormatError, match="calibrate_facemesh_lift"):
         load(tmp_path / "junk.npz")
-    good = save(LiftCalibration(np.zeros((468, 3)), 1.5, "t"), tmp_path / "gain.npz")
+    good = save(LiftCalibration.constant(np.zeros((468, 3)), 1.5, "t"), tmp_path / "gain.npz")
     with pytest.raises(FormatError, match="gain in"):
         load(good)
+    unordered = LiftCalibration(np.array([8, 4]), np.zeros((2, 468, 3)), np.array([0.5, 0.5]), "t")
+    with pytest.raises(FormatError, match="increasing"):
+        load(save(unordered, tmp_path / "unordered.npz"))
     pickled = tmp_path / "pickled.npz"
     with zipfile.ZipFile(pickled, "w") as archive, archive.open("format.npy", "w") as member:
         np.lib.format.write_array(member, np.array([{"a": 1}], dtype=object), allow_pickle=True)

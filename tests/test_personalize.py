@@ -150,7 +150,7 @@ def test_the_landmark_lift_fits_the_persona_to_the_persons_landmarks(workdir: Pa
     template = load_template()
     models = export_nets(tmp_path / "models", landmark_lift=True)
     assert read_info(models).landmark_lift
-    uncorrected = LiftCalibration(np.zeros((468, 3)), 1.0, template.template_id)
+    uncorrected = LiftCalibration.constant(np.zeros((468, 3)), 1.0, template.template_id)
     persona = personalize(workdir, models_dir=models, lift_calibration=uncorrected)
     assert persona.metadata["landmark_lift"].startswith(f"{len(persona.metadata['frames_used'])} frames")
     before = _landmark_rms_after_refit(workdir, models, template.neutral)
@@ -159,13 +159,14 @@ def test_the_landmark_lift_fits_the_persona_to_the_persons_landmarks(workdir: Pa
     # The shipped calibration scales and shifts the same lift.
     shipped = load_calibration()
     calibrated = personalize(workdir, models_dir=models)
-    assert f"gain {shipped.gain:.2f}" in calibrated.metadata["landmark_lift"]
+    used = len(calibrated.metadata["frames_used"])
+    assert shipped.describe(used) in calibrated.metadata["landmark_lift"]
     lifted = persona.neutral - template.neutral
-    if shipped.gain == 0.0:
+    if shipped.at(used)[1] == 0.0:
         np.testing.assert_allclose(calibrated.neutral, template.neutral, atol=1e-6)
     else:
         assert not np.allclose(calibrated.neutral - template.neutral, lifted, atol=1e-5)
-    wrong = LiftCalibration(np.zeros((468, 3)), 1.0, "another-template")
+    wrong = LiftCalibration.constant(np.zeros((468, 3)), 1.0, "another-template")
     with pytest.raises(FormatError, match=r"made for template 'another-template'"):
         personalize(workdir, models_dir=models, lift_calibration=wrong)
     plain = personalize(workdir, models_dir=export_nets(tmp_path / "plain"))

@@ -11,12 +11,14 @@ elsewhere) this renders FRAMES random head poses and sparse expressions with Ble
 (``tools/render_frames.py``), runs the real front end (``facepersona analyze``: BlazeFace,
 FaceMesh, frame selection) and lifts the selected frames with the shipped TrackNet, as
 ``personalize`` does (``--models``: another nets folder's TrackNet; recalibrate whenever the
-shipped nets change).  The calibration is ``offset = gain * (lift - bias)``: ``bias (468, 3)``
-is the mean of (lift - true offset) over the identities and ``gain`` the value in [0, 1] with
-the lowest leave-one-out neutral error (each identity corrected with the others' bias).  The
-table printed shows that error per identity; with gain 0 the lift is switched off for FaceMesh.
+shipped nets change).  The calibration is ``offset = gain * (lift - bias)``, measured per number
+of frames lifted (:data:`FRAME_COUNTS`; random subsets of each identity's selected frames): the
+lift of few frames is noisier, so it wants a smaller gain.  ``bias (468, 3)`` is the mean of
+(lift - true offset) over the identities and ``gain`` the value in [0, 1] with the lowest
+leave-one-out neutral error (each identity corrected with the others' bias).  The table printed
+shows that error per frame count and gain; with gain 0 the lift is switched off for FaceMesh.
 
-Writes ``ml_backend/assets/facemesh_lift_v1.npz`` (read by ``ml_backend.lift_calibration``).
+Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.lift_calibration``).
 
 Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]
 [--models DIR] [--engine cycles] [--check CALIBRATION]``
@@ -51,13 +53,19 @@ SELECT = 16
 """Frames ``analyze`` selects per identity (the demo's SELECT_FRAMES)."""
 
 
+FRAME_COUNTS = (2, 4, 8, 16)
+"""Frame counts the bias and gain are measured at (16 = :data:`SELECT`, every selected frame)."""
+SUBSETS = 3
+"""Random frame subsets per identity for each count below :data:`SELECT`."""
+
+
 def render_identity(
-    seed: int, frames: int, work: Path, models: Path, engine: str = "workbench"
-) -> tuple[np.ndarray, np.ndarray]:
-    """Render, analyze and lift one identity; returns its raw lift (468, 3) m and its true
-    neutral (V, 3) m."""
-    from ml_backend.personalize import raw_lift_offsets, usable_positions
-    from ml_backend.runtime.nets import FaceNets, prepare_images
+    seed: int, frames: int, work: Path, nets, engine: str = "workbench"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Render and analyze one identity; returns the selected frames' net inputs (F, 3, P, P),
+    their crop landmarks (F, 468, 2) and the true neutral (V, 3) m."""
+    from ml_backend.personalize import usable_positions
+    from ml_backend.runtime.nets import prepare_images
     from ml_backend.video import analyze, load_analysis
 
     template, identity, albedo = person(seed)
@@ -68,11 +76,27 @@ def render_identity(
     render_video(template, identity, albedo, weights, rotation, video, work, engine)
     analyze(video, work / "analysis", select=SELECT)
     analysis = load_analysis(work / "analysis")
-    positions_used = usable_positions(analysis, None)
-    nets = FaceNets(models)
-    images = prepare_images(np.asarray(analysis.crops[positions_used]), nets.info.image_px)
-    lift = raw_lift_offsets(template, nets, images, np.asarray(analysis.crop_landmarks[positions_used]))
-    return lift, identity.neutral
+    used = usable_positions(analysis, None)
+    images = prepare_images(np.asarray(analysis.crops[used]), nets.info.image_px)
+    return images, np.asarray(analysis.crop_landmarks[used]), identity.neutral
+
+
+def subset_lifts(
+    template, nets, images: np.ndarray, landmarks: np.ndarray, seed: int
+) -> dict[int, np.ndarray]:
+    """Raw lifts (S, 468, 3) of random frame subsets per count in :data:`FRAME_COUNTS` (all frames
+    once for the counts the identity has no fewer frames than)."""
+    from ml_backend.personalize import raw_lift_offsets
+
+    rng = np.random.default_rng(seed + 2)
+    out = {}
+    for count in FRAME_COUNTS:
+        if count >= len(images):
+            subsets = [np.arange(len(images))]
+        else:
+            subsets = [np.sort(rng.choice(len(images), count, replace=False)) for _ in range(SUBSETS)]
+        out[count] = np.stack([raw_lift_offsets(template, nets, images[s], landmarks[s]) for s in subsets])
+    return out
 
 
 def neutral_error_mm(template, offsets: np.ndarray, truth_neutral: np.ndarray, spread: np.ndarray) -> float:
@@ -85,22 +109,40 @@ def neutral_error_mm(template, offsets: np.ndarray, truth_neutral: np.ndarray, s
     return aligned_error_mm(template.neutral + dense, truth_neutral, template.vertex_part == SKIN)
 
 
+def mean_error(template, lifts: np.ndarray, truth: np.ndarray, spread: np.ndarray, correct) -> float:
+    """Mean neutral error (mm) of ``correct(lift)`` over an identity's subset lifts (S, 468, 3)."""
+    return float(np.mean([neutral_error_mm(template, correct(lift), truth, spread) for lift in lifts]))
+
+
 def check(
-    calibration, template, seeds: list[int], lifts: np.ndarray, neutrals: np.ndarray, spread: np.ndarray, args
+    calibration,
+    template,
+    seeds: list[int],
+    lifts: list[dict],
+    selected: list[int],
+    neutrals: np.ndarray,
+    spread,
+    args,
 ) -> int:
-    """Print the neutral error of the template, the raw lift and the calibrated lift on ``seeds``
-    (``lifts (I, 468, 3)`` raw, ``neutrals (I, V, 3)`` the identities' true neutrals)."""
-    rows: dict[str, list[float]] = {"template": [], "raw lift": [], "calibrated lift": []}
-    for lift, truth in zip(lifts, neutrals, strict=True):
-        rows["template"].append(neutral_error_mm(template, np.zeros_like(lift), truth, spread))
-        rows["raw lift"].append(neutral_error_mm(template, lift, truth, spread))
-        rows["calibrated lift"].append(neutral_error_mm(template, calibration.apply(lift), truth, spread))
+    """Print the neutral error of the template, the raw and the calibrated lift on ``seeds``, per
+    frame count (``lifts``: per identity, :func:`subset_lifts` of its ``selected`` frames;
+    ``neutrals (I, V, 3)`` true)."""
     print(
         f"{args.check} on {len(seeds)} new identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
         f"{args.engine} renders; neutral error mm (skin, rigid alignment):"
     )
-    for name, values in rows.items():
-        print(f"  {name:<16} {np.mean(values):.3f} (SD {np.std(values):.3f})")
+    print(f"  {'frames':>6} {'template':>9} {'raw lift':>9} {'calibrated':>11}")
+    for count in FRAME_COUNTS:
+        rows = {"template": [], "raw": [], "calibrated": []}
+        for per_identity, available, truth in zip(lifts, selected, neutrals, strict=True):
+            lifted = per_identity[count]
+            rows["template"].append(mean_error(template, lifted, truth, spread, np.zeros_like))
+            rows["raw"].append(mean_error(template, lifted, truth, spread, lambda x: x))
+            n = min(count, available)
+            rows["calibrated"].append(
+                mean_error(template, lifted, truth, spread, lambda x, n=n: calibration.apply(x, n))
+            )
+        print(f"  {count:>6} " + " ".join(f"{np.mean(v):>9.3f}" for v in rows.values()))
     return 0
 
 
@@ -117,59 +159,73 @@ def main(argv: list[str] | None = None) -> int:
         help="do not calibrate: measure this calibration file on new identities (seeds from "
         f"{CHECK_SEED}), e.g. rendered with --engine cycles",
     )
-    parser.add_argument(
-        "--out", type=Path, default=REPO_ROOT / "ml_backend" / "assets" / "facemesh_lift_v1.npz"
-    )
+    parser.add_argument("--out", type=Path, default=REPO_ROOT / "ml_backend" / "assets" / "facemesh_lift.npz")
     args = parser.parse_args(argv)
     if args.identities < (1 if args.check else 3):
         raise SystemExit("--identities must be at least 3 (the gain is chosen leave-one-out)")
     from ml_backend.landmark_lift import uv_spread_matrix
     from ml_backend.lift_calibration import LiftCalibration, save
     from ml_backend.lift_calibration import load as load_calibration
-    from ml_backend.runtime.nets import MODELS_DIR, read_info
+    from ml_backend.runtime.nets import MODELS_DIR, FaceNets, read_info
     from ml_backend.template import load
 
     models = args.models or MODELS_DIR
+    nets = FaceNets(models)
     template = load()
     spread = uv_spread_matrix(template.uv[template.landmarks468], template.masks.shape[-1])
     first = CHECK_SEED if args.check else FIRST_SEED
     seeds = [first + i for i in range(args.identities)]
-    lifts, neutrals = [], []
+    lifts, neutrals, selected = [], [], []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
-            lift, neutral = render_identity(seed, args.frames, Path(tmp), models, args.engine)
-        lifts.append(lift)
+            images, landmarks, neutral = render_identity(seed, args.frames, Path(tmp), nets, args.engine)
+        lifts.append(subset_lifts(template, nets, images, landmarks, seed))
         neutrals.append(neutral)
-        print(f"identity {seed}: rendered and lifted", flush=True)
-    lift_all, neutral_all = np.stack(lifts), np.stack(neutrals)
+        selected.append(len(images))
+        print(f"identity {seed}: rendered, {len(images)} frames selected and lifted", flush=True)
+    neutral_all = np.stack(neutrals)
     if args.check:
-        return check(load_calibration(args.check), template, seeds, lift_all, neutral_all, spread, args)
-    idx = template.landmarks468
-    errors = lift_all - (neutral_all - template.neutral[None])[:, idx]
-    table = {g: [] for g in GAINS}
-    template_err, raw = [], []
-    for i, truth in enumerate(neutral_all):
-        others = np.delete(errors, i, axis=0).mean(0)
-        template_err.append(neutral_error_mm(template, np.zeros_like(lift_all[i]), truth, spread))
-        raw.append(neutral_error_mm(template, lift_all[i], truth, spread))
-        for gain in GAINS:
-            table[gain].append(neutral_error_mm(template, gain * (lift_all[i] - others), truth, spread))
-    best = min(GAINS, key=lambda g: float(np.mean(table[g])))
+        return check(
+            load_calibration(args.check), template, seeds, lifts, selected, neutral_all, spread, args
+        )
+    truth = (neutral_all - template.neutral[None])[:, template.landmarks468]  # (I, 468, 3)
+    counts = [c for c in FRAME_COUNTS if c <= min(selected)]
+    biases, gains, lines = [], [], []
     print(
         f"held-out neutral error (mm, skin, leave-one-out over {len(seeds)} identities x {args.frames} frames):"
     )
-    print(f"  template {np.mean(template_err):.3f}; raw lift {np.mean(raw):.3f}")
-    for gain in GAINS:
-        mark = "  <- chosen" if gain == best else ""
-        print(f"  gain {gain:.1f}: {np.mean(table[gain]):.3f} (SD {np.std(table[gain]):.3f}){mark}")
+    print(f"  {'frames':>6} {'template':>9} {'raw lift':>9} " + " ".join(f"{g:>5.1f}" for g in GAINS))
+    for count in counts:
+        errors = np.stack([per[count] - truth[i][None] for i, per in enumerate(lifts)])  # (I, S, 468, 3)
+        table = {g: [] for g in GAINS}
+        template_err, raw = [], []
+        for i, per in enumerate(lifts):
+            others = np.delete(errors, i, axis=0).mean((0, 1))
+            template_err.append(mean_error(template, per[count], neutral_all[i], spread, np.zeros_like))
+            raw.append(mean_error(template, per[count], neutral_all[i], spread, lambda x: x))
+            for gain in GAINS:
+                table[gain].append(
+                    mean_error(
+                        template, per[count], neutral_all[i], spread, lambda x, g=gain, o=others: g * (x - o)
+                    )
+                )
+        best = min(GAINS, key=lambda g: float(np.mean(table[g])))
+        biases.append(errors.mean((0, 1)))
+        gains.append(float(best))
+        cells = " ".join(f"{np.mean(table[g]):5.2f}" for g in GAINS)
+        print(f"  {count:>6} {np.mean(template_err):9.3f} {np.mean(raw):9.3f} {cells}  best gain {best:.1f}")
+        lines.append(
+            f"{count} frames: {np.mean(template_err):.3f} -> {np.mean(table[best]):.3f} mm (gain {best:.1f})"
+        )
     calibration = LiftCalibration(
-        bias_m=errors.mean(0).astype(np.float32),
-        gain=float(best),
+        frames=np.array(counts),
+        bias_m=np.stack(biases).astype(np.float32),
+        gains=np.array(gains),
         template_id=template.template_id,
         note=(
             f"{len(seeds)} {args.engine}-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
-            f"{read_info(models).describe()}; leave-one-out neutral error {np.mean(template_err):.3f} mm (template) -> "
-            f"{np.mean(table[best]):.3f} mm (gain {best:.1f}); raw lift {np.mean(raw):.3f} mm"
+            f"{read_info(models).describe()}; leave-one-out neutral error, template -> calibrated lift: "
+            + "; ".join(lines)
         ),
     )
     save(calibration, args.out)

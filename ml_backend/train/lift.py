@@ -86,7 +86,7 @@ class LandmarkLift:
             lifted = lift_identity(
                 points[rows], euler[rows], shift[rows], target[rows], self.k.numpy(), self.refit
             )
-            offsets.append(lifted if calibration is None else calibration.apply(lifted))
+            offsets.append(lifted if calibration is None else calibration.apply(lifted, n))
         maps = torch.einsum("tl,blc->bct", self.spread, torch.from_numpy(np.stack(offsets)).float())
         out = maps.reshape(b, 3, self.uv_size, self.uv_size)
         return out.to(weights.device)
