@@ -21,7 +21,7 @@ shows that error per frame count and gain; with gain 0 the lift is switched off 
 Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.lift_calibration``).
 
 Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]
-[--models DIR] [--engine cycles] [--check CALIBRATION]``
+[--models DIR] [--engine cycles] [--check CALIBRATION] [--renders DIR]``
 """
 
 from __future__ import annotations
@@ -60,12 +60,28 @@ SUBSETS = 3
 
 
 def render_identity(
-    seed: int, frames: int, work: Path, nets, engine: str = "workbench"
+    seed: int, frames: int, work: Path, nets, engine: str = "workbench", renders: Path | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render and analyze one identity; returns the selected frames' net inputs (F, 3, P, P),
-    their crop landmarks (F, 468, 2) and the true neutral (V, 3) m."""
-    from ml_backend.personalize import usable_positions
+    their crop landmarks (F, 468, 2) and the true neutral (V, 3) m.  With ``renders`` the front
+    end's output is kept there and reused (it does not depend on the nets being calibrated)."""
     from ml_backend.runtime.nets import prepare_images
+
+    cached = None if renders is None else renders / f"identity_{seed}_{engine}_{frames}.npz"
+    if cached is not None and cached.is_file():
+        with np.load(cached, allow_pickle=False) as data:
+            crops, landmarks = data["crops"], data["landmarks"]
+    else:
+        crops, landmarks = _front_end(seed, frames, work, engine)
+        if cached is not None:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(cached, crops=crops, landmarks=landmarks)
+    return prepare_images(crops, nets.info.image_px), landmarks, person(seed)[1].neutral
+
+
+def _front_end(seed: int, frames: int, work: Path, engine: str) -> tuple[np.ndarray, np.ndarray]:
+    """Crops (F, 224, 224, 3) uint8 and crop landmarks (F, 468, 2) of the selected frames."""
+    from ml_backend.personalize import usable_positions
     from ml_backend.video import analyze, load_analysis
 
     template, identity, albedo = person(seed)
@@ -77,8 +93,7 @@ def render_identity(
     analyze(video, work / "analysis", select=SELECT)
     analysis = load_analysis(work / "analysis")
     used = usable_positions(analysis, None)
-    images = prepare_images(np.asarray(analysis.crops[used]), nets.info.image_px)
-    return images, np.asarray(analysis.crop_landmarks[used]), identity.neutral
+    return np.asarray(analysis.crops[used]), np.asarray(analysis.crop_landmarks[used], np.float32)
 
 
 def subset_lifts(
@@ -160,6 +175,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{CHECK_SEED}), e.g. rendered with --engine cycles",
     )
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "ml_backend" / "assets" / "facemesh_lift.npz")
+    parser.add_argument(
+        "--renders",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="keep each identity's front-end output here and reuse it (recalibrating other nets skips the renders)",
+    )
     args = parser.parse_args(argv)
     if args.identities < (1 if args.check else 3):
         raise SystemExit("--identities must be at least 3 (the gain is chosen leave-one-out)")
@@ -178,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     lifts, neutrals, selected = [], [], []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
-            images, landmarks, neutral = render_identity(seed, args.frames, Path(tmp), nets, args.engine)
+            images, landmarks, neutral = render_identity(
+                seed, args.frames, Path(tmp), nets, args.engine, args.renders
+            )
         lifts.append(subset_lifts(template, nets, images, landmarks, seed))
         neutrals.append(neutral)
         selected.append(len(images))
