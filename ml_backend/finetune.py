@@ -137,7 +137,7 @@ def _person_lift(joint: Any, body: _FrozenBody, train: dict[str, Any]) -> Any:
         track.euler_rad,
         track.translation_m,
         train["landmarks468"],
-        torch.from_numpy(calibration.bias_m),
+        torch.from_numpy(calibration.at(len(train["images"]))[0]),
     )
     return lift
 

@@ -100,7 +100,7 @@ def debias_landmarks(
     target_px: torch.Tensor,
     bias_m: torch.Tensor,
 ) -> torch.Tensor:
-    """FaceMesh landmarks with their shared error (``LiftCalibration.bias_m``) taken out.
+    """FaceMesh landmarks with their shared error (``LiftCalibration.at(frames)``'s bias) taken out.
 
     The calibration measured that FaceMesh's landmarks of a face look like the projection of
     that face moved by ``bias_m`` at each landmark vertex.  Per frame, the template with the
@@ -118,6 +118,8 @@ def debias_landmarks(
     from ..render.pose import pose_to_camera
     from ..render.projection import project
 
+    if tuple(bias_m.shape) != (len(lift.idx), 3):
+        raise InputError(f"debias_landmarks: bias must be ({len(lift.idx)}, 3), got {tuple(bias_m.shape)}")
     with torch.no_grad():
         points = lift.expression_points(weights)
         target = target_px.detach().cpu().double()
