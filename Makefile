@@ -47,12 +47,15 @@ demo: setup
 
 # The shipped nets, from scratch: a TrackNet warm-up with the template prior (row A's switches),
 # then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2 steps),
-# exported to TRAIN_MODELS.  ~70 min on the 2-core CPU (session 4).  make table1 trains the five
-# rows in parallel (~2.5 h).
+# exported to TRAIN_MODELS, then the FaceMesh lift calibration for the new TrackNet (written to
+# TRAIN_CALIBRATION; its Workbench renders are kept in out/calib_renders and reused).  ~70 min
+# of training on the 2-core CPU (session 4) + ~15 min of calibration renders the first time.
+# make table1 trains the five rows in parallel (~2.5 h).
 TRAIN_WARM := 2900
 TRAIN_STAGE1 := 4050
 TRAIN_STAGE2 := 200
 TRAIN_MODELS ?= ml_backend/models
+TRAIN_CALIBRATION ?= ml_backend/assets/facemesh_lift.npz
 
 train: setup
 	nice -n 5 $(PY) -m ml_backend.cli train --ablation A_prior --stage1-steps $(TRAIN_WARM) --stage2-steps 0 \
@@ -60,6 +63,8 @@ train: setup
 	nice -n 5 $(PY) -m ml_backend.cli train --init-from out/train/warm/checkpoint.safetensors \
 		--stage1-steps $(TRAIN_STAGE1) --stage2-steps $(TRAIN_STAGE2) --out out/train/final --threads 2 \
 		--models $(TRAIN_MODELS)
+	$(PY) tools/calibrate_facemesh_lift.py --identities 24 --frames 24 --models $(TRAIN_MODELS) \
+		--renders out/calib_renders --out $(TRAIN_CALIBRATION)
 
 table1: setup
 	WARM_STEPS=$(TRAIN_WARM) ROW_STEPS=$$(($(TRAIN_STAGE1) - $(TRAIN_WARM))) STAGE2_STEPS=$(TRAIN_STAGE2) \
