@@ -12,6 +12,9 @@ training, N frames each, all frames fed to ModelNet, TrackNet per frame):
   sqrt(w h) (AFLW2000-3D style).
 * Photo error: mean per-pixel RGB l2 error inside the rendered face mask, 0-255 scale.
 * Expression metric (Table 3): mean |w_pred - w_gt| over frames and blendshapes.
+
+``--set FILE`` evaluates on a held-out set file instead (``ml_backend.train.heldout``: another
+renderer's frames through the real front end, e.g. ``tools/make_heldout_set.py``'s Cycles renders).
 """
 
 from __future__ import annotations
