@@ -7,10 +7,19 @@ identities run through the real front end, and the ``gain`` with the lowest held
 error -- both per number of frames lifted, since the lift of few frames is noisier (it wants a
 smaller gain) and more shrunk by its ridge (a smaller bias).  Between the measured frame counts
 both are interpolated linearly in 1 / frames (the lift's noise variance goes as 1 / frames);
-outside they are held.  Stored as ``ml_backend/assets/facemesh_lift.npz`` (zip of .npy, never
-pickled): ``format`` / ``version`` / ``template_id`` / ``note`` strings, ``frames (M,)`` int64
-ascending, ``bias_m (M, 468, 3)`` float32, ``gains (M,)`` float64.  Version 1 files (one bias
-and gain, ``gain ()``) read as one row for every frame count.
+outside they are held.
+
+``modelnet_mean_m`` is the part of ModelNet's own Delta_0^S that is the same for every face, at
+the landmark vertices.  Trained beside the lift of exact landmarks, D_S learns to cancel that
+lift's systematic error; the calibration already removes the whole systematic error of the
+FaceMesh lift (``bias``), so D_S's mean would be removed twice.  The calibrated offset is
+therefore ``gain * (lift - bias) - modelnet_mean``.
+
+Stored as ``ml_backend/assets/facemesh_lift.npz`` (zip of .npy, never pickled): ``format`` /
+``version`` / ``template_id`` / ``note`` strings, ``frames (M,)`` int64 ascending,
+``bias_m (M, 468, 3)`` float32, ``gains (M,)`` float64, ``modelnet_mean_m (468, 3)`` float32.
+Version 1 files (one bias and gain, ``gain ()``, no ModelNet mean) read as one row for every
+frame count and a zero mean.
 """
 
 from __future__ import annotations
@@ -35,13 +44,16 @@ RECALIBRATE_HINT = "re-run `python tools/calibrate_facemesh_lift.py`"
 @dataclass(frozen=True)
 class LiftCalibration:
     """Per measured frame count ``frames (M,)``: FaceMesh's mean lift error ``bias_m (M, 468, 3)``
-    and the ``gains (M,)`` in [0, 1], for ``template_id``."""
+    and the ``gains (M,)`` in [0, 1], for ``template_id``; ``modelnet_mean_m`` of the nets it was
+    measured with."""
 
     frames: np.ndarray
     bias_m: np.ndarray
     gains: np.ndarray
     template_id: str
     note: str = ""
+    modelnet_mean_m: np.ndarray | None = None
+    """(468, 3) D_S's identity-independent output at the landmark vertices (None: zero)."""
 
     @classmethod
     def constant(cls, bias_m: np.ndarray, gain: float, template_id: str, note: str = "") -> LiftCalibration:
@@ -68,7 +80,8 @@ class LiftCalibration:
     def apply(self, offsets_m: np.ndarray, frames: int) -> np.ndarray:
         """(468, 3) raw lift of ``frames`` frames' FaceMesh landmarks -> calibrated offsets."""
         bias, gain = self.at(frames)
-        return gain * (np.asarray(offsets_m, np.float64) - bias)
+        out = gain * (np.asarray(offsets_m, np.float64) - bias)
+        return out if self.modelnet_mean_m is None else out - np.asarray(self.modelnet_mean_m, np.float64)
 
     def describe(self, frames: int) -> str:
         return f"FaceMesh calibration gain {self.at(frames)[1]:.2f} at {frames} frames"
@@ -93,6 +106,12 @@ def save(calibration: LiftCalibration, path: Path = DEFAULT_PATH) -> Path:
             write_npy_member(archive, "frames.npy", np.asarray(calibration.frames, np.int64))
             write_npy_member(archive, "bias_m.npy", np.asarray(calibration.bias_m, np.float32))
             write_npy_member(archive, "gains.npy", np.asarray(calibration.gains, np.float64))
+            mean = calibration.modelnet_mean_m
+            write_npy_member(
+                archive,
+                "modelnet_mean_m.npy",
+                np.zeros((LANDMARKS, 3), np.float32) if mean is None else np.asarray(mean, np.float32),
+            )
 
     return atomic_write(path, write)
 
@@ -109,6 +128,7 @@ def load(path: Path = DEFAULT_PATH) -> LiftCalibration:
                 raise FormatError(
                     f"{label}: version {version} (this FacePersona reads 1 to {CALIBRATION_VERSION}); {RECALIBRATE_HINT}"
                 )
+            mean = None
             if int(version) == 1:
                 frames = np.array([1], np.int64)
                 bias = read_npy_member(archive, "bias_m.npy", np.float32, (LANDMARKS, 3), label)[None]
@@ -118,6 +138,7 @@ def load(path: Path = DEFAULT_PATH) -> LiftCalibration:
                 rows = len(frames)
                 bias = read_npy_member(archive, "bias_m.npy", np.float32, (rows, LANDMARKS, 3), label)
                 gains = read_npy_member(archive, "gains.npy", np.float64, (rows,), label)
+                mean = read_npy_member(archive, "modelnet_mean_m.npy", np.float32, (LANDMARKS, 3), label)
             template_id = _string(archive, "template_id", label)
             note = _string(archive, "note", label)
     except FileNotFoundError:
@@ -130,8 +151,11 @@ def load(path: Path = DEFAULT_PATH) -> LiftCalibration:
         raise FormatError(
             f"{label}: frames must be positive and increasing (got {frames}); {RECALIBRATE_HINT}"
         )
+    if mean is not None and not np.isfinite(mean).all():
+        raise FormatError(f"{label}: modelnet_mean_m must be finite; {RECALIBRATE_HINT}")
     if not (np.isfinite(bias).all() and ((gains >= 0.0) & (gains <= 1.0)).all()):
         raise FormatError(
             f"{label}: bias must be finite and gain in [0, 1] (got {gains}); {RECALIBRATE_HINT}"
         )
-    return LiftCalibration(frames, bias.astype(np.float64), gains, template_id, note)
+    modelnet_mean = None if mean is None else mean.astype(np.float64)
+    return LiftCalibration(frames, bias.astype(np.float64), gains, template_id, note, modelnet_mean)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,13 @@ def test_round_trip_and_application(tmp_path: Path) -> None:
     assert back.describe(16) == "FaceMesh calibration gain 0.80 at 16 frames"
     constant = LiftCalibration.constant(bias[0], 0.5, "t")
     np.testing.assert_allclose(constant.apply(lift, 3), 0.5 * (lift - bias[0]))
+    # ModelNet's identity-independent Delta_0^S is taken out of the calibrated offset.
+    mean = rng.normal(0, 1e-3, (468, 3))
+    with_mean = load(save(replace(calibration, modelnet_mean_m=mean), tmp_path / "mean.npz"))
+    np.testing.assert_allclose(with_mean.modelnet_mean_m, mean, atol=1e-9)
+    np.testing.assert_allclose(
+        with_mean.apply(lift, 4), 0.4 * (lift - with_mean.bias_m[1]) - with_mean.modelnet_mean_m
+    )
 
 
 def test_version1_files_read_as_one_row(tmp_path: Path) -> None:
@@ -53,6 +61,7 @@ def test_version1_files_read_as_one_row(tmp_path: Path) -> None:
         }.items():
             write_npy_member(archive, f"{name}.npy", value)
     old = load(path)
+    assert old.modelnet_mean_m is None
     assert old.at(3)[1] == pytest.approx(0.7) and old.at(40)[1] == pytest.approx(0.7)
     np.testing.assert_allclose(old.at(5)[0], bias, atol=1e-9)
 

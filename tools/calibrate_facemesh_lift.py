@@ -98,10 +98,12 @@ def _front_end(seed: int, frames: int, work: Path, engine: str) -> tuple[np.ndar
 
 def subset_lifts(
     template, nets, images: np.ndarray, landmarks: np.ndarray, seed: int
-) -> dict[int, np.ndarray]:
-    """Raw lifts (S, 468, 3) of random frame subsets per count in :data:`FRAME_COUNTS` (all frames
-    once for the counts the identity has no fewer frames than)."""
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per count in :data:`FRAME_COUNTS`: raw lifts (S, 468, 3) of random frame subsets and
+    ModelNet's own Delta_0^S of the same subsets at the vertices (S, V, 3), m (all frames once
+    for the counts the identity has no fewer frames than)."""
     from ml_backend.personalize import raw_lift_offsets
+    from ml_backend.uvmap import sample_uv_map
 
     rng = np.random.default_rng(seed + 2)
     out = {}
@@ -110,23 +112,43 @@ def subset_lifts(
             subsets = [np.arange(len(images))]
         else:
             subsets = [np.sort(rng.choice(len(images), count, replace=False)) for _ in range(SUBSETS)]
-        out[count] = np.stack([raw_lift_offsets(template, nets, images[s], landmarks[s]) for s in subsets])
+        lifts = [raw_lift_offsets(template, nets, images[s], landmarks[s]) for s in subsets]
+        own = [
+            sample_uv_map(nets.decode(nets.encode_mean(images[s])).shape_identity, template.uv)
+            for s in subsets
+        ]
+        out[count] = (np.stack(lifts), np.stack(own))
     return out
 
 
-def neutral_error_mm(template, offsets: np.ndarray, truth_neutral: np.ndarray, spread: np.ndarray) -> float:
+def neutral_error_mm(
+    template, offsets: np.ndarray, truth_neutral: np.ndarray, spread: np.ndarray, own: np.ndarray
+) -> float:
+    """Neutral error (mm) of the template + ModelNet's own Delta_0^S ``own (V, 3)`` + the spread
+    lift ``offsets (468, 3)``."""
     from ml_backend.landmark_lift import lift_to_uv
     from ml_backend.template import SKIN
     from ml_backend.train.table1 import aligned_error_mm
     from ml_backend.uvmap import sample_uv_map
 
     dense = sample_uv_map(lift_to_uv(offsets, spread).transpose(1, 2, 0), template.uv)
-    return aligned_error_mm(template.neutral + dense, truth_neutral, template.vertex_part == SKIN)
+    return aligned_error_mm(template.neutral + own + dense, truth_neutral, template.vertex_part == SKIN)
 
 
-def mean_error(template, lifts: np.ndarray, truth: np.ndarray, spread: np.ndarray, correct) -> float:
-    """Mean neutral error (mm) of ``correct(lift)`` over an identity's subset lifts (S, 468, 3)."""
-    return float(np.mean([neutral_error_mm(template, correct(lift), truth, spread) for lift in lifts]))
+def mean_error(
+    template, lifted, truth: np.ndarray, spread: np.ndarray, correct, with_own: bool = True
+) -> float:
+    """Mean neutral error (mm) over an identity's subsets (``lifted``: :func:`subset_lifts`'s pair)
+    of ModelNet's Delta_0^S (unless ``with_own`` is False) + ``correct(lift)``."""
+    lifts, own = lifted
+    return float(
+        np.mean(
+            [
+                neutral_error_mm(template, correct(lift), truth, spread, o if with_own else np.zeros_like(o))
+                for lift, o in zip(lifts, own, strict=True)
+            ]
+        )
+    )
 
 
 def check(
@@ -139,21 +161,24 @@ def check(
     spread,
     args,
 ) -> int:
-    """Print the neutral error of the template, the raw and the calibrated lift on ``seeds``, per
-    frame count (``lifts``: per identity, :func:`subset_lifts` of its ``selected`` frames;
-    ``neutrals (I, V, 3)`` true)."""
+    """Print the neutral error of the template, the nets without and with the calibrated lift on
+    ``seeds``, per frame count (``lifts``: per identity, :func:`subset_lifts` of its ``selected``
+    frames; ``neutrals (I, V, 3)`` true)."""
     print(
         f"{args.check} on {len(seeds)} new identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
         f"{args.engine} renders; neutral error mm (skin, rigid alignment):"
     )
-    print(f"  {'frames':>6} {'template':>9} {'raw lift':>9} {'calibrated':>11}")
+    print(f"  {'frames':>6} {'template':>9} {'no lift':>9} {'raw lift':>9} {'calibrated':>11}")
     for count in FRAME_COUNTS:
-        rows = {"template": [], "raw": [], "calibrated": []}
+        rows = {"template": [], "no lift": [], "raw": [], "calibrated": []}
         for per_identity, available, truth in zip(lifts, selected, neutrals, strict=True):
             lifted = per_identity[count]
-            rows["template"].append(mean_error(template, lifted, truth, spread, np.zeros_like))
-            rows["raw"].append(mean_error(template, lifted, truth, spread, lambda x: x))
             n = min(count, available)
+            rows["template"].append(
+                mean_error(template, lifted, truth, spread, np.zeros_like, with_own=False)
+            )
+            rows["no lift"].append(mean_error(template, lifted, truth, spread, np.zeros_like))
+            rows["raw"].append(mean_error(template, lifted, truth, spread, lambda x: x))
             rows["calibrated"].append(
                 mean_error(template, lifted, truth, spread, lambda x, n=n: calibration.apply(x, n))
             )
@@ -212,25 +237,36 @@ def main(argv: list[str] | None = None) -> int:
         return check(
             load_calibration(args.check), template, seeds, lifts, selected, neutral_all, spread, args
         )
-    truth = (neutral_all - template.neutral[None])[:, template.landmarks468]  # (I, 468, 3)
+    idx = template.landmarks468
+    truth = (neutral_all - template.neutral[None])[:, idx]  # (I, 468, 3)
     counts = [c for c in FRAME_COUNTS if c <= min(selected)]
+    # ModelNet's identity-independent Delta_0^S at the landmarks, from every identity's full lift.
+    own_at_landmarks = np.stack([per[counts[-1]][1].mean(0)[idx] for per in lifts])  # (I, 468, 3)
     biases, gains, lines = [], [], []
     print(
-        f"held-out neutral error (mm, skin, leave-one-out over {len(seeds)} identities x {args.frames} frames):"
+        f"held-out neutral error (mm, skin, leave-one-out over {len(seeds)} identities x {args.frames} frames; "
+        "'nets': ModelNet's Delta_0^S with the raw lift; gains: with the calibrated lift):"
     )
-    print(f"  {'frames':>6} {'template':>9} {'raw lift':>9} " + " ".join(f"{g:>5.1f}" for g in GAINS))
+    print(f"  {'frames':>6} {'template':>9} {'nets':>9} " + " ".join(f"{g:>5.1f}" for g in GAINS))
     for count in counts:
-        errors = np.stack([per[count] - truth[i][None] for i, per in enumerate(lifts)])  # (I, S, 468, 3)
+        errors = np.stack([per[count][0] - truth[i][None] for i, per in enumerate(lifts)])  # (I, S, 468, 3)
         table = {g: [] for g in GAINS}
         template_err, raw = [], []
         for i, per in enumerate(lifts):
             others = np.delete(errors, i, axis=0).mean((0, 1))
-            template_err.append(mean_error(template, per[count], neutral_all[i], spread, np.zeros_like))
+            own_mean = np.delete(own_at_landmarks, i, axis=0).mean(0)
+            template_err.append(
+                mean_error(template, per[count], neutral_all[i], spread, np.zeros_like, with_own=False)
+            )
             raw.append(mean_error(template, per[count], neutral_all[i], spread, lambda x: x))
             for gain in GAINS:
                 table[gain].append(
                     mean_error(
-                        template, per[count], neutral_all[i], spread, lambda x, g=gain, o=others: g * (x - o)
+                        template,
+                        per[count],
+                        neutral_all[i],
+                        spread,
+                        lambda x, g=gain, o=others, m=own_mean: g * (x - o) - m,
                     )
                 )
         best = min(GAINS, key=lambda g: float(np.mean(table[g])))
@@ -245,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         frames=np.array(counts),
         bias_m=np.stack(biases).astype(np.float32),
         gains=np.array(gains),
+        modelnet_mean_m=own_at_landmarks.mean(0).astype(np.float32),
         template_id=template.template_id,
         note=(
             f"{len(seeds)} {args.engine}-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
