@@ -277,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(
             f"{count} frames: {np.mean(template_err):.3f} -> {np.mean(table[best]):.3f} mm (gain {best:.1f})"
         )
+    nets_text = read_info(models).describe().replace(f"{REPO_ROOT}/", "")  # no machine paths in the asset
     calibration = LiftCalibration(
         frames=np.array(counts),
         bias_m=np.stack(biases).astype(np.float32),
@@ -285,8 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         template_id=template.template_id,
         note=(
             f"{len(seeds)} {args.engine}-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
-            f"{read_info(models).describe()}; leave-one-out neutral error, template -> calibrated lift: "
-            + "; ".join(lines)
+            f"{nets_text}; leave-one-out neutral error, template -> calibrated lift: " + "; ".join(lines)
         ),
     )
     save(calibration, args.out)
