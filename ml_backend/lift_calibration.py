@@ -64,18 +64,13 @@ class LiftCalibration:
     def at(self, frames: int) -> tuple[np.ndarray, float]:
         """Bias (468, 3) and gain for a lift of ``frames`` frames."""
         counts = np.asarray(self.frames, np.float64)
-        if len(counts) == 1:
-            return np.asarray(self.bias_m[0], np.float64), float(self.gains[0])
         inverse = 1.0 / np.clip(float(frames), counts[0], counts[-1])
-        # np.interp wants increasing x: 1 / frames decreases with frames, so reverse.
+        # Linear in 1 / frames: interpolating each row's indicator gives that row's weight
+        # (np.interp wants increasing x, and 1 / frames decreases with frames, so reverse).
         xs = 1.0 / counts[::-1]
-        j = int(np.clip(np.searchsorted(xs, inverse) - 1, 0, len(xs) - 2))
-        t = (inverse - xs[j]) / (xs[j + 1] - xs[j])
-        lo, hi = len(counts) - 1 - j, len(counts) - 2 - j
-        bias = (1.0 - t) * np.asarray(self.bias_m[lo], np.float64) + t * np.asarray(
-            self.bias_m[hi], np.float64
-        )
-        return bias, float((1.0 - t) * self.gains[lo] + t * self.gains[hi])
+        weights = np.array([np.interp(inverse, xs, indicator) for indicator in np.eye(len(counts))])[::-1]
+        bias = np.tensordot(weights, np.asarray(self.bias_m, np.float64), axes=1)
+        return bias, float(weights @ np.asarray(self.gains, np.float64))
 
     def apply(self, offsets_m: np.ndarray, frames: int) -> np.ndarray:
         """(468, 3) raw lift of ``frames`` frames' FaceMesh landmarks -> calibrated offsets."""
