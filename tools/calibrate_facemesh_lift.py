@@ -67,24 +67,26 @@ def render_identity(
     end's output is kept there and reused (it does not depend on the nets being calibrated)."""
     from ml_backend.runtime.nets import prepare_images
 
+    template, identity, albedo = person(seed)
     cached = None if renders is None else renders / f"identity_{seed}_{engine}_{frames}.npz"
     if cached is not None and cached.is_file():
         with np.load(cached, allow_pickle=False) as data:
             crops, landmarks = data["crops"], data["landmarks"]
     else:
-        crops, landmarks = _front_end(seed, frames, work, engine)
+        crops, landmarks = _front_end(seed, frames, work, engine, (template, identity, albedo))
         if cached is not None:
             cached.parent.mkdir(parents=True, exist_ok=True)
             np.savez_compressed(cached, crops=crops, landmarks=landmarks)
-    return prepare_images(crops, nets.info.image_px), landmarks, person(seed)[1].neutral
+    return prepare_images(crops, nets.info.image_px), landmarks, identity.neutral
 
 
-def _front_end(seed: int, frames: int, work: Path, engine: str) -> tuple[np.ndarray, np.ndarray]:
-    """Crops (F, 224, 224, 3) uint8 and crop landmarks (F, 468, 2) of the selected frames."""
+def _front_end(seed: int, frames: int, work: Path, engine: str, face) -> tuple[np.ndarray, np.ndarray]:
+    """Crops (F, 224, 224, 3) uint8 and crop landmarks (F, 468, 2) of the selected frames of
+    ``face`` (:func:`person`'s template, identity and albedo for ``seed``)."""
     from ml_backend.personalize import usable_positions
     from ml_backend.video import analyze, load_analysis
 
-    template, identity, albedo = person(seed)
+    template, identity, albedo = face
     weights, rotation = random_takes(
         np.random.default_rng(seed + 1), frames, (PITCH_DEG, ROLL_DEG, YAW_DEG), NEUTRAL_FRACTION
     )
