@@ -55,30 +55,24 @@ def project_render(vertices: np.ndarray, rotation: np.ndarray, size: int) -> np.
     return project(blender_to_camera(posed, DISTANCE_M), intrinsics(size, focal_px=focal))
 
 
-def to_crop(points_px: np.ndarray, crop_matrix: np.ndarray) -> np.ndarray:
-    """Source pixels (P, 2) -> crop pixels with the analysis's (2, 3) affine."""
-    return points_px @ crop_matrix[:, :2].T + crop_matrix[:, 2]
-
-
 def render_identity(seed: int, frames: int, engine: str, work: Path) -> dict[str, np.ndarray] | None:
     """One identity's arrays (the held-out set's, without the identity axis), or None when the
     front end missed a frame."""
     from ml_backend.video import analyze, load_analysis
+    from ml_backend.video.crops import transform_points
 
     template, identity, albedo = person(seed)
     weights, rotation = random_takes(np.random.default_rng(seed + 1), frames, (PITCH_DEG, ROLL_DEG, YAW_DEG))
     video = work / "heldout.mp4"
-    render_video(template, identity, albedo, weights, rotation, video, work, engine)
+    vertices = render_video(template, identity, albedo, weights, rotation, video, work, engine)
     analyze(video, work / "analysis", select=frames)
     analysis = load_analysis(work / "analysis")
     if not bool(np.all(analysis.found)) or len(analysis.frame_indices) != frames:
         return None
-    deltas = identity.blendshapes - identity.neutral[None]
-    vertices = identity.neutral[None] + np.einsum("tk,kvc->tvc", weights, deltas)
     truth468, truth68 = [], []
     for row, t in enumerate(analysis.frame_indices):
         pixels = project_render(vertices[t], rotation[t], SIZE_PX)
-        crop = to_crop(pixels, analysis.crop_matrices[row])
+        crop = transform_points(pixels, analysis.crop_matrices[row])
         truth468.append(crop[template.landmarks468])
         truth68.append(crop[template.landmarks68])
     order = np.asarray(analysis.frame_indices)

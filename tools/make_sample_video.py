@@ -131,10 +131,11 @@ def render_video(
     video: Path,
     work: Path,
     engine: str = "workbench",
-) -> None:
+) -> np.ndarray:
     """Render ``identity`` with per-frame ``weights (T, K)`` and head ``rotation (T, 3)`` with
     Workbench, or Cycles (``tools/render_frames.py --engine``, in a child Python), into the
-    MPEG-4 ``video``; ``work`` holds the intermediate sequence and frames."""
+    MPEG-4 ``video``; ``work`` holds the intermediate sequence and frames.  Returns the unposed
+    per-frame meshes rendered, ``(T, V, 3)`` m."""
     deltas = identity.blendshapes - identity.neutral[None]
     positions = identity.neutral[None] + np.einsum("tk,kvc->tvc", weights, deltas)
     sequence = work / "sequence.npz"
@@ -162,6 +163,7 @@ def render_video(
         stdout=subprocess.DEVNULL,
     )
     encode(frames, video)
+    return positions
 
 
 def verify(video: Path) -> int:
