@@ -231,3 +231,39 @@ def test_batch_item_with_nothing_visible_renders_background() -> None:
     assert (out.image[1] == 0).all() and (out.parsing[1, Region.BACKGROUND] == 1).all()
     out.image.sum().backward()
     assert sh.grad[1].abs().max() == 0 and sh.grad[0].abs().max() > 0
+
+
+def test_parsing_vertices_carry_the_parsing_gradient_and_change_no_output() -> None:
+    """``parsing_vertices_cam_m``: same renders; the parsing map's gradient goes to them alone."""
+    mesh = uv_sphere(5, 7, 0.12)
+    labels = np.random.default_rng(0).integers(0, NUM_REGIONS, (6, 6)).astype(np.uint8)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, parsing_uv=labels, size_px=SIZE, dtype=F64)
+    euler = torch.tensor([[0.2, -0.3, 0.1]], dtype=F64)
+    translation = torch.tensor([[0.01, -0.02, 1.2]], dtype=F64)
+    albedo = torch.rand(1, 3, 6, 6, generator=torch.Generator().manual_seed(0), dtype=F64)
+    sh = neutral_sh(1, device="cpu", dtype=F64)
+    probe = torch.rand(1, NUM_REGIONS, SIZE, SIZE, generator=torch.Generator().manual_seed(1), dtype=F64)
+
+    def run(split: bool):
+        main = torch.as_tensor(mesh.vertices, dtype=F64)[None].requires_grad_(True)
+        other = main.detach().clone().requires_grad_(True)
+        cam = pose_to_camera(main, euler, translation)
+        parsing_cam = pose_to_camera(other, euler, translation) if split else None
+        out = renderer(cam, albedo, sh, parsing_vertices_cam_m=parsing_cam)
+        (out.parsing * probe).sum().backward()
+        return out, main.grad, other.grad
+
+    shared, shared_grad, _ = run(False)
+    split, main_grad, other_grad = run(True)
+    for name in ("image", "parsing", "depth", "mask", "albedo"):
+        torch.testing.assert_close(getattr(split, name), getattr(shared, name))
+    assert shared_grad.abs().max() > 0
+    assert main_grad is None or main_grad.abs().max() == 0
+    torch.testing.assert_close(other_grad, shared_grad)
+    with pytest.raises(InputError, match="parsing_vertices_cam_m"):
+        renderer(
+            pose_to_camera(torch.as_tensor(mesh.vertices, dtype=F64)[None], euler, translation),
+            albedo,
+            sh,
+            parsing_vertices_cam_m=torch.zeros(1, 3, 3, dtype=F64),
+        )

@@ -242,3 +242,67 @@ def test_dynamic_albedo_sends_the_weights_only_the_configured_gradient(template)
         results[scale] = (terms["photometric"].item(), torch.cat([g.flatten() for g in grads]))
     assert results[0.0][0] == pytest.approx(results[1.0][0], rel=1e-6)
     assert not torch.allclose(results[0.0][1], results[1.0][1])
+
+
+def _joint_gradients(
+    template, loss_name: str, **loss_overrides: float
+) -> tuple[float, dict[str, torch.Tensor]]:
+    """One corpus batch through a tiny JointModel: ``loss_name``'s value and its gradients per net part."""
+    from ml_backend.train.compose import JointModel
+    from ml_backend.train.corpus import collate
+    from ml_backend.train.loop import build_nets
+
+    config = tiny_config()
+    torch.manual_seed(0)
+    modelnet, tracknet = build_nets(config, template)
+    with torch.no_grad():  # fresh heads predict no corrections: give them some
+        for decoder in (modelnet.decoder.shape_decoder, modelnet.decoder.albedo_decoder):
+            decoder.head.weight.normal_(0.0, 0.05)
+            decoder.head.bias.uniform_(-0.5, 0.5)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    batch = collate(
+        [SyntheticCorpus(template, config.corpus, config.dims, seed=config.seed)[0]], torch.device("cpu")
+    )
+    joint = JointModel(
+        modelnet, tracknet, face, config.ablation, replace(config.loss, **loss_overrides)
+    ).eval()
+    terms = joint(batch, gradient_blendshapes=[0])
+    parts = {
+        "tracknet": list(tracknet.parameters()),
+        "encoder": list(modelnet.encoder.parameters()),
+        "shape_decoder": list(modelnet.decoder.shape_decoder.parameters()),
+        "albedo_decoder": list(modelnet.decoder.albedo_decoder.parameters()),
+    }
+    flat = [p for ps in parts.values() for p in ps]
+    grads = torch.autograd.grad(terms[loss_name], flat, allow_unused=True)
+    out, i = {}, 0
+    for name, ps in parts.items():
+        out[name] = torch.cat(
+            [(torch.zeros_like(p) if g is None else g).flatten() for p, g in zip(ps, grads[i : i + len(ps)])]
+        )
+        i += len(ps)
+    return terms[loss_name].item(), out
+
+
+def test_parsing_loss_sends_the_weights_only_the_configured_gradient(template) -> None:
+    """LossWeights.parsing_to_weights: eq. 5's gradient into TrackNet changes, ModelNet's does not, nor the value."""
+    routed_value, routed = _joint_gradients(template, "parsing", parsing_to_weights=0.0)
+    full_value, full = _joint_gradients(template, "parsing", parsing_to_weights=1.0)
+    assert routed_value == pytest.approx(full_value, rel=1e-6)
+    assert torch.allclose(routed["shape_decoder"], full["shape_decoder"], rtol=1e-4, atol=1e-9)
+    assert full["shape_decoder"].abs().max() > 0
+    assert not torch.allclose(routed["tracknet"], full["tracknet"], rtol=1e-3, atol=1e-9)
+    assert routed["tracknet"].abs().max() > 0  # the pose still learns from eq. 5
+
+
+def test_albedo_decoder_sends_the_encoder_only_the_configured_gradient(template) -> None:
+    """LossWeights.albedo_to_encoder: at 0 the albedo decoder trains but does not steer the shared encoder."""
+    from ml_backend.train.compose import scale_gradient  # noqa: F401 -- still importable from compose
+
+    routed_value, routed = _joint_gradients(template, "photometric", albedo_to_encoder=0.0)
+    full_value, full = _joint_gradients(template, "photometric", albedo_to_encoder=1.0)
+    assert routed_value == pytest.approx(full_value, rel=1e-6)
+    assert torch.allclose(routed["albedo_decoder"], full["albedo_decoder"], rtol=1e-4, atol=1e-9)
+    assert routed["albedo_decoder"].abs().max() > 0
+    assert not torch.allclose(routed["encoder"], full["encoder"], rtol=1e-3, atol=1e-9)
+    assert routed["encoder"].abs().max() > 0  # the shape decoder's photometric gradient still reaches it

@@ -11,7 +11,9 @@
 # Environment: WARM_STEPS, ROW_STEPS (stage 1 steps after the warm-up), STAGE2_STEPS, BUDGET_MIN
 # (hard stop per row, minutes), DEVICE (cpu or cuda; with a GPU the five rows share it),
 # WARM_FROM (an existing row-A checkpoint to use as the warm-up instead of training one; the
-# rows then continue from its step).  Defaults are the schedule of the shipped weights.
+# rows then continue from its step), ROWS (the rows to train, default all five; rows not
+# trained must already be in ROOT for the table).  Defaults are the schedule of the shipped
+# weights.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -22,6 +24,7 @@ STAGE2_STEPS=${STAGE2_STEPS:-200}
 BUDGET_MIN=${BUDGET_MIN:-150}
 DEVICE=${DEVICE:-cpu}
 WARM_FROM=${WARM_FROM:-}
+ROWS=${ROWS:-A_prior B_blendshapes C_albedo D_parsing final}
 mkdir -p "$ROOT"
 
 if [ -n "$WARM_FROM" ]; then
@@ -35,7 +38,7 @@ else
 fi
 STAGE1=$((WARM_STEPS + ROW_STEPS))
 pids=()
-for row in A_prior B_blendshapes C_albedo D_parsing final; do
+for row in $ROWS; do
     nice -n 5 "$PY" -m ml_backend.cli train --ablation "$row" --init-from "$WARM" \
         --stage1-steps "$STAGE1" --stage2-steps "$STAGE2_STEPS" --time-budget-min "$BUDGET_MIN" \
         --out "$ROOT/$row" --no-export --threads 1 --device "$DEVICE" --progress-json > "$ROOT/$row.log" 2>&1 &

@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 5
+CONFIG_VERSION = 6
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -24,7 +24,9 @@ which trains exactly as version 2 did; see :func:`upgrade_config`).
 4: ``NetDims.landmark_lift`` (older configs read it as False: ModelNet's Delta_0^S is its
 decoder output alone, as before).
 5: ``LossWeights.dynamic_albedo_to_weights`` (older configs read it as 1.0, the full gradient
-they trained with)."""
+they trained with).
+6: ``LossWeights.parsing_to_weights`` and ``albedo_to_encoder`` (older configs read both as
+1.0, the full gradients they trained with)."""
 
 
 @dataclass(frozen=True)
@@ -139,6 +141,25 @@ class LossWeights:
     blendshape corrections grew to 13-23 cm (rows C and D; row B, without albedo corrections,
     stayed at 0.03 and 1 cm).  With 0 the weights learn from the geometry (landmarks, shading,
     parsing) only, and the albedo maps still learn from the weights they are given."""
+    parsing_to_weights: float = 0.0
+    """Scale of the gradient that eq. 5 (the parsing loss) sends to TrackNet's expression
+    weights; the pose and the shape corrections get all of it, and the forward pass is
+    unchanged (not in the paper; 1.0 is its full gradient).  Why 0: in session 5's Table 1
+    (50 x 8 held-out identities) adding eq. 5 made the 3D frame error 0.108 +- 0.032 mm worse
+    and the expression error 0.0443 -> 0.0473, and a gradient probe of that row found eq. 5's
+    descent direction raising the weights, even of blendshapes that are truly off, while the
+    landmark loss and the L1 lowered them.  The rendered parsing map is then built from a
+    second copy of the frame meshes with the weights' gradient scaled
+    (``JointModel._parsing_vertices``): one more barycentric pass per step."""
+    albedo_to_encoder: float = 0.0
+    """Scale of the gradient the albedo decoder D_R sends into ModelNet's shared encoder (not
+    in the paper, which trains both decoders through it; 1.0 is its full gradient).  Why 0:
+    in session 5's Table 1 adding the albedo corrections (row C) made the personalized
+    neutral and blendshapes 0.037 mm worse (1.096 -> 1.133 mm) and the frame error 0.017 +-
+    0.004 mm worse, while the photometric error did not improve: the photometric loss's
+    direct gradient through D_R steered the features the shape decoder reads.  With 0 the
+    encoder learns from the shape losses only; D_R reads those features and trains at full
+    strength."""
 
 
 @dataclass(frozen=True)
@@ -287,6 +308,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 2-3 had no landmark lift: ``dims.landmark_lift`` reads as False.
     Versions 2-4 trained eq. 2's full gradient into the weights: ``loss.dynamic_albedo_to_weights``
     reads as 1.0.
+    Versions 2-5 trained eq. 5's full gradient into the weights and D_R's into the encoder:
+    ``loss.parsing_to_weights`` and ``loss.albedo_to_encoder`` read as 1.0.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -301,6 +324,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["dims"] = {**out["dims"], "landmark_lift": False}
     if version < 5 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "dynamic_albedo_to_weights": 1.0}
+    if version < 6 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "parsing_to_weights": 1.0, "albedo_to_encoder": 1.0}
     return out
 
 

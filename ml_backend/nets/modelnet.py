@@ -21,7 +21,7 @@ import torch.nn.functional as nnf
 from torch import nn
 
 from ..errors import InputError
-from .blocks import conv_norm_act
+from .blocks import conv_norm_act, scale_gradient
 from .config import NetDims
 
 IMAGE_CENTER = 0.5
@@ -122,9 +122,14 @@ class ModelNetDecoder(nn.Module):
         self.shape_scale_m = dims.shape_scale_m
         self.albedo_scale = dims.albedo_scale
 
-    def forward(self, features: tuple[torch.Tensor, ...]) -> Corrections:
+    def forward(
+        self, features: tuple[torch.Tensor, ...], albedo_feature_gradient: float = 1.0
+    ) -> Corrections:
+        """``albedo_feature_gradient`` scales the gradient D_R sends into the features (training
+        only, ``LossWeights.albedo_to_encoder``); the outputs do not depend on it."""
         shape = self.shape_decoder(features) * self.shape_scale_m
-        albedo = self.albedo_decoder(features) * self.albedo_scale
+        albedo_features = tuple(scale_gradient(f, albedo_feature_gradient) for f in features)
+        albedo = self.albedo_decoder(albedo_features) * self.albedo_scale
         b, _, u, v = shape.shape
         return Corrections(
             shape0=shape[:, :3],
@@ -174,10 +179,12 @@ class ModelNet(nn.Module):
         self.mean_albedo = nn.Parameter(mean_albedo.permute(2, 0, 1).clone().float())
         """R_0^t (3, U, U)."""
 
-    def forward(self, images: torch.Tensor) -> Corrections:
-        """images: (B, N, 3, P, P) in [0, 1], N frames per identity -> :class:`Corrections`."""
+    def forward(self, images: torch.Tensor, albedo_feature_gradient: float = 1.0) -> Corrections:
+        """images: (B, N, 3, P, P) in [0, 1], N frames per identity -> :class:`Corrections`.
+
+        ``albedo_feature_gradient``: see :meth:`ModelNetDecoder.forward`."""
         if images.ndim != 5:
             raise InputError(f"ModelNet: images must be (B, N, 3, P, P), got {tuple(images.shape)}")
         b, n = images.shape[:2]
         features = self.encoder(images.reshape(b * n, *images.shape[2:]))
-        return self.decoder(average_over_frames(features, n))
+        return self.decoder(average_over_frames(features, n), albedo_feature_gradient)

@@ -183,6 +183,7 @@ class FaceRenderer(torch.nn.Module):
         *,
         background: torch.Tensor | None = None,
         tri_ids: torch.Tensor | None = None,
+        parsing_vertices_cam_m: torch.Tensor | None = None,
     ) -> RenderOutput:
         """Render a batch.
 
@@ -194,6 +195,10 @@ class FaceRenderer(torch.nn.Module):
             background: (B, 3, H, W) or (3, H, W) image to composite over, or None (black).
             tri_ids: (B, H, W) ids from :meth:`rasterize` to reuse (e.g. with fixed
                 visibility in gradcheck); None rasterizes ``vertices_cam_m``.
+            parsing_vertices_cam_m: (B, V, 3) the same vertices in value, through which the
+                parsing map's gradient flows instead (training routes some of eq. 5's gradient
+                elsewhere with it); None: ``vertices_cam_m``.  Visibility is always that of
+                ``vertices_cam_m``.
 
         Returns:
             :class:`RenderOutput`.
@@ -212,7 +217,20 @@ class FaceRenderer(torch.nn.Module):
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
-        albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags, n_batch)
+        if parsing_vertices_cam_m is None:
+            albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags, n_batch)
+        else:
+            if parsing_vertices_cam_m.shape != vertices_cam_m.shape:
+                raise InputError(
+                    f"parsing_vertices_cam_m must match vertices_cam_m {tuple(vertices_cam_m.shape)}, "
+                    f"got {tuple(parsing_vertices_cam_m.shape)}"
+                )
+            parsing_bary, _ = perspective_barycentrics(
+                project(parsing_vertices_cam_m, self.k), parsing_vertices_cam_m[..., 2], self.faces, frags
+            )
+            parsing_uv_px = interpolate(self.uv, self.faces, frags, parsing_bary)
+            albedo_px = self._sample_albedo(albedo_uv, uv_px, frags, n_batch)
+            parsing_px = sample_texture(self.parsing_onehot.expand(n_batch, -1, -1, -1), parsing_uv_px, frags)
         color = albedo_px * shading
 
         if background is not None:
@@ -245,6 +263,13 @@ class FaceRenderer(torch.nn.Module):
             landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )
+
+    def _sample_albedo(
+        self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments, n_batch: int
+    ) -> torch.Tensor:
+        if albedo_uv.ndim == 3:
+            albedo_uv = albedo_uv.unsqueeze(0)
+        return sample_texture(albedo_uv.expand(n_batch, -1, -1, -1), uv_px, frags)
 
     def _sample_maps(
         self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments, n_batch: int

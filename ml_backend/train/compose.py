@@ -20,6 +20,7 @@ from torch import nn
 from ..errors import InputError
 from ..facemodel import face_albedo, face_shape
 from ..lift_calibration import LiftCalibration
+from ..nets.blocks import scale_gradient
 from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
@@ -186,14 +187,6 @@ def frame_albedo(model: Personalized, face: FaceModelTensors, weights: torch.Ten
     return torch.cat(albedo)
 
 
-def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
-    """``x`` in the forward pass; its gradient times ``scale`` in the backward pass (0: detached)."""
-    if scale == 1.0:
-        return x
-    frozen = x.detach()
-    return frozen if scale == 0.0 else frozen + scale * (x - frozen)
-
-
 @dataclass(frozen=True)
 class Reconstruction:
     """One batch's predictions: the personalized models, per-frame parameters and renders."""
@@ -239,7 +232,11 @@ class JointModel(nn.Module):
         """
         b, n = images.shape[:2]
         with torch.autocast(images.device.type, dtype=torch.bfloat16, enabled=autocast):
-            corrections = self.modelnet(images) if self.uses_corrections else None
+            corrections = (
+                self.modelnet(images, albedo_feature_gradient=self.loss_weights.albedo_to_encoder)
+                if self.uses_corrections
+                else None
+            )
             track = self.tracknet(images.reshape(b * n, *images.shape[2:]))
         if corrections is not None:
             corrections = Corrections(
@@ -266,8 +263,29 @@ class JointModel(nn.Module):
         shapes = frame_shapes(model, self.face, weights)
         cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
         albedo_weights = scale_gradient(weights, self.loss_weights.dynamic_albedo_to_weights)
-        render = self.face.renderer(cam, frame_albedo(model, self.face, albedo_weights), track.sh)
+        render = self.face.renderer(
+            cam,
+            frame_albedo(model, self.face, albedo_weights),
+            track.sh,
+            parsing_vertices_cam_m=self._parsing_vertices(model, track, weights, shapes),
+        )
         return Reconstruction(model, track, shapes, render)
+
+    def _parsing_vertices(
+        self, model: Personalized, track: TrackParams, weights: torch.Tensor, shapes: torch.Tensor
+    ) -> torch.Tensor | None:
+        """(B * N, V, 3) camera-frame vertices for the rendered parsing map of eq. 5, or None.
+
+        Equal in value to the rendered mesh; built with the expression weights' gradient scaled
+        by ``LossWeights.parsing_to_weights``, so eq. 5 trains the pose and the shape
+        corrections at full strength and the weights at that scale.  None (the parsing map
+        shares the image's geometry) when the row has no parsing loss or the scale is 1.
+        """
+        scale = self.loss_weights.parsing_to_weights
+        if not self.ablation.parsing_loss or scale == 1.0 or not torch.is_grad_enabled():
+            return None
+        routed = frame_shapes(model, self.face, scale_gradient(weights, scale))
+        return pose_to_camera(routed, track.euler_rad, track.translation_m)
 
     def forward(
         self, batch: Batch, gradient_blendshapes: list[int] | None = None, autocast: bool = False
