@@ -99,11 +99,11 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
     }
     assert TrainingConfig.from_versioned_dict(version4, 4).loss.dynamic_albedo_to_weights == 1.0
     assert TrainingConfig().loss.dynamic_albedo_to_weights == 0.0
-    routing = ("parsing_to_weights", "albedo_to_encoder")
+    routing = ("parsing_to_weights", "albedo_to_encoder", "albedo_correction_to_geometry")
     version5 = {**current, "loss": {k: v for k, v in current["loss"].items() if k not in routing}}
     upgraded = TrainingConfig.from_versioned_dict(version5, 5).loss
-    assert (upgraded.parsing_to_weights, upgraded.albedo_to_encoder) == (1.0, 1.0)
-    assert (LossWeights().parsing_to_weights, LossWeights().albedo_to_encoder) == (0.0, 0.0)
+    assert all(getattr(upgraded, name) == 1.0 for name in routing)
+    assert all(getattr(LossWeights(), name) == 0.0 for name in routing)
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

@@ -267,3 +267,48 @@ def test_parsing_vertices_carry_the_parsing_gradient_and_change_no_output() -> N
             sh,
             parsing_vertices_cam_m=torch.zeros(1, 3, 3, dtype=F64),
         )
+
+
+def test_albedo_detail_sends_the_geometry_only_the_configured_uv_gradient() -> None:
+    """``albedo_detail_uv``: the render is that of the summed albedo; only the detail's pull on the UV is scaled."""
+    mesh = uv_sphere(5, 7, 0.12)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, size_px=SIZE, dtype=F64)
+    euler = torch.tensor([[0.2, -0.3, 0.1]], dtype=F64)
+    translation = torch.tensor([[0.01, -0.02, 1.2]], dtype=F64)
+    gen = torch.Generator().manual_seed(0)
+    prior = torch.rand(1, 3, 6, 6, generator=gen, dtype=F64)
+    probe = torch.rand(1, 3, SIZE, SIZE, generator=gen, dtype=F64)
+    sh = neutral_sh(1, device="cpu", dtype=F64)
+
+    def run(detail: torch.Tensor | None, scale: float = 1.0):
+        vertices = torch.as_tensor(mesh.vertices, dtype=F64)[None].requires_grad_(True)
+        texture = (prior if detail is None else detail).clone().requires_grad_(True)
+        cam = pose_to_camera(vertices, euler, translation)
+        if detail is None:
+            out = renderer(cam, texture, sh)
+        else:
+            out = renderer(cam, prior, sh, albedo_detail_uv=texture, detail_uv_gradient=scale)
+        (out.image * probe).sum().backward()
+        return out.image, vertices.grad, texture.grad
+
+    detail = 0.2 * torch.rand(1, 3, 6, 6, generator=gen, dtype=F64)
+    summed = prior + detail
+    reference = renderer(
+        pose_to_camera(torch.as_tensor(mesh.vertices, dtype=F64)[None], euler, translation), summed, sh
+    )
+    for scale in (0.0, 1.0):
+        image, _, _ = run(detail, scale)
+        torch.testing.assert_close(image, reference.image)
+    _, routed_v, routed_t = run(detail, 0.0)
+    _, full_v, full_t = run(detail, 1.0)
+    torch.testing.assert_close(routed_t, full_t)  # the detail itself trains in full
+    assert not torch.allclose(routed_v, full_v)
+    flat = torch.full_like(detail, 0.1)  # no spatial gradient: nothing to route
+    torch.testing.assert_close(run(flat, 0.0)[1], run(flat, 1.0)[1])
+    with pytest.raises(InputError, match="albedo_detail_uv"):
+        renderer(
+            pose_to_camera(torch.as_tensor(mesh.vertices, dtype=F64)[None], euler, translation),
+            prior,
+            sh,
+            albedo_detail_uv=torch.zeros(1, 3, 5, 5, dtype=F64),
+        )

@@ -278,7 +278,10 @@ def _joint_gradients(
     out, i = {}, 0
     for name, ps in parts.items():
         out[name] = torch.cat(
-            [(torch.zeros_like(p) if g is None else g).flatten() for p, g in zip(ps, grads[i : i + len(ps)])]
+            [
+                (torch.zeros_like(p) if g is None else g).flatten()
+                for p, g in zip(ps, grads[i : i + len(ps)], strict=True)
+            ]
         )
         i += len(ps)
     return terms[loss_name].item(), out
@@ -306,3 +309,13 @@ def test_albedo_decoder_sends_the_encoder_only_the_configured_gradient(template)
     assert routed["albedo_decoder"].abs().max() > 0
     assert not torch.allclose(routed["encoder"], full["encoder"], rtol=1e-3, atol=1e-9)
     assert routed["encoder"].abs().max() > 0  # the shape decoder's photometric gradient still reaches it
+
+
+def test_albedo_corrections_send_the_geometry_only_the_configured_gradient(template) -> None:
+    """LossWeights.albedo_correction_to_geometry: same photometric value and albedo gradients, other pose/shape ones."""
+    routed_value, routed = _joint_gradients(template, "photometric", albedo_correction_to_geometry=0.0)
+    full_value, full = _joint_gradients(template, "photometric", albedo_correction_to_geometry=1.0)
+    assert routed_value == pytest.approx(full_value, rel=1e-6)
+    assert torch.allclose(routed["albedo_decoder"], full["albedo_decoder"], rtol=1e-4, atol=1e-9)
+    assert not torch.allclose(routed["tracknet"], full["tracknet"], rtol=1e-3, atol=1e-9)
+    assert not torch.allclose(routed["shape_decoder"], full["shape_decoder"], rtol=1e-3, atol=1e-9)

@@ -13,14 +13,6 @@ LEAKY_SLOPE = 0.2
 """Negative slope of ModelNet's LeakyReLU (keeps gradients alive on a small net)."""
 
 
-def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
-    """``x`` in the forward pass; its gradient times ``scale`` in the backward pass (0: detached)."""
-    if scale == 1.0:
-        return x
-    frozen = x.detach()
-    return frozen if scale == 0.0 else frozen + scale * (x - frozen)
-
-
 def conv_norm_act(in_ch: int, out_ch: int, stride: int = 1) -> nn.Sequential:
     """3x3 conv + GroupNorm + LeakyReLU: (B, in_ch, H, W) -> (B, out_ch, H / stride, W / stride)."""
     return nn.Sequential(

@@ -25,8 +25,9 @@ which trains exactly as version 2 did; see :func:`upgrade_config`).
 decoder output alone, as before).
 5: ``LossWeights.dynamic_albedo_to_weights`` (older configs read it as 1.0, the full gradient
 they trained with).
-6: ``LossWeights.parsing_to_weights`` and ``albedo_to_encoder`` (older configs read both as
-1.0, the full gradients they trained with)."""
+6: ``LossWeights.parsing_to_weights``, ``albedo_to_encoder`` and
+``albedo_correction_to_geometry`` (older configs read them as 1.0, the full gradients they
+trained with)."""
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,20 @@ class LossWeights:
     landmark loss and the L1 lowered them.  The rendered parsing map is then built from a
     second copy of the frame meshes with the weights' gradient scaled
     (``JointModel._parsing_vertices``): one more barycentric pass per step."""
+    albedo_correction_to_geometry: float = 0.0
+    """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
+    through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
+    the pull to slide the mesh until the image lines up with them (not in the paper; 1.0 is
+    its full gradient).  The prior R_0^t keeps that pull in full, and the shading's gradient
+    is untouched.  Why 0: the corrections are fitted to the images through the current
+    geometry, so lining the geometry up with them is circular -- it pulls the mesh toward
+    wherever it already was when the texture was learned -- while R_0^t, shared by every
+    face, says where the lips and brows are on the template.  Measured in session 6's Table 1
+    (50 x 8 held-out identities) with the encoder already protected
+    (``albedo_to_encoder``): row C was 0.030 +- 0.004 mm worse than row B in frame error
+    (model error 1.096 -> 1.119 mm, expression error 0.0441 -> 0.0450) although its
+    photometric error was lower.  The renderer samples the corrections a second time
+    (``FaceRenderer.forward``'s ``albedo_detail_uv``)."""
     albedo_to_encoder: float = 0.0
     """Scale of the gradient the albedo decoder D_R sends into ModelNet's shared encoder (not
     in the paper, which trains both decoders through it; 1.0 is its full gradient).  Why 0:
@@ -308,8 +323,9 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 2-3 had no landmark lift: ``dims.landmark_lift`` reads as False.
     Versions 2-4 trained eq. 2's full gradient into the weights: ``loss.dynamic_albedo_to_weights``
     reads as 1.0.
-    Versions 2-5 trained eq. 5's full gradient into the weights and D_R's into the encoder:
-    ``loss.parsing_to_weights`` and ``loss.albedo_to_encoder`` read as 1.0.
+    Versions 2-5 trained eq. 5's full gradient into the weights, D_R's into the encoder and
+    the albedo corrections' into the geometry: ``loss.parsing_to_weights``,
+    ``loss.albedo_to_encoder`` and ``loss.albedo_correction_to_geometry`` read as 1.0.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -325,7 +341,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     if version < 5 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "dynamic_albedo_to_weights": 1.0}
     if version < 6 and isinstance(out.get("loss"), dict):
-        out["loss"] = {**out["loss"], "parsing_to_weights": 1.0, "albedo_to_encoder": 1.0}
+        routed = ("parsing_to_weights", "albedo_to_encoder", "albedo_correction_to_geometry")
+        out["loss"] = {**out["loss"], **dict.fromkeys(routed, 1.0)}
     return out
 
 

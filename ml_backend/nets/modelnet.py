@@ -21,7 +21,8 @@ import torch.nn.functional as nnf
 from torch import nn
 
 from ..errors import InputError
-from .blocks import conv_norm_act, scale_gradient
+from ..gradient_routing import scale_gradient
+from .blocks import conv_norm_act
 from .config import NetDims
 
 IMAGE_CENTER = 0.5

@@ -19,6 +19,7 @@ import torch.nn.functional as nnf
 
 from ..camera import CROP_SIZE
 from ..errors import InputError
+from ..gradient_routing import scale_gradient
 from ..regions import NUM_REGIONS, Region
 from ..template import Template
 from ..template.labels import SKIN
@@ -184,6 +185,8 @@ class FaceRenderer(torch.nn.Module):
         background: torch.Tensor | None = None,
         tri_ids: torch.Tensor | None = None,
         parsing_vertices_cam_m: torch.Tensor | None = None,
+        albedo_detail_uv: torch.Tensor | None = None,
+        detail_uv_gradient: float = 1.0,
     ) -> RenderOutput:
         """Render a batch.
 
@@ -199,6 +202,9 @@ class FaceRenderer(torch.nn.Module):
                 parsing map's gradient flows instead (training routes some of eq. 5's gradient
                 elsewhere with it); None: ``vertices_cam_m``.  Visibility is always that of
                 ``vertices_cam_m``.
+            albedo_detail_uv: (B, 3, Ht, Wt) added to ``albedo_uv`` (the same size), sampled
+                at the same pixels with the UV's gradient (so the geometry's) scaled by
+                ``detail_uv_gradient``; the values and the texture gradients are unchanged.
 
         Returns:
             :class:`RenderOutput`.
@@ -217,6 +223,8 @@ class FaceRenderer(torch.nn.Module):
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
+        if albedo_detail_uv is not None:
+            albedo_uv = self._check_detail(albedo_uv, albedo_detail_uv, n_batch)
         if parsing_vertices_cam_m is None:
             albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags, n_batch)
         else:
@@ -231,6 +239,10 @@ class FaceRenderer(torch.nn.Module):
             parsing_uv_px = interpolate(self.uv, self.faces, frags, parsing_bary)
             albedo_px = self._sample_albedo(albedo_uv, uv_px, frags, n_batch)
             parsing_px = sample_texture(self.parsing_onehot.expand(n_batch, -1, -1, -1), parsing_uv_px, frags)
+        if albedo_detail_uv is not None:
+            albedo_px = albedo_px + sample_texture(
+                albedo_detail_uv, scale_gradient(uv_px, detail_uv_gradient), frags
+            )
         color = albedo_px * shading
 
         if background is not None:
@@ -263,6 +275,17 @@ class FaceRenderer(torch.nn.Module):
             landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )
+
+    @staticmethod
+    def _check_detail(albedo_uv: torch.Tensor, detail: torch.Tensor, n_batch: int) -> torch.Tensor:
+        """Validate ``albedo_detail_uv`` against ``albedo_uv``; returns ``albedo_uv`` as (B, 3, Ht, Wt)."""
+        if albedo_uv.ndim == 3:
+            albedo_uv = albedo_uv.unsqueeze(0).expand(n_batch, -1, -1, -1)
+        if detail.shape != albedo_uv.shape:
+            raise InputError(
+                f"albedo_detail_uv must be (B, 3, Ht, Wt) like the albedo {tuple(albedo_uv.shape)}, got {tuple(detail.shape)}"
+            )
+        return albedo_uv
 
     def _sample_albedo(
         self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments, n_batch: int

@@ -19,8 +19,8 @@ from torch import nn
 
 from ..errors import InputError
 from ..facemodel import face_albedo, face_shape
+from ..gradient_routing import scale_gradient
 from ..lift_calibration import LiftCalibration
-from ..nets.blocks import scale_gradient
 from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
@@ -263,11 +263,19 @@ class JointModel(nn.Module):
         shapes = frame_shapes(model, self.face, weights)
         cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
         albedo_weights = scale_gradient(weights, self.loss_weights.dynamic_albedo_to_weights)
+        albedo = frame_albedo(model, self.face, albedo_weights)
+        prior_albedo, detail = albedo, None
+        if self.ablation.albedo_corrections and self.loss_weights.albedo_correction_to_geometry != 1.0:
+            # R_0^t carries the UV gradient; the corrections are sampled at the same place without it.
+            prior_albedo = model.mean_albedo
+            detail = albedo - prior_albedo
         render = self.face.renderer(
             cam,
-            frame_albedo(model, self.face, albedo_weights),
+            prior_albedo,
             track.sh,
             parsing_vertices_cam_m=self._parsing_vertices(model, track, weights, shapes),
+            albedo_detail_uv=detail,
+            detail_uv_gradient=self.loss_weights.albedo_correction_to_geometry,
         )
         return Reconstruction(model, track, shapes, render)
 
