@@ -209,7 +209,7 @@ def test_the_landmark_lift_is_part_of_delta0(template) -> None:
 
 
 def test_scale_gradient_keeps_the_value_and_scales_the_gradient() -> None:
-    from ml_backend.train.compose import scale_gradient
+    from ml_backend.gradient_routing import scale_gradient
 
     for scale in (0.0, 0.25, 1.0):
         x = torch.tensor([0.5, -2.0], requires_grad=True)
@@ -287,35 +287,27 @@ def _joint_gradients(
     return terms[loss_name].item(), out
 
 
-def test_parsing_loss_sends_the_weights_only_the_configured_gradient(template) -> None:
-    """LossWeights.parsing_to_weights: eq. 5's gradient into TrackNet changes, ModelNet's does not, nor the value."""
-    routed_value, routed = _joint_gradients(template, "parsing", parsing_to_weights=0.0)
-    full_value, full = _joint_gradients(template, "parsing", parsing_to_weights=1.0)
+@pytest.mark.parametrize(
+    ("loss_name", "field", "kept", "changed"),
+    [
+        # eq. 5 into the weights: ModelNet's shape gradient is the same, TrackNet's (weights) is not
+        ("parsing", "parsing_to_weights", "shape_decoder", "tracknet"),
+        # D_R into the shared encoder: D_R itself trains the same, the encoder differently
+        ("photometric", "albedo_to_encoder", "albedo_decoder", "encoder"),
+        # the albedo corrections' UV pull on the geometry: the albedo trains the same, the pose does not
+        ("photometric", "albedo_correction_to_geometry", "albedo_decoder", "tracknet"),
+        ("photometric", "albedo_correction_to_geometry", "albedo_decoder", "shape_decoder"),
+    ],
+)
+def test_gradient_routing_scales_one_path_and_keeps_the_rest(
+    template, loss_name: str, field: str, kept: str, changed: str
+) -> None:
+    """Each routing field of LossWeights: the loss value and the gradient of ``kept`` are those of
+    the full gradient; ``changed`` still learns (non-zero) but differently."""
+    routed_value, routed = _joint_gradients(template, loss_name, **{field: 0.0})
+    full_value, full = _joint_gradients(template, loss_name, **{field: 1.0})
     assert routed_value == pytest.approx(full_value, rel=1e-6)
-    assert torch.allclose(routed["shape_decoder"], full["shape_decoder"], rtol=1e-4, atol=1e-9)
-    assert full["shape_decoder"].abs().max() > 0
-    assert not torch.allclose(routed["tracknet"], full["tracknet"], rtol=1e-3, atol=1e-9)
-    assert routed["tracknet"].abs().max() > 0  # the pose still learns from eq. 5
-
-
-def test_albedo_decoder_sends_the_encoder_only_the_configured_gradient(template) -> None:
-    """LossWeights.albedo_to_encoder: at 0 the albedo decoder trains but does not steer the shared encoder."""
-    from ml_backend.train.compose import scale_gradient  # noqa: F401 -- still importable from compose
-
-    routed_value, routed = _joint_gradients(template, "photometric", albedo_to_encoder=0.0)
-    full_value, full = _joint_gradients(template, "photometric", albedo_to_encoder=1.0)
-    assert routed_value == pytest.approx(full_value, rel=1e-6)
-    assert torch.allclose(routed["albedo_decoder"], full["albedo_decoder"], rtol=1e-4, atol=1e-9)
-    assert routed["albedo_decoder"].abs().max() > 0
-    assert not torch.allclose(routed["encoder"], full["encoder"], rtol=1e-3, atol=1e-9)
-    assert routed["encoder"].abs().max() > 0  # the shape decoder's photometric gradient still reaches it
-
-
-def test_albedo_corrections_send_the_geometry_only_the_configured_gradient(template) -> None:
-    """LossWeights.albedo_correction_to_geometry: same photometric value and albedo gradients, other pose/shape ones."""
-    routed_value, routed = _joint_gradients(template, "photometric", albedo_correction_to_geometry=0.0)
-    full_value, full = _joint_gradients(template, "photometric", albedo_correction_to_geometry=1.0)
-    assert routed_value == pytest.approx(full_value, rel=1e-6)
-    assert torch.allclose(routed["albedo_decoder"], full["albedo_decoder"], rtol=1e-4, atol=1e-9)
-    assert not torch.allclose(routed["tracknet"], full["tracknet"], rtol=1e-3, atol=1e-9)
-    assert not torch.allclose(routed["shape_decoder"], full["shape_decoder"], rtol=1e-3, atol=1e-9)
+    assert full[kept].abs().max() > 0
+    assert torch.allclose(routed[kept], full[kept], rtol=1e-4, atol=1e-9)
+    assert routed[changed].abs().max() > 0
+    assert not torch.allclose(routed[changed], full[changed], rtol=1e-3, atol=1e-9)
