@@ -210,6 +210,17 @@ class FaceRenderer(torch.nn.Module):
             :class:`RenderOutput`.
         """
         n_batch = self._check(vertices_cam_m, albedo_uv, sh)
+        albedo_uv = (albedo_uv.unsqueeze(0) if albedo_uv.ndim == 3 else albedo_uv).expand(n_batch, -1, -1, -1)
+        if albedo_detail_uv is not None and albedo_detail_uv.shape != albedo_uv.shape:
+            raise InputError(
+                f"albedo_detail_uv must be (B, 3, Ht, Wt) like the albedo {tuple(albedo_uv.shape)}, "
+                f"got {tuple(albedo_detail_uv.shape)}"
+            )
+        if parsing_vertices_cam_m is not None and parsing_vertices_cam_m.shape != vertices_cam_m.shape:
+            raise InputError(
+                f"parsing_vertices_cam_m must match vertices_cam_m {tuple(vertices_cam_m.shape)}, "
+                f"got {tuple(parsing_vertices_cam_m.shape)}"
+            )
         if tri_ids is None:
             tri_ids = self.rasterize(vertices_cam_m)
         shape = (n_batch, self.size_px, self.size_px)
@@ -223,21 +234,14 @@ class FaceRenderer(torch.nn.Module):
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
-        if albedo_detail_uv is not None:
-            albedo_uv = self._check_detail(albedo_uv, albedo_detail_uv, n_batch)
         if parsing_vertices_cam_m is None:
-            albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags, n_batch)
+            albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags)
         else:
-            if parsing_vertices_cam_m.shape != vertices_cam_m.shape:
-                raise InputError(
-                    f"parsing_vertices_cam_m must match vertices_cam_m {tuple(vertices_cam_m.shape)}, "
-                    f"got {tuple(parsing_vertices_cam_m.shape)}"
-                )
             parsing_bary, _ = perspective_barycentrics(
                 project(parsing_vertices_cam_m, self.k), parsing_vertices_cam_m[..., 2], self.faces, frags
             )
             parsing_uv_px = interpolate(self.uv, self.faces, frags, parsing_bary)
-            albedo_px = self._sample_albedo(albedo_uv, uv_px, frags, n_batch)
+            albedo_px = sample_texture(albedo_uv, uv_px, frags)
             parsing_px = sample_texture(self.parsing_onehot.expand(n_batch, -1, -1, -1), parsing_uv_px, frags)
         if albedo_detail_uv is not None:
             albedo_px = albedo_px + sample_texture(
@@ -276,30 +280,10 @@ class FaceRenderer(torch.nn.Module):
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )
 
-    @staticmethod
-    def _check_detail(albedo_uv: torch.Tensor, detail: torch.Tensor, n_batch: int) -> torch.Tensor:
-        """Validate ``albedo_detail_uv`` against ``albedo_uv``; returns ``albedo_uv`` as (B, 3, Ht, Wt)."""
-        if albedo_uv.ndim == 3:
-            albedo_uv = albedo_uv.unsqueeze(0).expand(n_batch, -1, -1, -1)
-        if detail.shape != albedo_uv.shape:
-            raise InputError(
-                f"albedo_detail_uv must be (B, 3, Ht, Wt) like the albedo {tuple(albedo_uv.shape)}, got {tuple(detail.shape)}"
-            )
-        return albedo_uv
-
-    def _sample_albedo(
-        self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments, n_batch: int
-    ) -> torch.Tensor:
-        if albedo_uv.ndim == 3:
-            albedo_uv = albedo_uv.unsqueeze(0)
-        return sample_texture(albedo_uv.expand(n_batch, -1, -1, -1), uv_px, frags)
-
     def _sample_maps(
-        self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments, n_batch: int
+        self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        if albedo_uv.ndim == 3:
-            albedo_uv = albedo_uv.unsqueeze(0)
-        albedo_uv = albedo_uv.expand(n_batch, -1, -1, -1)
+        """Albedo (B, 3, Ht, Wt) and the parsing map T at the pixels' UV, in one lookup when their sizes match."""
         parsing = self.parsing_onehot.expand(albedo_uv.shape[0], -1, -1, -1)
         if parsing.shape[-2:] == albedo_uv.shape[-2:]:
             both = sample_texture(torch.cat([albedo_uv, parsing], dim=1), uv_px, frags)

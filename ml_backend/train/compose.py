@@ -273,14 +273,14 @@ class JointModel(nn.Module):
             cam,
             prior_albedo,
             track.sh,
-            parsing_vertices_cam_m=self._parsing_vertices(model, track, weights, shapes),
+            parsing_vertices_cam_m=self._parsing_vertices(model, track, weights),
             albedo_detail_uv=detail,
             detail_uv_gradient=self.loss_weights.albedo_correction_to_geometry,
         )
         return Reconstruction(model, track, shapes, render)
 
     def _parsing_vertices(
-        self, model: Personalized, track: TrackParams, weights: torch.Tensor, shapes: torch.Tensor
+        self, model: Personalized, track: TrackParams, weights: torch.Tensor
     ) -> torch.Tensor | None:
         """(B * N, V, 3) camera-frame vertices for the rendered parsing map of eq. 5, or None.
 
