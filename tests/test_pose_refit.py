@@ -104,6 +104,12 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
     upgraded = TrainingConfig.from_versioned_dict(version5, 5).loss
     assert all(getattr(upgraded, name) == 1.0 for name in routing)
     assert all(getattr(LossWeights(), name) == 0.0 for name in routing)
+    version6 = {
+        **current,
+        "loss": {k: v for k, v in current["loss"].items() if k != "smoothness_includes_lift"},
+    }
+    assert TrainingConfig.from_versioned_dict(version6, 6).loss.smoothness_includes_lift
+    assert not LossWeights().smoothness_includes_lift
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

@@ -208,6 +208,48 @@ def test_the_landmark_lift_is_part_of_delta0(template) -> None:
         assert prior.reconstruct(batch.images).model.delta0.abs().max() == 0
 
 
+def test_eq6_smooths_what_modelnet_predicts_not_the_lift(template) -> None:
+    """LossWeights.smoothness_includes_lift: eq. 6 on D_S's Delta_0^S alone (default) or on it plus the lift."""
+    from ml_backend.train import losses
+    from ml_backend.train.compose import JointModel, loss_terms
+    from ml_backend.train.corpus import collate
+    from ml_backend.train.loop import build_nets
+
+    config = tiny_config()
+    assert not config.loss.smoothness_includes_lift
+    modelnet, tracknet = build_nets(config, template)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss).eval()
+    batch = collate(
+        [SyntheticCorpus(template, config.corpus, config.dims, seed=config.seed)[0]], torch.device("cpu")
+    )
+    rec = joint.reconstruct(batch.images, landmarks468=batch.landmarks468)
+    lift = rec.model.lift
+    assert lift is not None and lift.abs().max() > 1e-4
+    # Fresh heads predict zero: all of Delta_0^S is the lift, which eq. 6 leaves alone by default.
+    assert torch.equal(rec.model.predicted_delta0(), torch.zeros_like(lift))
+    terms = loss_terms(rec, batch, face, config.ablation, config.loss, [0])
+    assert terms["laplacian"].item() == 0.0
+    summed = loss_terms(
+        rec, batch, face, config.ablation, replace(config.loss, smoothness_includes_lift=True), [0]
+    )
+    assert summed["laplacian"].item() == pytest.approx(losses.laplacian_smoothness(lift, face.edges).item())
+    assert summed["laplacian"].item() > 0
+    # With a non-zero prediction, eq. 6 sees exactly that prediction.
+    with torch.no_grad():
+        for p in modelnet.decoder.parameters():
+            p.add_(0.01 * torch.randn_like(p))
+    rec = joint.reconstruct(batch.images, landmarks468=batch.landmarks468)
+    predicted = rec.model.delta0 - rec.model.lift
+    assert predicted.abs().max() > 0
+    value = loss_terms(rec, batch, face, config.ablation, config.loss, [0])["laplacian"]
+    assert value.item() == pytest.approx(losses.laplacian_smoothness(predicted, face.edges).item(), rel=1e-5)
+    assert value.requires_grad
+    prior = JointModel(modelnet, tracknet, face, ABLATION_ROWS["A_prior"], config.loss).eval()
+    with torch.no_grad():
+        assert prior.reconstruct(batch.images).model.lift is None
+
+
 def test_scale_gradient_keeps_the_value_and_scales_the_gradient() -> None:
     from ml_backend.gradient_routing import scale_gradient
 

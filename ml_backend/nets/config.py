@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 6
+CONFIG_VERSION = 7
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -27,7 +27,9 @@ decoder output alone, as before).
 they trained with).
 6: ``LossWeights.parsing_to_weights``, ``albedo_to_encoder`` and
 ``albedo_correction_to_geometry`` (older configs read them as 1.0, the full gradients they
-trained with)."""
+trained with).
+7: ``LossWeights.smoothness_includes_lift`` (older configs read it as True: eq. 6 measured the
+landmark lift along with ModelNet's prediction, as they trained)."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,16 @@ class LossWeights:
     laplacian: float = 1.0e6
     """eq. 6, lambda_sd on the mean squared edge difference of Delta_0^S in m^2: a 0.1 mm
     roughness between neighbours (1e-8 m^2) costs 0.01, a tenth of the photometric term."""
+    smoothness_includes_lift: bool = False
+    """Whether eq. 6 measures the landmark lift too (``NetDims.landmark_lift``), or only what
+    ModelNet's decoder predicts (False).  The paper regularises the network's prediction; the
+    lift is not in the paper and has no weights, so the only thing eq. 6 on the sum can train
+    is the decoder, to smooth the lift away.  Measured in session 7 (24 held-out identities,
+    session 6's nets, trained with True): D_S's Delta_0^S was the same for every identity
+    (per-identity part 0.03 mm against a 2.5-4 mm common offset), and the descent direction
+    of eq. 6 at the lift alone pointed along that common deformation; removing D_S's
+    Delta_0^S and keeping the lift made the 3D frame error 1.539 -> 1.505 mm (row B) and
+    1.491 -> 1.438 mm (final row)."""
     blendshape_gradient: float = 1.0
     """eq. 7, lambda_bg on the mean squared Frobenius change of deformation gradients
     (dimensionless; a semantic change of a blendshape is O(0.1) per triangle)."""
@@ -326,6 +338,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 2-5 trained eq. 5's full gradient into the weights, D_R's into the encoder and
     the albedo corrections' into the geometry: ``loss.parsing_to_weights``,
     ``loss.albedo_to_encoder`` and ``loss.albedo_correction_to_geometry`` read as 1.0.
+    Versions 4-6 applied eq. 6 to the lift as well: ``loss.smoothness_includes_lift`` reads as True.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -343,6 +356,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     if version < 6 and isinstance(out.get("loss"), dict):
         routed = ("parsing_to_weights", "albedo_to_encoder", "albedo_correction_to_geometry")
         out["loss"] = {**out["loss"], **dict.fromkeys(routed, 1.0)}
+    if version < 7 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "smoothness_includes_lift": True}
     return out
 
 

@@ -108,7 +108,9 @@ class Personalized:
 
     delta0: (B, V, 3) m, F(Delta_0^S); local: (B, K, V, 3) m, F(A_i Delta_i^S);
     mean_albedo: (3, U, U) R_0^t; albedo0: (B, 3, U, U) Delta_0^R;
-    dynamic: (B, K, 3, U, U) Delta_i^R before the masks (eq. 2 applies A_i).
+    dynamic: (B, K, 3, U, U) Delta_i^R before the masks (eq. 2 applies A_i);
+    lift: (B, V, 3) m, the part of ``delta0`` that is the landmark lift (``NetDims.landmark_lift``),
+    None without it.
     """
 
     delta0: torch.Tensor
@@ -116,6 +118,11 @@ class Personalized:
     mean_albedo: torch.Tensor
     albedo0: torch.Tensor
     dynamic: torch.Tensor
+    lift: torch.Tensor | None = None
+
+    def predicted_delta0(self) -> torch.Tensor:
+        """(B, V, 3) m: the identity correction ModelNet's decoder predicts, without the lift."""
+        return self.delta0 if self.lift is None else self.delta0 - self.lift
 
 
 def personal_neutral(model: Personalized, face: FaceModelTensors) -> torch.Tensor:
@@ -246,6 +253,7 @@ class JointModel(nn.Module):
                 )
             )
         weights = track.weights.reshape(b, n, -1)
+        lift = None
         if corrections is not None and self.ablation.shape_corrections and self.face.lift is not None:
             if self.fixed_lift is not None:
                 lift = self.fixed_lift.expand(b, -1, -1, -1)
@@ -260,6 +268,8 @@ class JointModel(nn.Module):
                 )
             corrections = replace(corrections, shape0=corrections.shape0 + lift)
         model = personalize(corrections, self.modelnet.mean_albedo, self.face, self.ablation, b)
+        if lift is not None:
+            model = replace(model, lift=self.face.to_vertices(lift))
         shapes = frame_shapes(model, self.face, weights)
         cam = pose_to_camera(shapes, track.euler_rad, track.translation_m)
         albedo_weights = scale_gradient(weights, self.loss_weights.dynamic_albedo_to_weights)
@@ -334,7 +344,8 @@ def loss_terms(
             render.parsing, batch.parsing.reshape(-1, *batch.parsing.shape[2:])
         )
     if ablation.shape_corrections:
-        terms["laplacian"] = losses.laplacian_smoothness(rec.model.delta0, face.edges)
+        smoothed = rec.model.delta0 if weights.smoothness_includes_lift else rec.model.predicted_delta0()
+        terms["laplacian"] = losses.laplacian_smoothness(smoothed, face.edges)
         if ablation.gradient_loss:
             terms["blendshape_gradient"] = support_gradient_loss(
                 corrected_blendshapes(rec.model, face), face, gradient_blendshapes
