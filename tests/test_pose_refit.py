@@ -109,7 +109,7 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
         "loss": {k: v for k, v in current["loss"].items() if k != "smoothness_includes_lift"},
     }
     assert TrainingConfig.from_versioned_dict(version6, 6).loss.smoothness_includes_lift
-    assert not LossWeights().smoothness_includes_lift
+    assert LossWeights().smoothness_includes_lift
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

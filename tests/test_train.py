@@ -209,14 +209,14 @@ def test_the_landmark_lift_is_part_of_delta0(template) -> None:
 
 
 def test_eq6_smooths_what_modelnet_predicts_not_the_lift(template) -> None:
-    """LossWeights.smoothness_includes_lift: eq. 6 on D_S's Delta_0^S alone (default) or on it plus the lift."""
+    """LossWeights.smoothness_includes_lift: eq. 6 on D_S's Delta_0^S alone (False) or on it plus the lift."""
     from ml_backend.train import losses
     from ml_backend.train.compose import JointModel, loss_terms
     from ml_backend.train.corpus import collate
     from ml_backend.train.loop import build_nets
 
     config = tiny_config()
-    assert not config.loss.smoothness_includes_lift
+    config = replace(config, loss=replace(config.loss, smoothness_includes_lift=False))
     modelnet, tracknet = build_nets(config, template)
     face = FaceModelTensors(template, config.dims, torch.device("cpu"))
     joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss).eval()

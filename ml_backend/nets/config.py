@@ -28,8 +28,8 @@ they trained with).
 6: ``LossWeights.parsing_to_weights``, ``albedo_to_encoder`` and
 ``albedo_correction_to_geometry`` (older configs read them as 1.0, the full gradients they
 trained with).
-7: ``LossWeights.smoothness_includes_lift`` (older configs read it as True: eq. 6 measured the
-landmark lift along with ModelNet's prediction, as they trained)."""
+7: ``LossWeights.smoothness_includes_lift`` (older configs read it as True, the default: eq. 6
+measures the landmark lift along with ModelNet's prediction, as they trained)."""
 
 
 @dataclass(frozen=True)
@@ -123,16 +123,18 @@ class LossWeights:
     laplacian: float = 1.0e6
     """eq. 6, lambda_sd on the mean squared edge difference of Delta_0^S in m^2: a 0.1 mm
     roughness between neighbours (1e-8 m^2) costs 0.01, a tenth of the photometric term."""
-    smoothness_includes_lift: bool = False
-    """Whether eq. 6 measures the landmark lift too (``NetDims.landmark_lift``), or only what
-    ModelNet's decoder predicts (False).  The paper regularises the network's prediction; the
-    lift is not in the paper and has no weights, so the only thing eq. 6 on the sum can train
-    is the decoder, to smooth the lift away.  Measured in session 7 (24 held-out identities,
-    session 6's nets, trained with True): D_S's Delta_0^S was the same for every identity
-    (per-identity part 0.03 mm against a 2.5-4 mm common offset), and the descent direction
-    of eq. 6 at the lift alone pointed along that common deformation; removing D_S's
-    Delta_0^S and keeping the lift made the 3D frame error 1.539 -> 1.505 mm (row B) and
-    1.491 -> 1.438 mm (final row)."""
+    smoothness_includes_lift: bool = True
+    """Whether eq. 6 measures the landmark lift too (``NetDims.landmark_lift``; True, what every
+    shipped net trained with), or only what ModelNet's decoder predicts (False).  The lift has
+    no weights, so on the sum eq. 6 can only train the decoder, to smooth the lift.  Measured
+    in session 7 (session 6's nets, 24 held-out identities): D_S's Delta_0^S is the same for
+    every identity (0.02-0.03 mm per identity, against a 2.5-4 mm common offset, mostly a
+    translation), and removing it while keeping the lift made the frame error better (row B
+    1.539 -> 1.505 mm, final 1.491 -> 1.438).  But retraining rows B-final with False (same
+    schedule, 50 x 8 held-out) gave B 1.541 and C 1.525 mm (session 6: 1.546, 1.533) with a
+    worse model error (B 1.139 against 1.096), and made eq. 5 hurt: D 1.617, final 1.574 mm
+    (session 6: 1.549, 1.500).  Without eq. 6 on the sum, nothing holds back the deformation
+    eq. 5 pushes the identity into.  So True stays; False is kept for the record."""
     blendshape_gradient: float = 1.0
     """eq. 7, lambda_bg on the mean squared Frobenius change of deformation gradients
     (dimensionless; a semantic change of a blendshape is O(0.1) per triangle)."""
