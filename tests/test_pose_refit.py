@@ -110,6 +110,8 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
     }
     assert TrainingConfig.from_versioned_dict(version6, 6).loss.smoothness_includes_lift
     assert LossWeights().smoothness_includes_lift
+    version7 = {**current, "loss": {k: v for k, v in current["loss"].items() if k != "parsing_to_identity"}}
+    assert TrainingConfig.from_versioned_dict(version7, 7).loss.parsing_to_identity == 1.0
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

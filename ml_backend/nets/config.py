@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 7
+CONFIG_VERSION = 8
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -29,7 +29,9 @@ they trained with).
 ``albedo_correction_to_geometry`` (older configs read them as 1.0, the full gradients they
 trained with).
 7: ``LossWeights.smoothness_includes_lift`` (older configs read it as True, the default: eq. 6
-measures the landmark lift along with ModelNet's prediction, as they trained)."""
+measures the landmark lift along with ModelNet's prediction, as they trained).
+8: ``LossWeights.parsing_to_identity`` (older configs read it as 1.0, the default: eq. 5's full
+gradient into the identity correction)."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,15 @@ class LossWeights:
     landmark loss and the L1 lowered them.  The rendered parsing map is then built from a
     second copy of the frame meshes with the weights' gradient scaled
     (``JointModel._parsing_vertices``): one more barycentric pass per step."""
+    parsing_to_identity: float = 1.0
+    """Scale of the gradient that eq. 5 sends to the identity correction Delta_0^S (not in the
+    paper; 1.0 is its full gradient, the default).  The pose, the weights (as
+    ``parsing_to_weights`` says) and the blendshape corrections keep theirs; the forward pass
+    is unchanged.  Why it exists: session 7's probe (session 6's final row, 12 training-seed
+    identities) found eq. 5's descent direction pointing along the common deformation that D_S
+    adds to every identity, the one whose removal makes the frame error better (1.491 ->
+    1.438 mm on 24 held-out identities), while the landmark term pushed against it.  Applied
+    through the same second copy of the frame meshes as ``parsing_to_weights``."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
@@ -341,6 +352,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     the albedo corrections' into the geometry: ``loss.parsing_to_weights``,
     ``loss.albedo_to_encoder`` and ``loss.albedo_correction_to_geometry`` read as 1.0.
     Versions 4-6 applied eq. 6 to the lift as well: ``loss.smoothness_includes_lift`` reads as True.
+    Versions 2-7 trained eq. 5's full gradient into the identity: ``loss.parsing_to_identity`` reads as 1.0.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -360,6 +372,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["loss"] = {**out["loss"], **dict.fromkeys(routed, 1.0)}
     if version < 7 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "smoothness_includes_lift": True}
+    if version < 8 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "parsing_to_identity": 1.0}
     return out
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from ..nets.config import ABLATION_ROWS, TrainingConfig
+from ..nets.config import ABLATION_ROWS, LossWeights, TrainingConfig
 
 if TYPE_CHECKING:
     import torch
@@ -55,6 +55,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="start from another run's nets (e.g. the shared TrackNet warm-up of the Table 1 rows), "
         "continuing its step count; ignored when --out already has a checkpoint",
     )
+    train.add_argument(
+        "--loss",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override one LossWeights field (repeatable), e.g. --loss parsing_to_identity=0",
+    )
     train.add_argument("--no-bf16", action="store_true", help="disable bf16 autocast")
     train.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
     train.set_defaults(func=run_train)
@@ -79,7 +86,31 @@ def config_from_args(args: argparse.Namespace) -> TrainingConfig:
     config = dataclasses.replace(config, optim=optim)
     if args.seed is not None:
         config = dataclasses.replace(config, seed=args.seed)
+    if args.loss:
+        config = dataclasses.replace(config, loss=loss_overrides(config.loss, args.loss))
     return config
+
+
+def loss_overrides(weights: LossWeights, items: list[str]) -> LossWeights:
+    """``weights`` with ``NAME=VALUE`` overrides (``--loss``); :class:`InputError` names a bad one."""
+    kinds = {f.name: type(getattr(weights, f.name)) for f in dataclasses.fields(LossWeights)}
+    changes: dict[str, float | bool] = {}
+    for item in items:
+        name, _, raw = item.partition("=")
+        if name not in kinds or not raw:
+            raise InputError(
+                f"train --loss: expected NAME=VALUE with NAME one of {sorted(kinds)}, got {item!r}"
+            )
+        if kinds[name] is bool:
+            if raw.lower() not in ("true", "false", "1", "0"):
+                raise InputError(f"train --loss {name}: expected true or false, got {raw!r}")
+            changes[name] = raw.lower() in ("true", "1")
+        else:
+            try:
+                changes[name] = float(raw)
+            except ValueError:
+                raise InputError(f"train --loss {name}: expected a number, got {raw!r}") from None
+    return dataclasses.replace(weights, **changes)
 
 
 def run_train(args: argparse.Namespace) -> int:

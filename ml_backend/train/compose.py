@@ -295,13 +295,19 @@ class JointModel(nn.Module):
         """(B * N, V, 3) camera-frame vertices for the rendered parsing map of eq. 5, or None.
 
         Equal in value to the rendered mesh; built with the expression weights' gradient scaled
-        by ``LossWeights.parsing_to_weights``, so eq. 5 trains the pose and the shape
-        corrections at full strength and the weights at that scale.  None (the parsing map
-        shares the image's geometry) when the row has no parsing loss or the scale is 1.
+        by ``LossWeights.parsing_to_weights`` and the identity correction's by
+        ``parsing_to_identity``, so eq. 5 trains the pose and the blendshape corrections at full
+        strength and those two at their scales.  None (the parsing map shares the image's
+        geometry) when the row has no parsing loss or both scales are 1.
         """
         scale = self.loss_weights.parsing_to_weights
-        if not self.ablation.parsing_loss or scale == 1.0 or not torch.is_grad_enabled():
+        identity_scale = self.loss_weights.parsing_to_identity
+        if not self.ablation.parsing_loss or not torch.is_grad_enabled():
             return None
+        if scale == 1.0 and identity_scale == 1.0:
+            return None
+        if identity_scale != 1.0:
+            model = replace(model, delta0=scale_gradient(model.delta0, identity_scale))
         routed = frame_shapes(model, self.face, scale_gradient(weights, scale))
         return pose_to_camera(routed, track.euler_rad, track.translation_m)
 
