@@ -39,18 +39,14 @@ def probe(checkpoint: Path, identities: int, frames: int) -> str:
     import torch
 
     from ml_backend.template import SKIN, load
-    from ml_backend.train.checkpoint import load_checkpoint, read_metadata
-    from ml_backend.train.compose import FaceModelTensors, JointModel, frame_shapes
+    from ml_backend.train.compose import frame_shapes
     from ml_backend.train.corpus import SyntheticCorpus, collate
-    from ml_backend.train.loop import build_nets
+    from ml_backend.train.loop import load_joint_model
     from ml_backend.train.table1 import aligned_error_mm
 
-    config, _ = read_metadata(checkpoint)
     template = load()
-    modelnet, tracknet = build_nets(config, template)
-    load_checkpoint(checkpoint, config, modelnet, tracknet, None)
-    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
-    joint = JointModel(modelnet.eval(), tracknet.eval(), face, config.ablation, config.loss).eval()
+    config, joint = load_joint_model(checkpoint, template)
+    face = joint.face
     corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=PROBE_SEED, frames=frames)
     skin = template.vertex_part == SKIN
     errors: dict[str, list[tuple[float, float]]] = {"as trained": [], "lift alone": [], "template": []}

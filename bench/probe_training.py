@@ -44,19 +44,17 @@ def probe(checkpoint: Path, identities: int) -> str:
     from ml_backend.render.pose import pose_to_camera
     from ml_backend.render.projection import project
     from ml_backend.template import SKIN, load
-    from ml_backend.train.checkpoint import load_checkpoint, read_metadata
-    from ml_backend.train.compose import FaceModelTensors, JointModel, frame_shapes
+    from ml_backend.train.checkpoint import read_metadata
+    from ml_backend.train.compose import frame_shapes
     from ml_backend.train.corpus import SyntheticCorpus
-    from ml_backend.train.loop import build_nets
+    from ml_backend.train.loop import load_joint_model
     from ml_backend.train.pose_refit import refit_pose
     from ml_backend.train.table1 import aligned_error_mm
 
-    config, state = read_metadata(checkpoint)
+    _, state = read_metadata(checkpoint)
     template = load()
-    modelnet, tracknet = build_nets(config, template)
-    load_checkpoint(checkpoint, config, modelnet, tracknet, None)
-    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
-    joint = JointModel(modelnet.eval(), tracknet.eval(), face, config.ablation, config.loss).eval()
+    config, joint = load_joint_model(checkpoint, template)
+    face = joint.face
     corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=PROBE_SEED, frames=FRAMES)
     skin = template.vertex_part == SKIN
     idx, k = face.renderer.landmarks468_idx, face.renderer.k

@@ -84,6 +84,16 @@ def build_nets(config: TrainingConfig, template: Template) -> tuple[ModelNet, Tr
     return ModelNet(config.dims, albedo), TrackNet(config.dims)
 
 
+def load_joint_model(checkpoint: Path, template: Template) -> tuple[TrainingConfig, JointModel]:
+    """A checkpoint's nets, in eval mode on the CPU, joined with ``template`` as its row's JointModel."""
+    config, _ = read_metadata(checkpoint)
+    modelnet, tracknet = build_nets(config, template)
+    load_checkpoint(checkpoint, config, modelnet, tracknet, None)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    joint = JointModel(modelnet.eval(), tracknet.eval(), face, config.ablation, config.loss).eval()
+    return config, joint
+
+
 def _set_trainable(
     modelnet: ModelNet, tracknet: TrackNet, config: TrainingConfig, stage: int
 ) -> list[nn.Parameter]:

@@ -163,12 +163,12 @@ def evaluate_checkpoint(
 
     from ..lift_calibration import load as load_calibration
     from ..template import SKIN, load
-    from .checkpoint import load_checkpoint, read_metadata
-    from .compose import FaceModelTensors, JointModel, corrected_blendshapes, personal_neutral
-    from .loop import build_nets
+    from .compose import corrected_blendshapes, personal_neutral
+    from .loop import load_joint_model
 
-    config, _ = read_metadata(checkpoint)
     template = load()
+    config, joint = load_joint_model(checkpoint, template)
+    face = joint.face
     if heldout is None:
         samples = corpus_samples(template, config, identities, frames, seed)
     else:
@@ -178,12 +178,6 @@ def evaluate_checkpoint(
                 f"FacePersona ships {template.template_id!r}; regenerate it with tools/make_heldout_set.py"
             )
         samples = heldout_samples(heldout, config.dims.image_px)
-    modelnet, tracknet = build_nets(config, template)
-    load_checkpoint(checkpoint, config, modelnet, tracknet, None)
-    modelnet.eval()
-    tracknet.eval()
-    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
-    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss).eval()
     if heldout is not None and heldout.landmark_source == "facemesh" and config.dims.landmark_lift:
         joint.lift_calibration = load_calibration()
     skin = template.vertex_part == SKIN
