@@ -179,8 +179,8 @@ class LossWeights:
     through the same second copy of the frame meshes as ``parsing_to_weights``.  Measured with
     0 (rows D and final retrained on the shipped schedule, 50 x 8 held-out): the final row
     reached 1.460 mm (shipped: 1.500), but row D stayed worse than C (+0.079 +- 0.005 mm), so
-    eq. 5's harm in D is elsewhere.  Not yet the default: that final row still needs checking on
-    the other held-out sets."""
+    eq. 5's harm in D is elsewhere.  On the Cycles renders (true landmarks) that final row was no
+    better than the shipped one (1.777 against 1.774 mm), so 1.0 stays the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
