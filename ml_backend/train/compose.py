@@ -302,9 +302,8 @@ class JointModel(nn.Module):
         """
         scale = self.loss_weights.parsing_to_weights
         identity_scale = self.loss_weights.parsing_to_identity
-        if not self.ablation.parsing_loss or not torch.is_grad_enabled():
-            return None
-        if scale == 1.0 and identity_scale == 1.0:
+        routed_away = scale != 1.0 or identity_scale != 1.0
+        if not self.ablation.parsing_loss or not routed_away or not torch.is_grad_enabled():
             return None
         if identity_scale != 1.0:
             model = replace(model, delta0=scale_gradient(model.delta0, identity_scale))
