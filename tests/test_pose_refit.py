@@ -112,6 +112,11 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
     assert LossWeights().smoothness_includes_lift
     version7 = {**current, "loss": {k: v for k, v in current["loss"].items() if k != "parsing_to_identity"}}
     assert TrainingConfig.from_versioned_dict(version7, 7).loss.parsing_to_identity == 1.0
+    version8 = {
+        **current,
+        "loss": {k: v for k, v in current["loss"].items() if k != "parsing_to_blendshapes"},
+    }
+    assert TrainingConfig.from_versioned_dict(version8, 8).loss.parsing_to_blendshapes == 1.0
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

@@ -336,6 +336,8 @@ def _joint_gradients(
         ("parsing", "parsing_to_weights", "shape_decoder", "tracknet"),
         # eq. 5 into the identity correction: TrackNet's gradient is the same, D_S's is not
         ("parsing", "parsing_to_identity", "tracknet", "shape_decoder"),
+        # eq. 5 into the blendshape corrections: TrackNet's gradient is the same, D_S's is not
+        ("parsing", "parsing_to_blendshapes", "tracknet", "shape_decoder"),
         # D_R into the shared encoder: D_R itself trains the same, the encoder differently
         ("photometric", "albedo_to_encoder", "albedo_decoder", "encoder"),
         # the albedo corrections' UV pull on the geometry: the albedo trains the same, the pose does not

@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 8
+CONFIG_VERSION = 9
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -31,7 +31,9 @@ trained with).
 7: ``LossWeights.smoothness_includes_lift`` (older configs read it as True, the default: eq. 6
 measures the landmark lift along with ModelNet's prediction, as they trained).
 8: ``LossWeights.parsing_to_identity`` (older configs read it as 1.0, the default: eq. 5's full
-gradient into the identity correction)."""
+gradient into the identity correction).
+9: ``LossWeights.parsing_to_blendshapes`` (older configs read it as 1.0, the default: eq. 5's
+full gradient into the blendshape corrections)."""
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,15 @@ class LossWeights:
     reached 1.460 mm (shipped: 1.500), but row D stayed worse than C (+0.079 +- 0.005 mm), so
     eq. 5's harm in D is elsewhere.  On the Cycles renders (true landmarks) that final row was no
     better than the shipped one (1.777 against 1.774 mm), so 1.0 stays the default."""
+    parsing_to_blendshapes: float = 1.0
+    """Scale of the gradient that eq. 5 sends to the blendshape corrections F(A_i Delta_i^S)
+    (not in the paper; 1.0 is its full gradient, the default).  The pose, the identity and the
+    weights keep what their own fields say; the forward pass is unchanged.  Why it exists: in
+    session 7's rows, turning eq. 5's identity gradient off left row D's model error at
+    1.254 mm against C's 1.101 (frame error +0.079 +- 0.005 mm), so eq. 5 harms row D through
+    the only other shape it trains, the blendshape corrections, which row D (no eq. 7) leaves
+    free to bend toward each frame's parsing boundaries.  Applied through the same second copy
+    of the frame meshes as ``parsing_to_weights``."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
@@ -357,6 +368,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     ``loss.albedo_to_encoder`` and ``loss.albedo_correction_to_geometry`` read as 1.0.
     Versions 4-6 applied eq. 6 to the lift as well: ``loss.smoothness_includes_lift`` reads as True.
     Versions 2-7 trained eq. 5's full gradient into the identity: ``loss.parsing_to_identity`` reads as 1.0.
+    Versions 2-8 trained it into the blendshape corrections: ``loss.parsing_to_blendshapes`` reads as 1.0.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -378,6 +390,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["loss"] = {**out["loss"], "smoothness_includes_lift": True}
     if version < 8 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "parsing_to_identity": 1.0}
+    if version < 9 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "parsing_to_blendshapes": 1.0}
     return out
 
 

@@ -294,20 +294,24 @@ class JointModel(nn.Module):
     ) -> torch.Tensor | None:
         """(B * N, V, 3) camera-frame vertices for the rendered parsing map of eq. 5, or None.
 
-        Equal in value to the rendered mesh; built with the expression weights' gradient scaled
-        by ``LossWeights.parsing_to_weights`` and the identity correction's by
-        ``parsing_to_identity``, so eq. 5 trains the pose and the blendshape corrections at full
-        strength and those two at their scales.  None (the parsing map shares the image's
-        geometry) when the row has no parsing loss or both scales are 1.
+        Equal in value to the rendered mesh; built with the gradients of the expression weights,
+        the identity correction and the blendshape corrections scaled by
+        ``LossWeights.parsing_to_weights``, ``parsing_to_identity`` and ``parsing_to_blendshapes``,
+        so eq. 5 trains the pose at full strength and those three at their scales.  None (the
+        parsing map shares the image's geometry) when the row has no parsing loss or all three
+        scales are 1.
         """
-        scale = self.loss_weights.parsing_to_weights
-        identity_scale = self.loss_weights.parsing_to_identity
-        routed_away = scale != 1.0 or identity_scale != 1.0
-        if not self.ablation.parsing_loss or not routed_away or not torch.is_grad_enabled():
+        loss = self.loss_weights
+        scales = (loss.parsing_to_weights, loss.parsing_to_identity, loss.parsing_to_blendshapes)
+        if not self.ablation.parsing_loss or scales == (1.0, 1.0, 1.0) or not torch.is_grad_enabled():
             return None
-        if identity_scale != 1.0:
-            model = replace(model, delta0=scale_gradient(model.delta0, identity_scale))
-        routed = frame_shapes(model, self.face, scale_gradient(weights, scale))
+        weights_scale, identity_scale, blendshapes_scale = scales
+        model = replace(
+            model,
+            delta0=scale_gradient(model.delta0, identity_scale),
+            local=scale_gradient(model.local, blendshapes_scale),
+        )
+        routed = frame_shapes(model, self.face, scale_gradient(weights, weights_scale))
         return pose_to_camera(routed, track.euler_rad, track.translation_m)
 
     def forward(
