@@ -117,6 +117,8 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
         "loss": {k: v for k, v in current["loss"].items() if k != "parsing_to_blendshapes"},
     }
     assert TrainingConfig.from_versioned_dict(version8, 8).loss.parsing_to_blendshapes == 1.0
+    version9 = {**current, "corpus": {k: v for k, v in current["corpus"].items() if k != "parsing_target"}}
+    assert TrainingConfig.from_versioned_dict(version9, 9).corpus.parsing_target == "warped"
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

@@ -81,6 +81,71 @@ def test_corpus_is_deterministic_and_consistent(template) -> None:
     assert np.abs(a.euler_rad[:, 2]).max() <= math.radians(60.0) + 1e-6
 
 
+def test_crop_render_parsing_targets_are_the_crop_renderers_map_of_the_true_face(template) -> None:
+    """``parsing_target="crop_render"``: the same frames, and a parsing map that agrees with the
+    warped one away from region edges, drawn where the true landmarks are (so eq. 5 is 0 for a
+    renderer that draws the true face at the refitted pose, and the warped target is not)."""
+    from ml_backend.render.pose import pose_to_camera
+    from ml_backend.train import losses
+    from ml_backend.train.pose_refit import refit_pose
+
+    config = tiny_config()
+    warped = SyntheticCorpus(template, config.corpus, config.dims, seed=11)[3]
+    crop_corpus = SyntheticCorpus(
+        template, replace(config.corpus, parsing_target="crop_render"), config.dims, seed=11
+    )
+    drawn = crop_corpus[3]
+    np.testing.assert_array_equal(drawn.images, warped.images)
+    np.testing.assert_array_equal(drawn.landmarks468, warped.landmarks468)
+    np.testing.assert_allclose(drawn.parsing.sum(1), 1.0, atol=1e-3)
+    disagree = (drawn.parsing.argmax(1) != warped.parsing.argmax(1)).mean()
+    assert 0.0 < disagree < 0.03  # edges only
+    renderer = crop_corpus.crop_renderer
+    points = torch.from_numpy(drawn.vertices).double()
+    euler, shift = refit_pose(
+        points[:, renderer.landmarks468_idx],
+        torch.from_numpy(drawn.euler_rad).double(),
+        torch.from_numpy(drawn.translation_m).double(),
+        torch.from_numpy(drawn.landmarks468).double(),
+        renderer.k.double(),
+    )
+    with torch.no_grad():
+        out = renderer(
+            pose_to_camera(points, euler, shift).float(), torch.full((3, 2, 2), 0.5), torch.zeros(2, 27)
+        )
+    at_truth = float(losses.parsing_loss(out.parsing, torch.from_numpy(drawn.parsing)))
+    warped_at_truth = float(losses.parsing_loss(out.parsing, torch.from_numpy(warped.parsing)))
+    assert at_truth < 1e-3 < warped_at_truth
+    with pytest.raises(InputError, match="parsing_target"):
+        SyntheticCorpus(template, replace(config.corpus, parsing_target="blurred"), config.dims, seed=11)
+
+
+def test_train_overrides_set_loss_and_corpus_fields_and_name_bad_ones() -> None:
+    from ml_backend.nets.config import LossWeights
+    from ml_backend.train.cli import field_overrides
+
+    loss = field_overrides(
+        LossWeights(), ["parsing_to_identity=0", "smoothness_includes_lift=false"], "--loss"
+    )
+    assert loss.parsing_to_identity == 0.0 and loss.smoothness_includes_lift is False
+    corpus = field_overrides(CorpusConfig(), ["parsing_target=crop_render", "source_px=192"], "--corpus")
+    assert (
+        corpus.parsing_target == "crop_render"
+        and corpus.source_px == 192
+        and isinstance(corpus.source_px, int)
+    )
+    for bad, message in [
+        ("nonsense=1", "NAME one of"),
+        ("depth_range_m=1", "NAME one of"),  # a tuple field cannot be set this way
+        ("source_px=big", "expected a number"),
+        ("parsing_target=", "NAME one of"),
+    ]:
+        with pytest.raises(InputError, match=message):
+            field_overrides(CorpusConfig(), [bad], "--corpus")
+    with pytest.raises(InputError, match="true or false"):
+        field_overrides(LossWeights(), ["smoothness_includes_lift=maybe"], "--loss")
+
+
 def test_deformation_gradients_match_mesh_ops_and_are_rigid_invariant() -> None:
     gen = np.random.default_rng(0)
     rest = gen.random((6, 3)) * 0.05

@@ -13,7 +13,8 @@
 # WARM_FROM (an existing row-A checkpoint to use as the warm-up instead of training one; the
 # rows then continue from its step), ROWS (the rows to train, default all five; rows not
 # trained must already be in ROOT for the table), LOSS (space-separated NAME=VALUE overrides of
-# LossWeights for the rows, e.g. LOSS="parsing_to_identity=0").  Defaults are the schedule of
+# LossWeights for the rows, e.g. LOSS="parsing_to_identity=0"), CORPUS (the same for CorpusConfig,
+# e.g. CORPUS="parsing_target=crop_render").  Defaults are the schedule of
 # the shipped weights.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,8 +27,9 @@ BUDGET_MIN=${BUDGET_MIN:-150}
 DEVICE=${DEVICE:-cpu}
 WARM_FROM=${WARM_FROM:-}
 ROWS=${ROWS:-A_prior B_blendshapes C_albedo D_parsing final}
-LOSS_ARGS=()
-for item in ${LOSS:-}; do LOSS_ARGS+=(--loss "$item"); done
+ROW_ARGS=()
+for item in ${LOSS:-}; do ROW_ARGS+=(--loss "$item"); done
+for item in ${CORPUS:-}; do ROW_ARGS+=(--corpus "$item"); done
 mkdir -p "$ROOT"
 
 if [ -n "$WARM_FROM" ]; then
@@ -44,7 +46,7 @@ pids=()
 for row in $ROWS; do
     nice -n 5 "$PY" -m ml_backend.cli train --ablation "$row" --init-from "$WARM" \
         --stage1-steps "$STAGE1" --stage2-steps "$STAGE2_STEPS" --time-budget-min "$BUDGET_MIN" \
-        --out "$ROOT/$row" --no-export --threads 1 --device "$DEVICE" ${LOSS_ARGS[@]+"${LOSS_ARGS[@]}"} \
+        --out "$ROOT/$row" --no-export --threads 1 --device "$DEVICE" ${ROW_ARGS[@]+"${ROW_ARGS[@]}"} \
         --progress-json > "$ROOT/$row.log" 2>&1 &
     pids+=($!)
 done

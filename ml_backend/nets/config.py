@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 9
+CONFIG_VERSION = 10
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -33,7 +33,9 @@ measures the landmark lift along with ModelNet's prediction, as they trained).
 8: ``LossWeights.parsing_to_identity`` (older configs read it as 1.0, the default: eq. 5's full
 gradient into the identity correction).
 9: ``LossWeights.parsing_to_blendshapes`` (older configs read it as 1.0, the default: eq. 5's
-full gradient into the blendshape corrections)."""
+full gradient into the blendshape corrections).
+10: ``CorpusConfig.parsing_target`` (older configs read it as "warped", the targets they trained
+with)."""
 
 
 @dataclass(frozen=True)
@@ -293,6 +295,19 @@ class CorpusConfig:
     source_px: int = 160
     """Side of the rendered source frame the crop is cut from: the crop then scales the face by
     ~0.8 (a mild downsampling, like real video), at half the render cost of 224 px."""
+    parsing_target: str = "warped"
+    """How eq. 5's targets are made (:data:`PARSING_TARGETS`).  "warped" (what every net up to
+    session 8 trained with): the source frame's parsing map, resampled into the crop like the
+    image.  "crop_render": the true mesh's parsing map drawn by the training renderer in the crop
+    camera, at the rigid pose refitted to the true landmarks, so eq. 5 is 0 at the true face.
+    Why: session 8's probe (``bench/probe_parsing_at_truth.py``) found the warped target leaves
+    eq. 5 at 0.06-0.08 at the true face and pose, with a gradient of norm 1.5-3.4 there that is
+    mostly per-frame edge noise, ten times its slope along the true identity direction (0.13-
+    0.20 at the template)."""
+
+
+PARSING_TARGETS = ("warped", "crop_render")
+"""The values of ``CorpusConfig.parsing_target``."""
 
 
 @dataclass(frozen=True)
@@ -369,6 +384,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 4-6 applied eq. 6 to the lift as well: ``loss.smoothness_includes_lift`` reads as True.
     Versions 2-7 trained eq. 5's full gradient into the identity: ``loss.parsing_to_identity`` reads as 1.0.
     Versions 2-8 trained it into the blendshape corrections: ``loss.parsing_to_blendshapes`` reads as 1.0.
+    Versions 2-9 drew eq. 5's targets from the source frame: ``corpus.parsing_target`` reads as "warped".
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -392,6 +408,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["loss"] = {**out["loss"], "parsing_to_identity": 1.0}
     if version < 9 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "parsing_to_blendshapes": 1.0}
+    if version < 10 and isinstance(out.get("corpus"), dict):
+        out["corpus"] = {**out["corpus"], "parsing_target": "warped"}
     return out
 
 

@@ -11,10 +11,10 @@ import shlex
 import subprocess
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
-from ..nets.config import ABLATION_ROWS, LossWeights, TrainingConfig
+from ..nets.config import ABLATION_ROWS, TrainingConfig
 
 if TYPE_CHECKING:
     import torch
@@ -62,6 +62,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME=VALUE",
         help="override one LossWeights field (repeatable), e.g. --loss parsing_to_identity=0",
     )
+    train.add_argument(
+        "--corpus",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override one CorpusConfig field (repeatable), e.g. --corpus parsing_target=crop_render",
+    )
     train.add_argument("--no-bf16", action="store_true", help="disable bf16 autocast")
     train.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
     train.set_defaults(func=run_train)
@@ -87,30 +94,34 @@ def config_from_args(args: argparse.Namespace) -> TrainingConfig:
     if args.seed is not None:
         config = dataclasses.replace(config, seed=args.seed)
     if args.loss:
-        config = dataclasses.replace(config, loss=loss_overrides(config.loss, args.loss))
+        config = dataclasses.replace(config, loss=field_overrides(config.loss, args.loss, "--loss"))
+    if args.corpus:
+        config = dataclasses.replace(config, corpus=field_overrides(config.corpus, args.corpus, "--corpus"))
     return config
 
 
-def loss_overrides(weights: LossWeights, items: list[str]) -> LossWeights:
-    """``weights`` with ``NAME=VALUE`` overrides (``--loss``); :class:`InputError` names a bad one."""
-    kinds = {f.name: type(getattr(weights, f.name)) for f in dataclasses.fields(LossWeights)}
-    changes: dict[str, float | bool] = {}
+def field_overrides(value: Any, items: list[str], option: str) -> Any:
+    """The frozen dataclass ``value`` with ``NAME=VALUE`` overrides of its bool, number or
+    string fields (``--loss``, ``--corpus``); :class:`InputError` names a bad one."""
+    kinds = {f.name: type(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    changes: dict[str, float | bool | str] = {}
     for item in items:
         name, _, raw = item.partition("=")
-        if name not in kinds or not raw:
-            raise InputError(
-                f"train --loss: expected NAME=VALUE with NAME one of {sorted(kinds)}, got {item!r}"
-            )
+        if name not in kinds or kinds[name] not in (bool, int, float, str) or not raw:
+            settable = sorted(k for k, kind in kinds.items() if kind in (bool, int, float, str))
+            raise InputError(f"train {option}: expected NAME=VALUE with NAME one of {settable}, got {item!r}")
         if kinds[name] is bool:
             if raw.lower() not in ("true", "false", "1", "0"):
-                raise InputError(f"train --loss {name}: expected true or false, got {raw!r}")
+                raise InputError(f"train {option} {name}: expected true or false, got {raw!r}")
             changes[name] = raw.lower() in ("true", "1")
+        elif kinds[name] is str:
+            changes[name] = raw
         else:
             try:
-                changes[name] = float(raw)
+                changes[name] = kinds[name](float(raw)) if kinds[name] is int else float(raw)
             except ValueError:
-                raise InputError(f"train --loss {name}: expected a number, got {raw!r}") from None
-    return dataclasses.replace(weights, **changes)
+                raise InputError(f"train {option} {name}: expected a number, got {raw!r}") from None
+    return dataclasses.replace(value, **changes)
 
 
 def run_train(args: argparse.Namespace) -> int:

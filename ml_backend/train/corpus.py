@@ -25,13 +25,15 @@ import numpy as np
 import torch
 
 from ..errors import InputError
-from ..nets.config import DEG, CorpusConfig, NetDims
+from ..nets.config import DEG, PARSING_TARGETS, CorpusConfig, NetDims
 from ..regions import NUM_REGIONS
 from ..render.pose import pose_to_camera
+from ..render.projection import project
 from ..render.renderer import FaceRenderer
 from ..template import Template
 from ..uvmap import bilinear_stencil
 from ..video.crops import apply_crop, compose, crop_transform, transform_points
+from .pose_refit import refit_pose
 
 MAX_ACTIVE_BLENDSHAPES = 8
 """At most this many blendshapes are active in one frame (the Poisson draw is clipped)."""
@@ -43,6 +45,15 @@ TRANSLATION_XY_M = 0.02
 """Half-range of the face's lateral offset in the source frame (meters)."""
 BACKGROUND_GRID = 4
 """Control grid of the smooth random backgrounds."""
+CROP_REFIT_ITERATIONS = 12
+"""Levenberg-Marquardt iterations of the crop-camera pose behind "crop_render" parsing targets
+(``CorpusConfig.parsing_target``).  From the source camera's pose, 8 iterations brought 160
+frames of 40 identities (yaw up to 60 degrees) to a mean landmark residual of at most 0.19 px
+(median 0.04; 4 iterations: up to 1.4 px); 12 leave a margin.  The refit is most of the cost
+(~0.04 s per identity of 4 frames)."""
+CROP_REFIT_MAX_PX = 0.5
+"""A frame whose refitted pose leaves a larger mean landmark residual (px) keeps the warped
+parsing target instead (a non-converged refit would draw the face in the wrong place)."""
 BACKGROUND_VARIATION = 0.35
 """Amplitude of the background's smooth variation around its base color."""
 
@@ -227,8 +238,15 @@ class SyntheticCorpus:
         self.frames = corpus.frames_per_identity if frames is None else int(frames)
         if self.frames < 1:
             raise InputError(f"corpus: frames per identity must be >= 1, got {self.frames}")
+        if corpus.parsing_target not in PARSING_TARGETS:
+            raise InputError(
+                f"corpus: parsing_target {corpus.parsing_target!r} is not one of {PARSING_TARGETS}"
+            )
         self.sampler = uv_sampler(template)
         self.renderer = FaceRenderer.from_template(template, size_px=corpus.source_px)
+        self.crop_renderer = None
+        if corpus.parsing_target == "crop_render":
+            self.crop_renderer = FaceRenderer.from_template(template, size_px=self.crop_px)
 
     def __getitem__(self, index: int) -> Sample:
         rng = np.random.default_rng([self.seed, int(index)])
@@ -270,6 +288,8 @@ class SyntheticCorpus:
             landmarks.append(transform_points(lm68[f], matrix))
             dense.append(transform_points(lm468[f], matrix))
             crops.append(matrix)
+        if self.crop_renderer is not None:
+            parsing = self._crop_parsing(vertices, euler, translation, np.stack(dense), parsing)
         return Sample(
             images=np.stack(images).astype(np.float32),
             landmarks468=np.stack(dense).astype(np.float32),
@@ -283,6 +303,45 @@ class SyntheticCorpus:
             vertices=vertices.astype(np.float32),
             identity=identity,
         )
+
+    def _crop_parsing(
+        self,
+        vertices: np.ndarray,
+        euler: np.ndarray,
+        translation: np.ndarray,
+        landmarks_px: np.ndarray,
+        warped: list[np.ndarray],
+    ) -> list[np.ndarray]:
+        """Eq. 5's targets drawn in the crop camera ("crop_render", ``CorpusConfig.parsing_target``).
+
+        Args:
+            vertices: (N, V, 3) m true unposed frames; euler, translation: (N, 3) source-camera
+                poses (the refit's start); landmarks_px: (N, 468, 2) true crop landmarks;
+                warped: N (R, P, P) warped targets, kept for frames whose refit does not converge.
+
+        Returns:
+            N (R, P, P) float32 parsing maps: the crop renderer's, at the pose that puts the true
+            mesh's landmark vertices on ``landmarks_px``.
+        """
+        renderer = self.crop_renderer
+        points = torch.from_numpy(vertices).double()
+        target = torch.from_numpy(landmarks_px).double()
+        fit_e, fit_t = refit_pose(
+            points[:, renderer.landmarks468_idx],
+            torch.from_numpy(euler).double(),
+            torch.from_numpy(translation).double(),
+            target,
+            renderer.k.double(),
+            iterations=CROP_REFIT_ITERATIONS,
+        )
+        with torch.no_grad():
+            cam = pose_to_camera(points, fit_e, fit_t)
+            residual = (project(cam[:, renderer.landmarks468_idx], renderer.k.double()) - target).norm(dim=-1)
+            albedo = torch.full((3, 2, 2), 0.5, dtype=torch.float64)  # unused: the parsing map only
+            out = renderer(cam.float(), albedo.float(), torch.zeros(len(vertices), 27))
+        drawn = out.parsing.numpy().astype(np.float32)
+        converged = residual.mean(dim=-1).numpy() <= CROP_REFIT_MAX_PX
+        return [drawn[f] if converged[f] else warped[f] for f in range(len(vertices))]
 
 
 @dataclass(frozen=True)
