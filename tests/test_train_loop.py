@@ -96,9 +96,18 @@ def test_warm_start_continues_another_rows_steps(template, tmp_path: Path) -> No
         final, dims=dataclasses.replace(final.dims, landmark_lift=not prior.dims.landmark_lift)
     )
     loop.train(lifted, template, tmp_path / "lifted", device=device, init_from=warm / loop.CHECKPOINT_NAME)
-    other = dataclasses.replace(final, seed=6)
-    with pytest.raises(FormatError, match="same network dimensions, corpus settings and seed"):
-        loop.train(other, template, tmp_path / "other", device=device, init_from=warm / loop.CHECKPOINT_NAME)
+    # So do runs drawing eq. 5's targets another way (the sample stream is the same) ...
+    drawn = dataclasses.replace(final, corpus=dataclasses.replace(final.corpus, parsing_target="crop_render"))
+    loop.train(drawn, template, tmp_path / "drawn", device=device, init_from=warm / loop.CHECKPOINT_NAME)
+    # ... but not another seed or another corpus.
+    for other in (
+        dataclasses.replace(final, seed=6),
+        dataclasses.replace(final, corpus=dataclasses.replace(final.corpus, yaw_max_deg=30.0)),
+    ):
+        with pytest.raises(FormatError, match="same network dimensions, corpus settings and seed"):
+            loop.train(
+                other, template, tmp_path / "other", device=device, init_from=warm / loop.CHECKPOINT_NAME
+            )
 
 
 def test_training_device_names_the_problem() -> None:

@@ -182,9 +182,13 @@ def warm_start(
     the same sample stream.  Returns the source's config and state.
     """
     source_config, state = read_metadata(path)
-    # The landmark lift adds no weights, so a run may switch it on over nets trained without it.
+    # The landmark lift adds no weights, so a run may switch it on over nets trained without it;
+    # eq. 5's targets do not change the sample stream (images, landmarks, truth), so a row with
+    # the parsing loss may draw them another way than its warm-up did.
     comparable = replace(
-        source_config, dims=replace(source_config.dims, landmark_lift=config.dims.landmark_lift)
+        source_config,
+        dims=replace(source_config.dims, landmark_lift=config.dims.landmark_lift),
+        corpus=replace(source_config.corpus, parsing_target=config.corpus.parsing_target),
     )
     for part in ("dims", "corpus", "seed"):
         if getattr(comparable, part) != getattr(config, part):
