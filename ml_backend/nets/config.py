@@ -193,7 +193,11 @@ class LossWeights:
     1.254 mm against C's 1.101 (frame error +0.079 +- 0.005 mm), so eq. 5 harms row D through
     the only other shape it trains, the blendshape corrections, which row D (no eq. 7) leaves
     free to bend toward each frame's parsing boundaries.  Applied through the same second copy
-    of the frame meshes as ``parsing_to_weights``."""
+    of the frame meshes as ``parsing_to_weights``.  Measured with 0 (session 8, rows D and final
+    retrained on the shipped schedule, 50 x 8 held-out): D 1.553 mm (+0.020 +- 0.017 against C;
+    session 6's D: 1.549), model error 1.160 (1.109), expression error 0.0469 (0.0437), and the
+    final row 1.538 (1.500).  Eq. 5 on either shape path alone is worse than on both, so 1.0
+    stays the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
@@ -303,7 +307,9 @@ class CorpusConfig:
     Why: session 8's probe (``bench/probe_parsing_at_truth.py``) found the warped target leaves
     eq. 5 at 0.06-0.08 at the true face and pose, with a gradient of norm 1.5-3.4 there that is
     mostly per-frame edge noise, ten times its slope along the true identity direction (0.13-
-    0.20 at the template)."""
+    0.20 at the template).  Measured with "crop_render" (session 8, rows D and final retrained
+    on the shipped schedule, 50 x 8 held-out): D 1.568 mm (+0.035 +- 0.013 against C) and final
+    1.512, both worse than with "warped" (1.549, 1.500), so "warped" stays the default."""
 
 
 PARSING_TARGETS = ("warped", "crop_render")
