@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 10
+CONFIG_VERSION = 11
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -35,7 +35,8 @@ gradient into the identity correction).
 9: ``LossWeights.parsing_to_blendshapes`` (older configs read it as 1.0, the default: eq. 5's
 full gradient into the blendshape corrections).
 10: ``CorpusConfig.parsing_target`` (older configs read it as "warped", the targets they trained
-with)."""
+with).
+11: ``LossWeights.parsing_min_facing`` (older configs read it as 0: eq. 5 on every pixel)."""
 
 
 @dataclass(frozen=True)
@@ -198,6 +199,14 @@ class LossWeights:
     session 6's D: 1.549), model error 1.160 (1.109), expression error 0.0469 (0.0437), and the
     final row 1.538 (1.500).  Eq. 5 on either shape path alone is worse than on both, so 1.0
     stays the default."""
+    parsing_min_facing: float = 0.0
+    """Eq. 5 leaves out the pixels whose rendered surface faces the camera less than this
+    (cosine of the normal with the direction to the camera; ``RenderOutput.facing``; not in the
+    paper: 0 keeps every pixel, the default).  Why it exists: the rendered parsing map has no
+    visibility gradient, so at occlusion contours (the face outline, the nose, the chin seen
+    from above) eq. 5 moves the grazing surface's vertices instead of the contour; session 8
+    found row D's cost per identity correlating with the frames' head pitch (+0.26,
+    ``bench/probe_row_change.py``).  0.3 leaves out 4-5 % of the face's pixels."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
@@ -391,6 +400,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 2-7 trained eq. 5's full gradient into the identity: ``loss.parsing_to_identity`` reads as 1.0.
     Versions 2-8 trained it into the blendshape corrections: ``loss.parsing_to_blendshapes`` reads as 1.0.
     Versions 2-9 drew eq. 5's targets from the source frame: ``corpus.parsing_target`` reads as "warped".
+    Versions 2-10 applied eq. 5 to every pixel: ``loss.parsing_min_facing`` reads as 0.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -416,6 +426,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["loss"] = {**out["loss"], "parsing_to_blendshapes": 1.0}
     if version < 10 and isinstance(out.get("corpus"), dict):
         out["corpus"] = {**out["corpus"], "parsing_target": "warped"}
+    if version < 11 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "parsing_min_facing": 0.0}
     return out
 
 

@@ -52,6 +52,9 @@ class RenderOutput:
     tri_ids: (B, H, W) int64 visible triangle, -1 on background.
     albedo: (B, 3, H, W) unshaded texture samples (0 on background).
     shading: (B, 3, H, W) SH irradiance (0 on background).
+    facing: (B, 1, H, W) cosine between the surface normal and the direction to the camera,
+        1 facing it, near 0 at occlusion contours (grazing surfaces), 0 on background; not
+        differentiable.
     landmarks68: (B, 68, 2) pixels, or None when the renderer has no 68-landmark vertices.
     landmarks468: (B, 468, 2) pixels, or None.
     """
@@ -64,6 +67,7 @@ class RenderOutput:
     tri_ids: torch.Tensor
     albedo: torch.Tensor
     shading: torch.Tensor
+    facing: torch.Tensor
     landmarks68: torch.Tensor | None
     landmarks468: torch.Tensor | None
 
@@ -233,6 +237,10 @@ class FaceRenderer(torch.nn.Module):
         normals = interpolate(vertex_normals(vertices_cam_m, self.faces), self.faces, frags, bary)
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
+        with torch.no_grad():
+            surface = interpolate(vertices_cam_m, self.faces, frags, bary)
+            to_camera = -surface / torch.sqrt((surface * surface).sum(-1, keepdim=True) + NORMAL_EPS)
+            facing_px = (normals * to_camera).sum(-1, keepdim=True)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
         if parsing_vertices_cam_m is None:
             albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags)
@@ -257,11 +265,21 @@ class FaceRenderer(torch.nn.Module):
         mask_px = self.mask_faces[frags.face].unsqueeze(1)
         ones = color.new_ones(frags.pixel.shape[0], 1)
         packed = torch.cat(
-            [color, albedo_px, shading, parsing_px, depth_m.unsqueeze(1), mask_px, ones], dim=1
+            [
+                color,
+                albedo_px,
+                shading,
+                parsing_px,
+                depth_m.unsqueeze(1),
+                mask_px,
+                facing_px.to(color.dtype),
+                ones,
+            ],
+            dim=1,
         )
         planes = scatter_image(packed, frags, shape)
-        image, albedo, shading_image, parsing, depth, mask, coverage = planes.split(
-            [3, 3, 3, NUM_REGIONS, 1, 1, 1], dim=1
+        image, albedo, shading_image, parsing, depth, mask, facing, coverage = planes.split(
+            [3, 3, 3, NUM_REGIONS, 1, 1, 1, 1], dim=1
         )
         parsing_bg = torch.zeros(NUM_REGIONS, 1, 1, dtype=color.dtype, device=color.device)
         parsing_bg[Region.BACKGROUND] = 1.0
@@ -276,6 +294,7 @@ class FaceRenderer(torch.nn.Module):
             tri_ids=tri_ids,
             albedo=albedo,
             shading=shading_image,
+            facing=facing,
             landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )

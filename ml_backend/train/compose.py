@@ -322,6 +322,16 @@ class JointModel(nn.Module):
         return loss_terms(rec, batch, self.face, self.ablation, self.loss_weights, gradient_blendshapes)
 
 
+def parsing_pixels(render: RenderOutput, weights: LossWeights) -> torch.Tensor | None:
+    """(F, 1, H, W) 0/1 weights of eq. 5's pixels: 0 where the rendered surface faces the camera
+    less than ``LossWeights.parsing_min_facing`` (occlusion contours), 1 elsewhere and on the
+    background; None when the threshold is 0 (every pixel, as in the paper)."""
+    if weights.parsing_min_facing <= 0.0:
+        return None
+    contour = (render.coverage > 0) & (render.facing < weights.parsing_min_facing)
+    return (~contour).to(render.parsing.dtype)
+
+
 def loss_terms(
     rec: Reconstruction,
     batch: Batch,
@@ -350,7 +360,9 @@ def loss_terms(
     terms.update(landmark_terms(rec, target, face, weights))
     if ablation.parsing_loss:
         terms["parsing"] = losses.parsing_loss(
-            render.parsing, batch.parsing.reshape(-1, *batch.parsing.shape[2:])
+            render.parsing,
+            batch.parsing.reshape(-1, *batch.parsing.shape[2:]),
+            parsing_pixels(render, weights),
         )
     if ablation.shape_corrections:
         smoothed = rec.model.delta0 if weights.smoothness_includes_lift else rec.model.predicted_delta0()

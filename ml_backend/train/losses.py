@@ -100,7 +100,9 @@ def landmark_l2(predicted_px: torch.Tensor, target_px: torch.Tensor, image_px: i
     return (diff * diff).sum(-1).mean()
 
 
-def parsing_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def parsing_loss(
+    predicted: torch.Tensor, target: torch.Tensor, pixel_weights: torch.Tensor | None = None
+) -> torch.Tensor:
     """Eq. 5, L_pa: ``mean_n || I_n^pa - I^_n^pa ||_2`` on per-region probability maps.
 
     The l2 norm of each frame's map difference is divided by sqrt(H W), i.e. it is the RMS
@@ -109,13 +111,23 @@ def parsing_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     Args:
         predicted: (F, R, H, W) rendered parsing probabilities R(S^, n, T).
         target: (F, R, H, W) ground-truth parsing map, one-hot (or soft) over the R regions.
+        pixel_weights: (F, 1, H, W) per-pixel weights of the difference (not in the paper;
+            ``LossWeights.parsing_min_facing`` leaves out occlusion contours), or None (all 1).
     """
     if predicted.shape != target.shape or predicted.ndim != 4:
         raise InputError(
             f"parsing loss: maps must both be (F, R, H, W), got {tuple(predicted.shape)} and {tuple(target.shape)}"
         )
+    difference = predicted - target
+    if pixel_weights is not None:
+        if pixel_weights.shape != (predicted.shape[0], 1, *predicted.shape[2:]):
+            raise InputError(
+                f"parsing loss: pixel weights must be (F, 1, H, W) for maps {tuple(predicted.shape)}, "
+                f"got {tuple(pixel_weights.shape)}"
+            )
+        difference = difference * pixel_weights
     pixels = predicted.shape[-1] * predicted.shape[-2]
-    return (_l2(predicted - target, dim=(1, 2, 3)) / pixels**0.5).mean()
+    return (_l2(difference, dim=(1, 2, 3)) / pixels**0.5).mean()
 
 
 def laplacian_smoothness(delta0_m: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
