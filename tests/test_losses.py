@@ -70,6 +70,14 @@ def test_parsing_loss_identical_and_disjoint() -> None:
     assert losses.parsing_loss(onehot, onehot).item() < 1e-3
     wrong = torch.nn.functional.one_hot((labels + 1) % 8, 8).permute(0, 3, 1, 2).float()
     assert losses.parsing_loss(wrong, onehot).item() == pytest.approx(math.sqrt(2.0), rel=1e-4)
+    # pixel weights: all ones change nothing, a zero frame drops out, a bad shape is named
+    ones = torch.ones(2, 1, 16, 16)
+    assert losses.parsing_loss(wrong, onehot, ones).item() == pytest.approx(math.sqrt(2.0), rel=1e-4)
+    half = ones.clone()
+    half[:, :, :8] = 0.0
+    assert losses.parsing_loss(wrong, onehot, half).item() == pytest.approx(1.0, rel=1e-4)
+    with pytest.raises(InputError, match="pixel weights"):
+        losses.parsing_loss(wrong, onehot, torch.ones(2, 8, 16, 16))
 
 
 def test_laplacian_rigid_translation_is_free() -> None:

@@ -119,6 +119,8 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
     assert TrainingConfig.from_versioned_dict(version8, 8).loss.parsing_to_blendshapes == 1.0
     version9 = {**current, "corpus": {k: v for k, v in current["corpus"].items() if k != "parsing_target"}}
     assert TrainingConfig.from_versioned_dict(version9, 9).corpus.parsing_target == "warped"
+    version10 = {**current, "loss": {k: v for k, v in current["loss"].items() if k != "parsing_min_facing"}}
+    assert TrainingConfig.from_versioned_dict(version10, 10).loss.parsing_min_facing == 0.0
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

@@ -170,6 +170,30 @@ def test_vertex_normals_of_sphere_are_radial_and_sh_is_uniform_for_ambient() -> 
     assert math.isclose(A_0 * C_0 * 0.8, 0.8 * math.sqrt(math.pi) / 2)
 
 
+def test_facing_is_one_toward_the_camera_and_falls_to_zero_at_the_silhouette() -> None:
+    """``RenderOutput.facing`` of a sphere straight ahead: ~1 at the center of its disc, near 0 at
+    its outline (the occlusion contour), 0 on the background; the parsing map's contour pixels
+    are what ``LossWeights.parsing_min_facing`` leaves out of eq. 5."""
+    from ml_backend.nets.config import LossWeights
+    from ml_backend.train.compose import parsing_pixels
+
+    mesh = uv_sphere(24, 48, 0.1)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, size_px=64, dtype=F64)
+    cam = torch.as_tensor(mesh.vertices, dtype=F64)[None] + torch.tensor([0.0, 0.0, 0.6], dtype=F64)
+    out = renderer(cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64))
+    facing, covered = out.facing[0, 0], out.coverage[0, 0] > 0
+    assert facing[32, 32] > 0.98 and (facing[~covered] == 0).all()
+    assert facing[covered].min() < 0.35 and (facing[covered] > -1e-6).all()
+    rows = covered.nonzero()[:, 0]
+    assert facing[rows.min(), 32] < facing[rows.min() + 4, 32] < facing[32, 32]  # falling toward the rim
+    assert parsing_pixels(out, LossWeights()) is None  # default: every pixel
+    keep = parsing_pixels(out, LossWeights(parsing_min_facing=0.3))[0, 0]
+    assert (keep[~covered] == 1).all() and (keep[covered & (facing < 0.3)] == 0).all()
+    assert (keep[covered & (facing >= 0.3)] == 1).all() and 0 < (
+        keep[covered] == 0
+    ).sum() < covered.sum() // 4
+
+
 def test_bad_inputs_raise() -> None:
     mesh, renderer = _front_grid()
     cam = torch.zeros(1, len(mesh.vertices) + 1, 3, dtype=F64)
