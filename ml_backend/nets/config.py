@@ -206,7 +206,11 @@ class LossWeights:
     visibility gradient, so at occlusion contours (the face outline, the nose, the chin seen
     from above) eq. 5 moves the grazing surface's vertices instead of the contour; session 8
     found row D's cost per identity correlating with the frames' head pitch (+0.26,
-    ``bench/probe_row_change.py``).  0.3 leaves out 4-5 % of the face's pixels."""
+    ``bench/probe_row_change.py``).  0.3 leaves out 4-5 % of the face's pixels.  Measured with
+    0.3 (session 8, rows D and final retrained on the shipped schedule, 50 x 8 held-out): D
+    1.566 mm (+0.033 +- 0.015 against C) and final 1.504, no better than every pixel (1.549,
+    1.500); the same identities lead D's change and it still tracks pitch (+0.21), so the
+    contours are not the cause, and 0 stays the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
