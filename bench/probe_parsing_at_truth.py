@@ -54,11 +54,12 @@ def landmark_at_truth(renderer, posed, target_px, image_px: int):
 
     from ml_backend.render.pose import pose_to_camera
     from ml_backend.render.projection import project
+    from ml_backend.train import losses
 
     vertices, euler, shift = posed
     delta = torch.zeros(vertices.shape[1], 3, requires_grad=True)
     points = project(pose_to_camera(vertices + delta, euler, shift)[:, renderer.landmarks468_idx], renderer.k)
-    value = ((points - target_px) / image_px).square().sum(-1).mean()
+    value = losses.landmark_l2(points, target_px, image_px)
     residual = float((points.detach() - target_px).norm(dim=-1).mean())
     return residual, torch.autograd.grad(value, delta)[0]
 
@@ -103,12 +104,10 @@ def main() -> None:
         towards_truth = torch.from_numpy(s.identity.neutral - template.neutral).float()
         unit = towards_truth / towards_truth.norm()
         value, g_parsing = eq5_at(renderer, posed, target_parsing, albedo, torch.zeros_like(towards_truth))
-        slopes = [
-            float((eq5_at(renderer, posed, target_parsing, albedo, -t * towards_truth)[1] * unit).sum())
-            for t in (1.0, 0.5)
-        ]
-        at_template = eq5_at(renderer, posed, target_parsing, albedo, -towards_truth)[0]
-        along.append((at_template, *slopes, float((g_parsing * unit).sum())))
+        at_template, g_template = eq5_at(renderer, posed, target_parsing, albedo, -towards_truth)
+        g_half = eq5_at(renderer, posed, target_parsing, albedo, -0.5 * towards_truth)[1]
+        slopes = [float((g * unit).sum()) for g in (g_template, g_half, g_parsing)]
+        along.append((at_template, *slopes))
         residual, g_lm = landmark_at_truth(renderer, posed, target_lm.float(), config.dims.image_px)
         grads["parsing"].append(g_parsing.numpy().ravel())
         grads["landmark"].append(g_lm.numpy().ravel())

@@ -180,7 +180,9 @@ def test_facing_is_one_toward_the_camera_and_falls_to_zero_at_the_silhouette() -
     mesh = uv_sphere(24, 48, 0.1)
     renderer = FaceRenderer(mesh.faces, mesh.uv, size_px=64, dtype=F64)
     cam = torch.as_tensor(mesh.vertices, dtype=F64)[None] + torch.tensor([0.0, 0.0, 0.6], dtype=F64)
-    out = renderer(cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64))
+    out = renderer(
+        cam, torch.ones(3, 2, 2, dtype=F64), neutral_sh(1, device="cpu", dtype=F64), with_facing=True
+    )
     facing, covered = out.facing[0, 0], out.coverage[0, 0] > 0
     assert facing[32, 32] > 0.98 and (facing[~covered] == 0).all()
     assert facing[covered].min() < 0.35 and (facing[covered] > -1e-6).all()

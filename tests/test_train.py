@@ -120,6 +120,14 @@ def test_crop_render_parsing_targets_are_the_crop_renderers_map_of_the_true_face
         SyntheticCorpus(template, replace(config.corpus, parsing_target="blurred"), config.dims, seed=11)
 
 
+def test_parsing_min_facing_leaves_the_contours_out_of_eq5(template) -> None:
+    """The joint model renders ``facing`` when eq. 5 needs it, and leaving the contour pixels out
+    lowers eq. 5 (they are part of its difference)."""
+    with_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.0)
+    without_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.3)
+    assert 0.0 < without_contours < with_contours
+
+
 def test_train_overrides_set_loss_and_corpus_fields_and_name_bad_ones() -> None:
     from ml_backend.nets.config import LossWeights
     from ml_backend.train.cli import field_overrides

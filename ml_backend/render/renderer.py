@@ -54,7 +54,7 @@ class RenderOutput:
     shading: (B, 3, H, W) SH irradiance (0 on background).
     facing: (B, 1, H, W) cosine between the surface normal and the direction to the camera,
         1 facing it, near 0 at occlusion contours (grazing surfaces), 0 on background; not
-        differentiable.
+        differentiable; None unless the render asked for it (``with_facing``).
     landmarks68: (B, 68, 2) pixels, or None when the renderer has no 68-landmark vertices.
     landmarks468: (B, 468, 2) pixels, or None.
     """
@@ -67,7 +67,7 @@ class RenderOutput:
     tri_ids: torch.Tensor
     albedo: torch.Tensor
     shading: torch.Tensor
-    facing: torch.Tensor
+    facing: torch.Tensor | None
     landmarks68: torch.Tensor | None
     landmarks468: torch.Tensor | None
 
@@ -191,6 +191,7 @@ class FaceRenderer(torch.nn.Module):
         parsing_vertices_cam_m: torch.Tensor | None = None,
         albedo_detail_uv: torch.Tensor | None = None,
         detail_uv_gradient: float = 1.0,
+        with_facing: bool = False,
     ) -> RenderOutput:
         """Render a batch.
 
@@ -209,6 +210,7 @@ class FaceRenderer(torch.nn.Module):
             albedo_detail_uv: (B, 3, Ht, Wt) added to ``albedo_uv`` (the same size), sampled
                 at the same pixels with the UV's gradient (so the geometry's) scaled by
                 ``detail_uv_gradient``; the values and the texture gradients are unchanged.
+            with_facing: also return ``RenderOutput.facing`` (one more interpolation per pixel).
 
         Returns:
             :class:`RenderOutput`.
@@ -237,10 +239,6 @@ class FaceRenderer(torch.nn.Module):
         normals = interpolate(vertex_normals(vertices_cam_m, self.faces), self.faces, frags, bary)
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
-        with torch.no_grad():
-            surface = interpolate(vertices_cam_m, self.faces, frags, bary)
-            to_camera = -surface / torch.sqrt((surface * surface).sum(-1, keepdim=True) + NORMAL_EPS)
-            facing_px = (normals * to_camera).sum(-1, keepdim=True)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
         if parsing_vertices_cam_m is None:
             albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags)
@@ -264,22 +262,12 @@ class FaceRenderer(torch.nn.Module):
         # One scatter for every per-pixel output (cheaper than one per output, forward and backward).
         mask_px = self.mask_faces[frags.face].unsqueeze(1)
         ones = color.new_ones(frags.pixel.shape[0], 1)
-        packed = torch.cat(
-            [
-                color,
-                albedo_px,
-                shading,
-                parsing_px,
-                depth_m.unsqueeze(1),
-                mask_px,
-                facing_px.to(color.dtype),
-                ones,
-            ],
-            dim=1,
-        )
-        planes = scatter_image(packed, frags, shape)
-        image, albedo, shading_image, parsing, depth, mask, facing, coverage = planes.split(
-            [3, 3, 3, NUM_REGIONS, 1, 1, 1, 1], dim=1
+        channels = [color, albedo_px, shading, parsing_px, depth_m.unsqueeze(1), mask_px, ones]
+        if with_facing:
+            channels.insert(-1, self._facing(vertices_cam_m, normals, frags, bary).to(color.dtype))
+        planes = scatter_image(torch.cat(channels, dim=1), frags, shape)
+        image, albedo, shading_image, parsing, depth, mask, *facing, coverage = planes.split(
+            [c.shape[1] for c in channels], dim=1
         )
         parsing_bg = torch.zeros(NUM_REGIONS, 1, 1, dtype=color.dtype, device=color.device)
         parsing_bg[Region.BACKGROUND] = 1.0
@@ -294,10 +282,20 @@ class FaceRenderer(torch.nn.Module):
             tri_ids=tri_ids,
             albedo=albedo,
             shading=shading_image,
-            facing=facing,
+            facing=facing[0] if with_facing else None,
             landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )
+
+    def _facing(
+        self, vertices_cam_m: torch.Tensor, normals: torch.Tensor, frags: Fragments, bary: torch.Tensor
+    ) -> torch.Tensor:
+        """(P, 1) per covered pixel: its unit normal ``normals (P, 3)`` dotted with the unit
+        direction from its surface point to the camera (no gradient)."""
+        with torch.no_grad():
+            surface = interpolate(vertices_cam_m, self.faces, frags, bary)
+            to_camera = -surface / torch.sqrt((surface * surface).sum(-1, keepdim=True) + NORMAL_EPS)
+            return (normals * to_camera).sum(-1, keepdim=True)
 
     def _sample_maps(
         self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments

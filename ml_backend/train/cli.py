@@ -118,7 +118,7 @@ def field_overrides(value: Any, items: list[str], option: str) -> Any:
             changes[name] = raw
         else:
             try:
-                changes[name] = kinds[name](float(raw)) if kinds[name] is int else float(raw)
+                changes[name] = kinds[name](raw)
             except ValueError:
                 raise InputError(f"train {option} {name}: expected a number, got {raw!r}") from None
     return dataclasses.replace(value, **changes)

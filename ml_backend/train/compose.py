@@ -286,6 +286,7 @@ class JointModel(nn.Module):
             parsing_vertices_cam_m=self._parsing_vertices(model, track, weights),
             albedo_detail_uv=detail,
             detail_uv_gradient=self.loss_weights.albedo_correction_to_geometry,
+            with_facing=self.ablation.parsing_loss and self.loss_weights.parsing_min_facing > 0.0,
         )
         return Reconstruction(model, track, shapes, render)
 
@@ -328,6 +329,8 @@ def parsing_pixels(render: RenderOutput, weights: LossWeights) -> torch.Tensor |
     background; None when the threshold is 0 (every pixel, as in the paper)."""
     if weights.parsing_min_facing <= 0.0:
         return None
+    if render.facing is None:
+        raise InputError("parsing_min_facing needs the render's facing: render with with_facing=True")
     contour = (render.coverage > 0) & (render.facing < weights.parsing_min_facing)
     return (~contour).to(render.parsing.dtype)
 

@@ -337,8 +337,8 @@ class SyntheticCorpus:
         with torch.no_grad():
             cam = pose_to_camera(points, fit_e, fit_t)
             residual = (project(cam[:, renderer.landmarks468_idx], renderer.k.double()) - target).norm(dim=-1)
-            albedo = torch.full((3, 2, 2), 0.5, dtype=torch.float64)  # unused: the parsing map only
-            out = renderer(cam.float(), albedo.float(), torch.zeros(len(vertices), 27))
+            albedo = torch.full((3, 2, 2), 0.5)  # unused: the parsing map only
+            out = renderer(cam.float(), albedo, torch.zeros(len(vertices), 27))
         drawn = out.parsing.numpy().astype(np.float32)
         converged = residual.mean(dim=-1).numpy() <= CROP_REFIT_MAX_PX
         return [drawn[f] if converged[f] else warped[f] for f in range(len(vertices))]
