@@ -295,6 +295,36 @@ def test_parsing_vertices_carry_the_parsing_gradient_and_change_no_output() -> N
         )
 
 
+def test_parsing_map_is_the_forward_passs_parsing_with_its_own_visibility() -> None:
+    """``parsing_map``: the same map and gradient as ``forward``'s, at any pose it is given."""
+    mesh = uv_sphere(5, 7, 0.12)
+    labels = np.random.default_rng(0).integers(0, NUM_REGIONS, (6, 6)).astype(np.uint8)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, parsing_uv=labels, size_px=SIZE, dtype=F64)
+    euler = torch.tensor([[0.2, -0.3, 0.1], [-0.4, 0.5, 0.0]], dtype=F64)
+    translation = torch.tensor([[0.01, -0.02, 1.2], [0.0, 0.08, 1.0]], dtype=F64)  # a second pose
+    albedo = torch.rand(3, 6, 6, generator=torch.Generator().manual_seed(0), dtype=F64)
+    probe = torch.rand(2, NUM_REGIONS, SIZE, SIZE, generator=torch.Generator().manual_seed(1), dtype=F64)
+
+    def run(alone: bool):
+        vertices = torch.as_tensor(mesh.vertices, dtype=F64).expand(2, -1, -1).clone().requires_grad_(True)
+        cam = pose_to_camera(vertices, euler, translation)
+        parsing = (
+            renderer.parsing_map(cam)
+            if alone
+            else renderer(cam, albedo, neutral_sh(2, device="cpu", dtype=F64)).parsing
+        )
+        (parsing * probe).sum().backward()
+        return parsing, vertices.grad
+
+    alone, alone_grad = run(True)
+    full, full_grad = run(False)
+    torch.testing.assert_close(alone, full)
+    torch.testing.assert_close(alone_grad, full_grad)
+    assert 0 < (alone[1, Region.BACKGROUND] == 1).float().mean() < 1 and alone_grad.abs().max() > 0
+    with pytest.raises(InputError, match="camera-frame meters"):
+        renderer.parsing_map(torch.zeros(1, 3, 3, dtype=F64))
+
+
 def test_albedo_detail_sends_the_geometry_only_the_configured_uv_gradient() -> None:
     """``albedo_detail_uv``: the render is that of the summed albedo; only the detail's pull on the UV is scaled."""
     mesh = uv_sphere(5, 7, 0.12)

@@ -128,6 +128,23 @@ def test_parsing_min_facing_leaves_the_contours_out_of_eq5(template) -> None:
     assert 0.0 < without_contours < with_contours
 
 
+def test_parsing_at_refit_pose_trains_the_shapes_at_the_pose_that_fits_the_landmarks(template) -> None:
+    """``parsing_at_refit_pose``: eq. 5 is rendered at the landmark-refitted pose, which lines the
+    untrained nets' face up with the targets better than TrackNet's pose does; it trains D_S and
+    sends TrackNet nothing (its pose is the refit's, its weights' share is 0); the landmark
+    terms reuse the same refit."""
+    at_fit, fit_grads = _joint_gradients(template, "parsing", parsing_at_refit_pose=True)
+    at_net, net_grads = _joint_gradients(template, "parsing", parsing_at_refit_pose=False)
+    assert 0.0 < at_fit < at_net
+    assert fit_grads["tracknet"].abs().max() == 0 < net_grads["tracknet"].abs().max()
+    assert fit_grads["shape_decoder"].abs().max() > 0
+    refit_fit, _ = _joint_gradients(template, "landmark_refit", parsing_at_refit_pose=True)
+    refit_net, _ = _joint_gradients(template, "landmark_refit", parsing_at_refit_pose=False)
+    assert refit_fit == pytest.approx(refit_net, rel=1e-6)
+    with pytest.raises(InputError, match="set one of them"):
+        _joint_gradients(template, "parsing", parsing_at_refit_pose=True, parsing_min_facing=0.3)
+
+
 def test_train_overrides_set_loss_and_corpus_fields_and_name_bad_ones() -> None:
     from ml_backend.nets.config import LossWeights
     from ml_backend.train.cli import field_overrides

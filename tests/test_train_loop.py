@@ -49,6 +49,7 @@ def test_training_runs_resumes_exactly_and_logs(template, tmp_path: Path) -> Non
     assert (straight / loop.PNG_NAME).stat().st_size > 1000
     record = json.loads((straight / loop.RECORD_NAME).read_text())
     assert record["finished"] and record["seed"] == 5 and "photometric" in record["final_losses"]
+    assert record["bf16_autocast"] is False  # tiny_config asks for float32
 
     interrupted = tmp_path / "interrupted"
     first = loop.train(config, template, interrupted, device=device, time_budget_s=0.0)
@@ -121,3 +122,22 @@ def test_training_device_names_the_problem() -> None:
     else:
         with pytest.raises(InputError, match="no CUDA device"):
             training_device("cuda")
+
+
+def test_bf16_autocast_is_used_only_where_it_is_native(monkeypatch, caplog) -> None:
+    """A bf16 request is honoured on hardware that computes bf16 natively and refused, with a
+    warning that says why, where it would be emulated (5x slower on an AVX2 CPU)."""
+    from ml_backend.train import precision
+
+    cpu = torch.device("cpu")
+    assert precision.training_autocast(False, cpu) is False
+    monkeypatch.setattr(precision, "native_bf16", lambda device: True)
+    assert precision.training_autocast(True, cpu) is True
+    monkeypatch.setattr(precision, "native_bf16", lambda device: False)
+    with caplog.at_level("WARNING", logger=precision.__name__):
+        assert precision.training_autocast(True, cpu) is False
+    assert "no native bf16" in caplog.text and "--no-bf16" in caplog.text
+    monkeypatch.undo()
+    assert (
+        isinstance(precision.native_bf16(cpu), bool) and precision.native_bf16(torch.device("meta")) is False
+    )

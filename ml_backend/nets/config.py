@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 11
+CONFIG_VERSION = 12
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -36,7 +36,9 @@ gradient into the identity correction).
 full gradient into the blendshape corrections).
 10: ``CorpusConfig.parsing_target`` (older configs read it as "warped", the targets they trained
 with).
-11: ``LossWeights.parsing_min_facing`` (older configs read it as 0: eq. 5 on every pixel)."""
+11: ``LossWeights.parsing_min_facing`` (older configs read it as 0: eq. 5 on every pixel).
+12: ``LossWeights.parsing_at_refit_pose`` (older configs read it as False: eq. 5 at TrackNet's
+pose)."""
 
 
 @dataclass(frozen=True)
@@ -211,6 +213,17 @@ class LossWeights:
     1.566 mm (+0.033 +- 0.015 against C) and final 1.504, no better than every pixel (1.549,
     1.500); the same identities lead D's change and it still tracks pitch (+0.21), so the
     contours are not the cause, and 0 stays the default."""
+    parsing_at_refit_pose: bool = False
+    """Whether eq. 5 renders its parsing map at each frame's refitted pose (the rigid pose that
+    best fits the frame's landmarks, ``ml_backend.train.pose_refit``, held fixed) instead of
+    TrackNet's (False, the paper's and the default).  Eq. 5 then trains the shapes only (at the
+    scales the ``parsing_to_*`` fields give); TrackNet's pose learns from the landmark terms and
+    the photometric ones.  Why it exists: the same split as ``landmark_refit``.  At TrackNet's
+    pose the frames keep several pixels of pose error (session 6's rows: ~2 px RMS landmark
+    error at TrackNet's pose against ~0.5 px at the refitted one), and eq. 5's shape gradient
+    tries to fix that misalignment with the face's shape; session 8 found row D's cost per
+    identity tracking head pitch, the pose TrackNet learns slowest.  Costs one more
+    rasterization per frame and step (``FaceRenderer.parsing_map``)."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
@@ -356,7 +369,8 @@ class OptimConfig:
     checkpoint_every: int = 200
     log_every: int = 10
     bf16_autocast: bool = True
-    """bf16 autocast for the convolutions (CPU), the losses stay float32."""
+    """bf16 autocast for the convolutions, the losses stay float32; a request that training
+    honours only where the device computes bf16 natively (``ml_backend.train.precision``)."""
 
 
 @dataclass(frozen=True)
@@ -405,6 +419,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 2-8 trained it into the blendshape corrections: ``loss.parsing_to_blendshapes`` reads as 1.0.
     Versions 2-9 drew eq. 5's targets from the source frame: ``corpus.parsing_target`` reads as "warped".
     Versions 2-10 applied eq. 5 to every pixel: ``loss.parsing_min_facing`` reads as 0.
+    Versions 2-11 rendered eq. 5 at TrackNet's pose: ``loss.parsing_at_refit_pose`` reads as False.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -432,6 +447,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["corpus"] = {**out["corpus"], "parsing_target": "warped"}
     if version < 11 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "parsing_min_facing": 0.0}
+    if version < 12 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "parsing_at_refit_pose": False}
     return out
 
 

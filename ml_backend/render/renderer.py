@@ -269,15 +269,13 @@ class FaceRenderer(torch.nn.Module):
         image, albedo, shading_image, parsing, depth, mask, *facing, coverage = planes.split(
             [c.shape[1] for c in channels], dim=1
         )
-        parsing_bg = torch.zeros(NUM_REGIONS, 1, 1, dtype=color.dtype, device=color.device)
-        parsing_bg[Region.BACKGROUND] = 1.0
         if background is not None:
             image = image + (1.0 - coverage) * background
         return RenderOutput(
             image=image,
             mask=mask,
             coverage=coverage,
-            parsing=parsing + (1.0 - coverage) * parsing_bg,
+            parsing=_with_background_region(parsing, coverage),
             depth=depth,
             tri_ids=tri_ids,
             albedo=albedo,
@@ -296,6 +294,37 @@ class FaceRenderer(torch.nn.Module):
             surface = interpolate(vertices_cam_m, self.faces, frags, bary)
             to_camera = -surface / torch.sqrt((surface * surface).sum(-1, keepdim=True) + NORMAL_EPS)
             return (normals * to_camera).sum(-1, keepdim=True)
+
+    def parsing_map(self, vertices_cam_m: torch.Tensor) -> torch.Tensor:
+        """The rendered parsing map R(S, n, T) alone, with the visibility of these vertices.
+
+        For eq. 5 at a pose other than the image's (``LossWeights.parsing_at_refit_pose``): one
+        rasterization and one texture lookup, no shading.
+
+        Args:
+            vertices_cam_m: (B, V, 3) posed vertices in the OpenCV camera frame, meters.
+
+        Returns:
+            (B, NUM_REGIONS, H, W) per-region probabilities, background pixels one-hot
+            BACKGROUND; equal to ``forward(vertices_cam_m, ...).parsing``.
+        """
+        if vertices_cam_m.ndim != 3 or vertices_cam_m.shape[1:] != (self.uv.shape[0], 3):
+            raise InputError(
+                f"vertices must be (B, {self.uv.shape[0]}, 3) camera-frame meters, got "
+                f"{tuple(vertices_cam_m.shape)}; pose them with ml_backend.render.pose.pose_to_camera"
+            )
+        n_batch = vertices_cam_m.shape[0]
+        frags = fragments_from_ids(self.rasterize(vertices_cam_m))
+        bary, _ = perspective_barycentrics(
+            project(vertices_cam_m, self.k), vertices_cam_m[..., 2], self.faces, frags
+        )
+        uv_px = interpolate(self.uv, self.faces, frags, bary)
+        parsing_px = sample_texture(self.parsing_onehot.expand(n_batch, -1, -1, -1), uv_px, frags)
+        ones = parsing_px.new_ones(frags.pixel.shape[0], 1)
+        planes = scatter_image(
+            torch.cat([parsing_px, ones], dim=1), frags, (n_batch, self.size_px, self.size_px)
+        )
+        return _with_background_region(planes[:, :NUM_REGIONS], planes[:, NUM_REGIONS:])
 
     def _sample_maps(
         self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments
@@ -323,3 +352,10 @@ class FaceRenderer(torch.nn.Module):
         if sh.shape[0] != n_batch:
             raise InputError(f"SH coefficients must be ({n_batch}, 27), got {tuple(sh.shape)}")
         return n_batch
+
+
+def _with_background_region(parsing: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
+    """(B, NUM_REGIONS, H, W) parsing samples with the uncovered pixels one-hot BACKGROUND."""
+    background = torch.zeros(NUM_REGIONS, 1, 1, dtype=parsing.dtype, device=parsing.device)
+    background[Region.BACKGROUND] = 1.0
+    return parsing + (1.0 - coverage) * background

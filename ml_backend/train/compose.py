@@ -202,6 +202,10 @@ class Reconstruction:
     track: TrackParams
     shapes: torch.Tensor
     render: RenderOutput
+    fit_pose: tuple[torch.Tensor, torch.Tensor] | None = None
+    """(euler (F, 3), translation (F, 3)) each frame's pose refitted to its landmarks
+    (:func:`.pose_refit.refit_pose`), when the reconstruction needed it; the landmark terms
+    reuse it."""
 
 
 class JointModel(nn.Module):
@@ -216,6 +220,11 @@ class JointModel(nn.Module):
         weights: LossWeights,
     ) -> None:
         super().__init__()
+        if weights.parsing_at_refit_pose and weights.parsing_min_facing > 0.0:
+            raise InputError(
+                "LossWeights.parsing_min_facing reads the image's render, which parsing_at_refit_pose does "
+                "not use for eq. 5: set one of them"
+            )
         self.loss_weights = weights
         self.modelnet = modelnet
         self.tracknet = tracknet
@@ -279,41 +288,63 @@ class JointModel(nn.Module):
             # R_0^t carries the UV gradient; the corrections are sampled at the same place without it.
             prior_albedo = model.mean_albedo
             detail = albedo - prior_albedo
+        at_fit = (
+            self.ablation.parsing_loss and self.loss_weights.parsing_at_refit_pose and torch.is_grad_enabled()
+        )
         render = self.face.renderer(
             cam,
             prior_albedo,
             track.sh,
-            parsing_vertices_cam_m=self._parsing_vertices(model, track, weights),
+            parsing_vertices_cam_m=None if at_fit else self._parsing_vertices(model, track, weights),
             albedo_detail_uv=detail,
             detail_uv_gradient=self.loss_weights.albedo_correction_to_geometry,
             with_facing=self.ablation.parsing_loss and self.loss_weights.parsing_min_facing > 0.0,
         )
-        return Reconstruction(model, track, shapes, render)
+        if not at_fit:
+            return Reconstruction(model, track, shapes, render)
+        if landmarks468 is None:
+            raise InputError(
+                "LossWeights.parsing_at_refit_pose refits each frame's pose to its landmarks: pass the "
+                "frames' 468 landmarks to reconstruct()"
+            )
+        fit_pose = refit_pose(
+            shapes[:, self.face.renderer.landmarks468_idx],
+            track.euler_rad,
+            track.translation_m,
+            landmarks468.reshape(b * n, *landmarks468.shape[2:]),
+            self.face.renderer.k,
+        )
+        routed = self._parsing_shapes(model, weights)
+        parsing = self.face.renderer.parsing_map(pose_to_camera(routed, *fit_pose))
+        return Reconstruction(model, track, shapes, replace(render, parsing=parsing), fit_pose)
 
     def _parsing_vertices(
         self, model: Personalized, track: TrackParams, weights: torch.Tensor
     ) -> torch.Tensor | None:
         """(B * N, V, 3) camera-frame vertices for the rendered parsing map of eq. 5, or None.
 
-        Equal in value to the rendered mesh; built with the gradients of the expression weights,
-        the identity correction and the blendshape corrections scaled by
-        ``LossWeights.parsing_to_weights``, ``parsing_to_identity`` and ``parsing_to_blendshapes``,
-        so eq. 5 trains the pose at full strength and those three at their scales.  None (the
-        parsing map shares the image's geometry) when the row has no parsing loss or all three
-        scales are 1.
+        Equal in value to the rendered mesh, with the gradients :meth:`_parsing_shapes` gives
+        and TrackNet's pose at full strength.  None (the parsing map shares the image's geometry)
+        when the row has no parsing loss or all three ``parsing_to_*`` scales are 1.
         """
         loss = self.loss_weights
         scales = (loss.parsing_to_weights, loss.parsing_to_identity, loss.parsing_to_blendshapes)
         if not self.ablation.parsing_loss or scales == (1.0, 1.0, 1.0) or not torch.is_grad_enabled():
             return None
-        weights_scale, identity_scale, blendshapes_scale = scales
+        return pose_to_camera(self._parsing_shapes(model, weights), track.euler_rad, track.translation_m)
+
+    def _parsing_shapes(self, model: Personalized, weights: torch.Tensor) -> torch.Tensor:
+        """(B * N, V, 3) unposed frame shapes for eq. 5: equal in value to :func:`frame_shapes`,
+        with the gradients of the expression weights, the identity correction and the blendshape
+        corrections scaled by ``LossWeights.parsing_to_weights``, ``parsing_to_identity`` and
+        ``parsing_to_blendshapes`` (the shapes themselves when all three are 1)."""
+        loss = self.loss_weights
         model = replace(
             model,
-            delta0=scale_gradient(model.delta0, identity_scale),
-            local=scale_gradient(model.local, blendshapes_scale),
+            delta0=scale_gradient(model.delta0, loss.parsing_to_identity),
+            local=scale_gradient(model.local, loss.parsing_to_blendshapes),
         )
-        routed = frame_shapes(model, self.face, scale_gradient(weights, weights_scale))
-        return pose_to_camera(routed, track.euler_rad, track.translation_m)
+        return frame_shapes(model, self.face, scale_gradient(weights, loss.parsing_to_weights))
 
     def forward(
         self, batch: Batch, gradient_blendshapes: list[int] | None = None, autocast: bool = False
@@ -406,7 +437,9 @@ def landmark_terms(
     terms = {"landmark": losses.landmark_l2(at_pose, target_px, size)}
     if not (weights.landmark_refit or weights.pose_refit):
         return terms
-    fit_euler, fit_shift = refit_pose(points, euler, shift, target_px, renderer.k)
+    fit_euler, fit_shift = (
+        rec.fit_pose if rec.fit_pose is not None else refit_pose(points, euler, shift, target_px, renderer.k)
+    )
     if weights.landmark_refit:
         at_fit = project(pose_to_camera(points, fit_euler, fit_shift), renderer.k)
         terms["landmark_refit"] = losses.landmark_l2(at_fit, target_px, size)

@@ -42,6 +42,7 @@ from .checkpoint import RETRAIN_HINT, TrainState, load_checkpoint, read_metadata
 from .compose import FaceModelTensors, JointModel
 from .corpus import SyntheticCorpus, collate
 from .logs import CsvLog, plot_losses
+from .precision import training_autocast
 
 LOG = logging.getLogger(__name__)
 
@@ -226,6 +227,7 @@ def run_training(
     corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=config.seed)
     n_total = total_steps(config)
     batch_size = config.optim.identities_per_step
+    autocast = training_autocast(config.optim.bf16_autocast, device)
     started = time.monotonic()
     elapsed_before = state.elapsed_s
 
@@ -245,7 +247,7 @@ def run_training(
             state = replace(state, stage=stage)
         first = (step * env.world + env.rank) * batch_size
         batch = collate([corpus[first + j] for j in range(batch_size)], device)
-        terms = runner(batch, _gradient_subset(config, step), config.optim.bf16_autocast)
+        terms = runner(batch, _gradient_subset(config, step), autocast)
         total = losses.total_loss(terms, config.loss, config.ablation, regularize=stage == 1)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
@@ -274,7 +276,7 @@ def run_training(
             LOG.info("time budget of %.0f s reached at step %d", time_budget_s, step)
             break
     if env.main:
-        write_record(out_dir, config, state, command)
+        write_record(out_dir, config, state, command, autocast)
     return state, modelnet, tracknet
 
 
@@ -291,8 +293,10 @@ def _wrap(joint: JointModel, env: Distributed) -> nn.Module:
     return DistributedDataParallel(joint, broadcast_buffers=False)
 
 
-def write_record(out_dir: Path, config: TrainingConfig, state: TrainState, command: str) -> None:
-    """``training_record.json``: command, seed, steps, duration and final losses of the run."""
+def write_record(
+    out_dir: Path, config: TrainingConfig, state: TrainState, command: str, autocast: bool
+) -> None:
+    """``training_record.json``: command, seed, steps, duration, final losses and precision of the run."""
     record = {
         "command": command,
         "seed": config.seed,
@@ -305,6 +309,7 @@ def write_record(out_dir: Path, config: TrainingConfig, state: TrainState, comma
         "final_losses": {k: round(v, 6) for k, v in state.losses.items()},
         "template_id": state.template_id,
         "torch_threads": torch.get_num_threads(),
+        "bf16_autocast": autocast,
     }
     warm = out_dir / WARM_START_NAME
     if warm.exists():
