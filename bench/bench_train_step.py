@@ -1,0 +1,90 @@
+"""Training step time per Table 1 row, in float32 and with bf16 autocast (torch, CPU).
+
+One forward + backward + Adam step of the joint model on the shipped configuration's batch
+(``OptimConfig.identities_per_step`` corpus identities), timed after a warm-up step; the corpus
+sample is drawn outside the timer (its time is printed on its own).  bf16 is timed as requested
+even where training would refuse it (``ml_backend.train.precision``), so the table shows what
+the refusal saves; the CPU's native bf16 support is printed above it.
+
+Usage: ``python bench/bench_train_step.py [--rows A_prior D_parsing] [--steps 5] [--threads 2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+BENCH_SEED = 1
+"""Corpus seed of the timed batches (any seed: only the time is read)."""
+GRADIENT_BLENDSHAPES = 8
+"""Eq. 7's per-step blendshape subset, as ``OptimConfig.gradient_loss_blendshapes``."""
+
+
+def time_steps(row: str, bf16: bool, steps: int) -> tuple[float, float]:
+    """(median step s, median sample s) of ``steps`` timed steps of ``row``."""
+    import torch
+
+    from ml_backend.nets.config import ABLATION_ROWS, TrainingConfig
+    from ml_backend.template import load
+    from ml_backend.train import losses
+    from ml_backend.train.compose import FaceModelTensors, JointModel
+    from ml_backend.train.corpus import SyntheticCorpus, collate
+    from ml_backend.train.loop import build_nets
+
+    template, config = load(), TrainingConfig()
+    torch.manual_seed(0)
+    modelnet, tracknet = build_nets(config, template)
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    ablation = ABLATION_ROWS[row]
+    joint = JointModel(modelnet, tracknet, face, ablation, config.loss)
+    corpus = SyntheticCorpus(template, config.corpus, config.dims, seed=BENCH_SEED)
+    optimizer = torch.optim.Adam(joint.parameters(), lr=config.optim.stage1_lr)
+    per_step = config.optim.identities_per_step
+    step_s, sample_s = [], []
+    for step in range(steps + 1):
+        started = time.perf_counter()
+        batch = collate([corpus[step * per_step + j] for j in range(per_step)], torch.device("cpu"))
+        drawn = time.perf_counter()
+        terms = joint(batch, list(range(GRADIENT_BLENDSHAPES)), bf16)
+        total = losses.total_loss(terms, config.loss, ablation, regularize=True)
+        optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        optimizer.step()
+        if step:  # the first step pays for lazy initialisation
+            step_s.append(time.perf_counter() - drawn)
+            sample_s.append(drawn - started)
+    return statistics.median(step_s), statistics.median(sample_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import torch
+
+    from ml_backend.train.precision import native_bf16
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", nargs="+", default=["A_prior", "D_parsing"])
+    parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(
+        f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, "
+        f"native bf16: {native_bf16(torch.device('cpu'))}, {args.threads} threads, "
+        f"median of {args.steps} steps"
+    )
+    print(f"{'row':<14} {'float32 s':>10} {'bf16 s':>8} {'bf16 / fp32':>12} {'sample s':>9}")
+    for row in args.rows:
+        fp32, sample = time_steps(row, False, args.steps)
+        bf16, _ = time_steps(row, True, args.steps)
+        print(f"{row:<14} {fp32:>10.3f} {bf16:>8.3f} {bf16 / fp32:>12.2f} {sample:>9.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
