@@ -222,8 +222,15 @@ class LossWeights:
     pose the frames keep several pixels of pose error (session 6's rows: ~2 px RMS landmark
     error at TrackNet's pose against ~0.5 px at the refitted one), and eq. 5's shape gradient
     tries to fix that misalignment with the face's shape; session 8 found row D's cost per
-    identity tracking head pitch, the pose TrackNet learns slowest.  Costs one more
-    rasterization per frame and step (``FaceRenderer.parsing_map``)."""
+    identity tracking head pitch, the pose TrackNet learns slowest.  Session 9's probe
+    (``bench/probe_parsing_pose.py``, at the warm-up) found eq. 5's push on the identity three
+    times better aligned with the true identity at the refitted pose (cosine 0.079 against
+    0.027).  Costs one more rasterization per frame and step (``FaceRenderer.parsing_map``).
+    Measured with True (session 9, float32, rows C and D retrained from one warm-up on the
+    shipped schedule, 50 x 8 held-out): D 1.526 mm against C 1.529 (-0.003 +- 0.015; D at
+    TrackNet's pose: 1.562, +0.033 +- 0.023), the first variant of eq. 5 that keeps row D level
+    with C, but the model error rose (1.198 mm against 1.127 and C's 1.093).  The final row with
+    it is not trained yet, so False stays the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
