@@ -337,7 +337,7 @@ class JointModel(nn.Module):
         """(B * N, V, 3) unposed frame shapes for eq. 5: equal in value to :func:`frame_shapes`,
         with the gradients of the expression weights, the identity correction and the blendshape
         corrections scaled by ``LossWeights.parsing_to_weights``, ``parsing_to_identity`` and
-        ``parsing_to_blendshapes`` (the shapes themselves when all three are 1)."""
+        ``parsing_to_blendshapes`` (all three at 1: :func:`frame_shapes`' gradients)."""
         loss = self.loss_weights
         model = replace(
             model,
