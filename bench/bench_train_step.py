@@ -1,6 +1,6 @@
 """Training step time per Table 1 row, in float32 and with bf16 autocast (torch, CPU).
 
-One forward + backward + Adam step of the joint model on the shipped configuration's batch
+One forward + backward + gradient clip + Adam step of the joint model on the shipped configuration's batch
 (``OptimConfig.identities_per_step`` corpus identities), timed after a warm-up step; the corpus
 sample is drawn outside the timer (its time is printed on its own).  bf16 is timed as requested
 even where training would refuse it (``ml_backend.train.precision``), so the table shows what
@@ -22,8 +22,6 @@ sys.path.insert(0, str(REPO))
 
 BENCH_SEED = 1
 """Corpus seed of the timed batches (any seed: only the time is read)."""
-GRADIENT_BLENDSHAPES = 8
-"""Eq. 7's per-step blendshape subset, as ``OptimConfig.gradient_loss_blendshapes``."""
 
 
 def time_steps(row: str, bf16: bool, steps: int) -> tuple[float, float]:
@@ -51,10 +49,11 @@ def time_steps(row: str, bf16: bool, steps: int) -> tuple[float, float]:
         started = time.perf_counter()
         batch = collate([corpus[step * per_step + j] for j in range(per_step)], torch.device("cpu"))
         drawn = time.perf_counter()
-        terms = joint(batch, list(range(GRADIENT_BLENDSHAPES)), bf16)
+        terms = joint(batch, list(range(config.optim.gradient_loss_blendshapes)), bf16)
         total = losses.total_loss(terms, config.loss, ablation, regularize=True)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
+        torch.nn.utils.clip_grad_norm_(joint.parameters(), config.optim.grad_clip_norm)
         optimizer.step()
         if step:  # the first step pays for lazy initialisation
             step_s.append(time.perf_counter() - drawn)
