@@ -325,6 +325,25 @@ def test_parsing_map_is_the_forward_passs_parsing_with_its_own_visibility() -> N
         renderer.parsing_map(torch.zeros(1, 3, 3, dtype=F64))
 
 
+def test_a_render_without_parsing_keeps_every_other_output() -> None:
+    """``with_parsing=False`` (eq. 5 rendered elsewhere) leaves the image, depth and mask as they are."""
+    mesh = uv_sphere(5, 7, 0.12)
+    labels = np.random.default_rng(0).integers(0, NUM_REGIONS, (6, 6)).astype(np.uint8)
+    renderer = FaceRenderer(mesh.faces, mesh.uv, parsing_uv=labels, size_px=SIZE, dtype=F64)
+    cam = pose_to_camera(
+        torch.as_tensor(mesh.vertices, dtype=F64).expand(2, -1, -1),
+        torch.tensor([[0.2, -0.3, 0.1], [-0.4, 0.5, 0.0]], dtype=F64),
+        torch.tensor([[0.01, -0.02, 1.2], [0.0, 0.08, 1.0]], dtype=F64),
+    )
+    albedo = torch.rand(3, 6, 6, generator=torch.Generator().manual_seed(0), dtype=F64)
+    sh = neutral_sh(2, device="cpu", dtype=F64)
+    full = renderer(cam, albedo, sh, with_facing=True)
+    bare = renderer(cam, albedo, sh, with_facing=True, with_parsing=False)
+    assert bare.parsing is None and full.parsing is not None
+    for name in ("image", "mask", "coverage", "depth", "albedo", "shading", "facing"):
+        torch.testing.assert_close(getattr(bare, name), getattr(full, name))
+
+
 def test_albedo_detail_sends_the_geometry_only_the_configured_uv_gradient() -> None:
     """``albedo_detail_uv``: the render is that of the summed albedo; only the detail's pull on the UV is scaled."""
     mesh = uv_sphere(5, 7, 0.12)

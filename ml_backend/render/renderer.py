@@ -47,7 +47,7 @@ class RenderOutput:
     parsing: (B, NUM_REGIONS, H, W) rendered parsing map R(S, n, T): per-region
         probabilities, bilinear samples of the one-hot UV map T (background pixels one-hot
         BACKGROUND); differentiable w.r.t. geometry through the barycentrics (not through
-        visibility changes).
+        visibility changes); None when the render was asked for none (``with_parsing``).
     depth: (B, 1, H, W) camera-frame depth in meters, 0 on background.
     tri_ids: (B, H, W) int64 visible triangle, -1 on background.
     albedo: (B, 3, H, W) unshaded texture samples (0 on background).
@@ -62,7 +62,7 @@ class RenderOutput:
     image: torch.Tensor
     mask: torch.Tensor
     coverage: torch.Tensor
-    parsing: torch.Tensor
+    parsing: torch.Tensor | None
     depth: torch.Tensor
     tri_ids: torch.Tensor
     albedo: torch.Tensor
@@ -192,6 +192,7 @@ class FaceRenderer(torch.nn.Module):
         albedo_detail_uv: torch.Tensor | None = None,
         detail_uv_gradient: float = 1.0,
         with_facing: bool = False,
+        with_parsing: bool = True,
     ) -> RenderOutput:
         """Render a batch.
 
@@ -211,6 +212,8 @@ class FaceRenderer(torch.nn.Module):
                 at the same pixels with the UV's gradient (so the geometry's) scaled by
                 ``detail_uv_gradient``; the values and the texture gradients are unchanged.
             with_facing: also return ``RenderOutput.facing`` (one more interpolation per pixel).
+            with_parsing: False skips the parsing map (``RenderOutput.parsing`` is None), for
+                a caller that renders it elsewhere (:meth:`parsing_map`).
 
         Returns:
             :class:`RenderOutput`.
@@ -240,15 +243,13 @@ class FaceRenderer(torch.nn.Module):
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
-        if parsing_vertices_cam_m is None:
+        if not with_parsing:
+            albedo_px, parsing_px = sample_texture(albedo_uv, uv_px, frags), None
+        elif parsing_vertices_cam_m is None:
             albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags)
         else:
-            parsing_bary, _ = perspective_barycentrics(
-                project(parsing_vertices_cam_m, self.k), parsing_vertices_cam_m[..., 2], self.faces, frags
-            )
-            parsing_uv_px = interpolate(self.uv, self.faces, frags, parsing_bary)
             albedo_px = sample_texture(albedo_uv, uv_px, frags)
-            parsing_px = sample_texture(self.parsing_onehot.expand(n_batch, -1, -1, -1), parsing_uv_px, frags)
+            parsing_px = self._parsing_samples(parsing_vertices_cam_m, frags)
         if albedo_detail_uv is not None:
             albedo_px = albedo_px + sample_texture(
                 albedo_detail_uv, scale_gradient(uv_px, detail_uv_gradient), frags
@@ -262,6 +263,8 @@ class FaceRenderer(torch.nn.Module):
         # One scatter for every per-pixel output (cheaper than one per output, forward and backward).
         mask_px = self.mask_faces[frags.face].unsqueeze(1)
         ones = color.new_ones(frags.pixel.shape[0], 1)
+        if parsing_px is None:
+            parsing_px = color.new_empty(frags.pixel.shape[0], 0)
         channels = [color, albedo_px, shading, parsing_px, depth_m.unsqueeze(1), mask_px, ones]
         if with_facing:
             channels.insert(-1, self._facing(vertices_cam_m, normals, frags, bary).to(color.dtype))
@@ -275,7 +278,7 @@ class FaceRenderer(torch.nn.Module):
             image=image,
             mask=mask,
             coverage=coverage,
-            parsing=_with_background_region(parsing, coverage),
+            parsing=_with_background_region(parsing, coverage) if with_parsing else None,
             depth=depth,
             tri_ids=tri_ids,
             albedo=albedo,
@@ -315,16 +318,22 @@ class FaceRenderer(torch.nn.Module):
             )
         n_batch = vertices_cam_m.shape[0]
         frags = fragments_from_ids(self.rasterize(vertices_cam_m))
-        bary, _ = perspective_barycentrics(
-            project(vertices_cam_m, self.k), vertices_cam_m[..., 2], self.faces, frags
-        )
-        uv_px = interpolate(self.uv, self.faces, frags, bary)
-        parsing_px = sample_texture(self.parsing_onehot.expand(n_batch, -1, -1, -1), uv_px, frags)
+        parsing_px = self._parsing_samples(vertices_cam_m, frags)
         ones = parsing_px.new_ones(frags.pixel.shape[0], 1)
         planes = scatter_image(
             torch.cat([parsing_px, ones], dim=1), frags, (n_batch, self.size_px, self.size_px)
         )
         return _with_background_region(planes[:, :NUM_REGIONS], planes[:, NUM_REGIONS:])
+
+    def _parsing_samples(self, vertices_cam_m: torch.Tensor, frags: Fragments) -> torch.Tensor:
+        """(P, NUM_REGIONS) the parsing map T at the covered pixels of ``frags``, with the
+        barycentrics (so the gradient) of ``vertices_cam_m (B, V, 3)``."""
+        bary, _ = perspective_barycentrics(
+            project(vertices_cam_m, self.k), vertices_cam_m[..., 2], self.faces, frags
+        )
+        uv_px = interpolate(self.uv, self.faces, frags, bary)
+        parsing = self.parsing_onehot.expand(vertices_cam_m.shape[0], -1, -1, -1)
+        return sample_texture(parsing, uv_px, frags)
 
     def _sample_maps(
         self, albedo_uv: torch.Tensor, uv_px: torch.Tensor, frags: Fragments

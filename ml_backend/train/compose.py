@@ -299,6 +299,7 @@ class JointModel(nn.Module):
             albedo_detail_uv=detail,
             detail_uv_gradient=self.loss_weights.albedo_correction_to_geometry,
             with_facing=self.ablation.parsing_loss and self.loss_weights.parsing_min_facing > 0.0,
+            with_parsing=not at_fit,
         )
         if not at_fit:
             return Reconstruction(model, track, shapes, render)
