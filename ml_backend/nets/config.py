@@ -230,7 +230,10 @@ class LossWeights:
     shipped schedule, 50 x 8 held-out): D 1.526 mm against C 1.529 (-0.003 +- 0.015; D at
     TrackNet's pose: 1.562, +0.033 +- 0.023), the first variant of eq. 5 that keeps row D level
     with C, but the model error rose (1.198 mm against 1.127 and C's 1.093).  The final row with
-    it is not trained yet, so False stays the default."""
+    it (session 10, float32, same warm-up and schedule) is worse than without: 1.570 mm against
+    1.497 on the synthetic set, and on the Cycles renders 1.841 against 1.774 (true landmarks)
+    and 2.929 against 2.901 (FaceMesh's); row D with it is no better than without on those
+    renders either (1.847 against 1.834, 2.936 against 2.920).  So False stays the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
