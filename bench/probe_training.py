@@ -10,6 +10,9 @@ Prints three tables for each checkpoint given:
   the landmarks with the predicted shape: how much of the error is pose.
 * Table 1's 3D frame error with TrackNet's expression weights and with the true ones (what
   part of the error is tracking, what part the personalized model).
+* The mean offset of the predicted frame shapes from the true ones on the skin, before any
+  alignment (template frame): a rigid drift of the shapes that Table 1's aligned errors hide
+  and TrackNet's pose has to make up for.
 * ModelNet's identity correction Delta_0^S on the skin against the truth, split into its
   identity-independent part (the mean over identities: a bias the template does not have) and
   its per-identity part (what personalization is for): RMS, correlation, least-squares gain.
@@ -59,7 +62,7 @@ def probe(checkpoint: Path, identities: int) -> str:
     skin = template.vertex_part == SKIN
     idx, k = face.renderer.landmarks468_idx, face.renderer.k
     predicted_pose, true_pose, at_track, at_refit, delta_pred, delta_true = [], [], [], [], [], []
-    frame_mm, frame_mm_true_weights = [], []
+    frame_mm, frame_mm_true_weights, drift = [], [], []
     for index in range(identities):
         sample = corpus[index]
         images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).unsqueeze(0).contiguous()
@@ -85,6 +88,7 @@ def probe(checkpoint: Path, identities: int) -> str:
             true_weights = torch.from_numpy(sample.weights)[None].float()
             with_truth = frame_shapes(rec.model, face, true_weights).numpy()
         shapes = rec.shapes.numpy()
+        drift.append((shapes[:, skin] - sample.vertices[:, skin]).mean(axis=(0, 1)))
         frame_mm.append(
             np.mean([aligned_error_mm(shapes[f], sample.vertices[f], skin) for f in range(FRAMES)])
         )
@@ -100,6 +104,12 @@ def probe(checkpoint: Path, identities: int) -> str:
     lines.append(
         f"3D frame error mm: with TrackNet's weights {np.mean(frame_mm):.3f}, with the true weights "
         f"{np.mean(frame_mm_true_weights):.3f} (the rest is the personalized model)"
+    )
+    drift_mm = np.stack(drift) * MM_PER_M
+    lines.append(
+        "frame shapes' mean offset from the truth on the skin, unaligned, mm (x, y, z; mean +- SD over "
+        "identities): "
+        + ", ".join(f"{m:+.2f} +- {d:.2f}" for m, d in zip(drift_mm.mean(0), drift_mm.std(0), strict=True))
     )
     lines += _identity_table(np.stack(delta_pred), np.stack(delta_true))
     return "\n".join(lines)
