@@ -12,7 +12,7 @@ from ml_backend.nets.config import CONFIG_VERSION, LossWeights, TrainingConfig, 
 from ml_backend.render.pose import pose_to_camera
 from ml_backend.render.projection import intrinsics_tensor, project
 from ml_backend.train import losses
-from ml_backend.train.pose_refit import refit_pose, reprojection_residuals
+from ml_backend.train.pose_refit import refit_pose, refit_pose_response, reprojection_residuals
 
 SIZE_PX = 128
 DISTANCE_M = 1.2
@@ -41,6 +41,45 @@ def test_refit_recovers_a_known_pose_from_a_wrong_start() -> None:
     assert torch.allclose(euler, true_euler, atol=2e-3)
     assert torch.allclose(shift, true_shift, atol=2e-3)
     assert not euler.requires_grad
+
+
+def test_refit_pose_response_answers_a_rigid_move_of_the_points() -> None:
+    """The followed pose equals the refit, and what is rendered at it does not see a rigid move
+    of the points (the fixed pose does); a non-rigid change still has a gradient."""
+    k = intrinsics_tensor(SIZE_PX, device=torch.device("cpu"), dtype=torch.float64)
+    points = _face_points().double()
+    noise = torch.randn(
+        (*points.shape[:2], 2), generator=torch.Generator().manual_seed(5), dtype=torch.float64
+    )
+    true_euler, true_shift = (t.double() for t in _pose([0.25, -0.1, 0.4], [0.01, -0.02, DISTANCE_M]))
+    target = project(pose_to_camera(points, true_euler, true_shift), k) + 0.5 * noise
+    euler, shift = refit_pose(points, true_euler, true_shift, target, k, iterations=30)
+    probe = torch.randn(
+        (*points.shape[:2], 2), generator=torch.Generator().manual_seed(6), dtype=torch.float64
+    )
+
+    def rendered_gradient(follow: bool, direction: torch.Tensor) -> float:
+        amount = torch.zeros((), dtype=torch.float64, requires_grad=True)
+        moved = points + amount * direction
+        pose = refit_pose_response(moved, euler, shift, target, k) if follow else (euler, shift)
+        (project(pose_to_camera(moved, *pose), k) * probe).sum().backward()
+        return float(amount.grad)
+
+    followed = refit_pose_response(points, euler, shift, target, k)
+    torch.testing.assert_close(followed[0], euler)
+    torch.testing.assert_close(followed[1], shift)
+    centre = points.mean(1, keepdim=True)
+    spin = torch.linalg.cross(
+        torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand_as(points), points - centre
+    )
+    for rigid in (torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand_as(points), spin):
+        fixed, follows = rendered_gradient(False, rigid), rendered_gradient(True, rigid)
+        assert abs(follows) < 1e-3 * abs(fixed), (fixed, follows)
+    bulge = torch.zeros_like(points)
+    bulge[..., 1] = -((points[..., 0] / 0.07) ** 2)  # the cheeks forward, the middle not
+    assert abs(rendered_gradient(True, bulge)) > 1e-2 * abs(rendered_gradient(False, bulge))
+    with pytest.raises(InputError, match="refit_pose_response"):
+        refit_pose_response(points, euler, shift, target[:, :3], k)
 
 
 def test_refit_never_worsens_the_start_and_checks_shapes() -> None:
@@ -121,6 +160,11 @@ def test_version2_config_upgrades_to_the_paper_landmark_loss() -> None:
     assert TrainingConfig.from_versioned_dict(version9, 9).corpus.parsing_target == "warped"
     version10 = {**current, "loss": {k: v for k, v in current["loss"].items() if k != "parsing_min_facing"}}
     assert TrainingConfig.from_versioned_dict(version10, 10).loss.parsing_min_facing == 0.0
+    version12 = {
+        **current,
+        "loss": {k: v for k, v in current["loss"].items() if k != "parsing_refit_follows_shape"},
+    }
+    assert TrainingConfig.from_versioned_dict(version12, 12).loss.parsing_refit_follows_shape is False
     assert TrainingConfig.from_versioned_dict(current, CONFIG_VERSION) == TrainingConfig()
     with pytest.raises(FormatError):
         upgrade_config(old, 1)

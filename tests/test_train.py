@@ -143,6 +143,15 @@ def test_parsing_at_refit_pose_trains_the_shapes_at_the_pose_that_fits_the_landm
     assert refit_fit == pytest.approx(refit_net, rel=1e-6)
     with pytest.raises(InputError, match="set one of them"):
         _joint_gradients(template, "parsing", parsing_at_refit_pose=True, parsing_min_facing=0.3)
+    follows, follow_grads = _joint_gradients(
+        template, "parsing", parsing_at_refit_pose=True, parsing_refit_follows_shape=True
+    )
+    assert follows == pytest.approx(at_fit, rel=1e-6)  # the same pose, so the same value
+    assert follow_grads["tracknet"].abs().max() == 0
+    change = (follow_grads["shape_decoder"] - fit_grads["shape_decoder"]).norm()
+    assert 0 < change < fit_grads["shape_decoder"].norm()
+    with pytest.raises(InputError, match="needs parsing_at_refit_pose"):
+        _joint_gradients(template, "parsing", parsing_refit_follows_shape=True)
 
 
 def test_train_overrides_set_loss_and_corpus_fields_and_name_bad_ones() -> None:

@@ -16,7 +16,7 @@ from typing import Any
 from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
 
-CONFIG_VERSION = 12
+CONFIG_VERSION = 13
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
 2: L_lm compares the 468 dense MediaPipe landmarks (was the 68 iBUG points).
 3: ``LossWeights.landmark_refit`` and ``pose_refit`` (a version-2 config reads as both 0,
@@ -38,7 +38,9 @@ full gradient into the blendshape corrections).
 with).
 11: ``LossWeights.parsing_min_facing`` (older configs read it as 0: eq. 5 on every pixel).
 12: ``LossWeights.parsing_at_refit_pose`` (older configs read it as False: eq. 5 at TrackNet's
-pose)."""
+pose).
+13: ``LossWeights.parsing_refit_follows_shape`` (older configs read it as False: eq. 5's refitted
+pose held fixed)."""
 
 
 @dataclass(frozen=True)
@@ -234,6 +236,16 @@ class LossWeights:
     1.497 on the synthetic set, and on the Cycles renders 1.841 against 1.774 (true landmarks)
     and 2.929 against 2.901 (FaceMesh's); row D with it is no better than without on those
     renders either (1.847 against 1.834, 2.936 against 2.920).  So False stays the default."""
+    parsing_refit_follows_shape: bool = False
+    """With ``parsing_at_refit_pose``: whether eq. 5's refitted pose follows the shapes to first
+    order (``ml_backend.train.pose_refit.refit_pose_response``: one Gauss-Newton step in the
+    graph) instead of being held fixed (False).  Why it exists: with the pose held fixed, eq. 5's
+    shape gradient keeps its rigid part, which a pose change would absorb, and session 10 found
+    the shapes of rows D and final at the refitted pose drifted rigidly by about 1 cm (frame
+    shapes' unaligned offset from the truth y -10 to -11 mm, z -8 to -14 mm, against 1-2 mm at
+    TrackNet's pose; ``bench/probe_training.py``), with TrackNet's translation following.  With
+    the pose following, eq. 5 has no gradient along a rigid move of the shapes.  Not trained
+    yet, so False is the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
@@ -430,6 +442,7 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
     Versions 2-9 drew eq. 5's targets from the source frame: ``corpus.parsing_target`` reads as "warped".
     Versions 2-10 applied eq. 5 to every pixel: ``loss.parsing_min_facing`` reads as 0.
     Versions 2-11 rendered eq. 5 at TrackNet's pose: ``loss.parsing_at_refit_pose`` reads as False.
+    Versions 2-12 held eq. 5's refitted pose fixed: ``loss.parsing_refit_follows_shape`` reads as False.
     Raises :class:`FormatError` for versions that cannot be upgraded.
     """
     if not OLDEST_READABLE_CONFIG <= version <= CONFIG_VERSION:
@@ -459,6 +472,8 @@ def upgrade_config(data: dict[str, Any], version: int) -> dict[str, Any]:
         out["loss"] = {**out["loss"], "parsing_min_facing": 0.0}
     if version < 12 and isinstance(out.get("loss"), dict):
         out["loss"] = {**out["loss"], "parsing_at_refit_pose": False}
+    if version < 13 and isinstance(out.get("loss"), dict):
+        out["loss"] = {**out["loss"], "parsing_refit_follows_shape": False}
     return out
 
 

@@ -35,7 +35,7 @@ from . import losses
 from .corpus import Batch
 from .geometry import corner_frames, deformation_gradients
 from .lift import LandmarkLift
-from .pose_refit import refit_pose
+from .pose_refit import refit_pose, refit_pose_response
 
 
 class FaceModelTensors(nn.Module):
@@ -225,6 +225,11 @@ class JointModel(nn.Module):
                 "LossWeights.parsing_min_facing reads the image's render, which parsing_at_refit_pose does "
                 "not use for eq. 5: set one of them"
             )
+        if weights.parsing_refit_follows_shape and not weights.parsing_at_refit_pose:
+            raise InputError(
+                "LossWeights.parsing_refit_follows_shape shapes the refitted pose of eq. 5: it needs "
+                "parsing_at_refit_pose as well"
+            )
         self.loss_weights = weights
         self.modelnet = modelnet
         self.tracknet = tracknet
@@ -316,7 +321,15 @@ class JointModel(nn.Module):
             self.face.renderer.k,
         )
         routed = self._parsing_shapes(model, weights)
-        parsing = self.face.renderer.parsing_map(pose_to_camera(routed, *fit_pose))
+        parsing_pose = fit_pose
+        if self.loss_weights.parsing_refit_follows_shape:
+            parsing_pose = refit_pose_response(
+                routed[:, self.face.renderer.landmarks468_idx],
+                *fit_pose,
+                landmarks468.reshape(b * n, *landmarks468.shape[2:]),
+                self.face.renderer.k,
+            )
+        parsing = self.face.renderer.parsing_map(pose_to_camera(routed, *parsing_pose))
         return Reconstruction(model, track, shapes, replace(render, parsing=parsing), fit_pose)
 
     def _parsing_vertices(

@@ -117,3 +117,48 @@ def refit_pose(
             cost = torch.where(better, trial_cost, cost)
             damping = torch.where(better, damping * DAMPING_DOWN, damping * DAMPING_UP)
         return pose[:, :3].to(euler_rad.dtype), pose[:, 3:].to(euler_rad.dtype)
+
+
+def refit_pose_response(
+    points_m: torch.Tensor,
+    euler_rad: torch.Tensor,
+    translation_m: torch.Tensor,
+    target_px: torch.Tensor,
+    k: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A refitted pose that follows the points to first order (for eq. 5 at the refitted pose).
+
+    The value is the given pose (the converged :func:`refit_pose`); the gradient with respect to
+    ``points_m`` is that of one Gauss-Newton step from it, ``-(J^T J)^-1 J^T dr/dx``: the
+    implicit derivative of the refit with the Gauss-Newton Hessian.  A rigid move of the points
+    is then answered by the opposite move of the pose, so a loss rendered at this pose has no
+    gradient along it (:func:`refit_pose`'s detached pose leaves the shapes free to drift
+    rigidly).  The targets and intrinsics get no gradient.
+
+    Args:
+        points_m: (F, L, 3) unposed landmark vertices (Blender frame), meters, in the graph.
+        euler_rad, translation_m: (F, 3) the refitted pose.
+        target_px: (F, L, 2) target landmarks, pixels.
+        k: (3, 3) intrinsics of the pixel frame.
+
+    Returns:
+        (euler (F, 3), translation (F, 3)) equal to the inputs, in the dtype of ``euler_rad``.
+    """
+    frames = points_m.shape[0]
+    if target_px.shape != (*points_m.shape[:2], 2) or euler_rad.shape != (frames, 3):
+        raise InputError(
+            f"refit_pose_response: need points (F, L, 3), targets (F, L, 2) and a pose (F, 3) + (F, 3); got "
+            f"{tuple(points_m.shape)}, {tuple(target_px.shape)}, {tuple(euler_rad.shape)}"
+        )
+    x = points_m.double()
+    tgt, kk = target_px.detach().double(), k.detach().double()
+    pose = torch.cat([euler_rad, translation_m], dim=1).detach().double()
+    with torch.no_grad():
+        jac = _jacobian(x.detach(), pose, tgt, kk)
+        normal = jac.transpose(1, 2) @ jac + DIAGONAL_FLOOR * torch.eye(
+            6, dtype=torch.float64, device=pose.device
+        )
+    residual = reprojection_residuals(x, pose, tgt, kk)
+    step = torch.linalg.solve(normal, (jac.transpose(1, 2) @ residual.unsqueeze(-1))).squeeze(-1)
+    followed = pose - (step - step.detach())
+    return followed[:, :3].to(euler_rad.dtype), followed[:, 3:].to(euler_rad.dtype)
