@@ -244,8 +244,11 @@ class LossWeights:
     the shapes of rows D and final at the refitted pose drifted rigidly by about 1 cm (frame
     shapes' unaligned offset from the truth y -10 to -11 mm, z -8 to -14 mm, against 1-2 mm at
     TrackNet's pose; ``bench/probe_training.py``), with TrackNet's translation following.  With
-    the pose following, eq. 5 has no gradient along a rigid move of the shapes.  Not trained
-    yet, so False is the default."""
+    the pose following, eq. 5 has no gradient along a rigid move of the shapes.  Measured
+    (session 10, float32, row D from the shared warm-up on the shipped schedule, 50 x 8
+    held-out): D 1.497 mm against C 1.529 (-0.032 +- 0.003), model error 1.119, the drift gone
+    (y -1.85 mm); on the Cycles renders D is better than C on both sets (-0.036 +- 0.007 and
+    -0.021 +- 0.006 mm).  The final row with it is not trained yet, so False is the default."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
