@@ -243,8 +243,9 @@ class FaceRenderer(torch.nn.Module):
         normals = normals / torch.sqrt((normals * normals).sum(-1, keepdim=True) + NORMAL_EPS)
         shading = sh_irradiance_packed(normals, sh, frags.batch)
         uv_px = interpolate(self.uv, self.faces, frags, bary)
-        if not with_parsing:
-            albedo_px, parsing_px = sample_texture(albedo_uv, uv_px, frags), None
+        if not with_parsing:  # an empty parsing plane keeps the one scatter below
+            albedo_px = sample_texture(albedo_uv, uv_px, frags)
+            parsing_px = albedo_px.new_empty(albedo_px.shape[0], 0)
         elif parsing_vertices_cam_m is None:
             albedo_px, parsing_px = self._sample_maps(albedo_uv, uv_px, frags)
         else:
@@ -263,8 +264,6 @@ class FaceRenderer(torch.nn.Module):
         # One scatter for every per-pixel output (cheaper than one per output, forward and backward).
         mask_px = self.mask_faces[frags.face].unsqueeze(1)
         ones = color.new_ones(frags.pixel.shape[0], 1)
-        if parsing_px is None:
-            parsing_px = color.new_empty(frags.pixel.shape[0], 0)
         channels = [color, albedo_px, shading, parsing_px, depth_m.unsqueeze(1), mask_px, ones]
         if with_facing:
             channels.insert(-1, self._facing(vertices_cam_m, normals, frags, bary).to(color.dtype))

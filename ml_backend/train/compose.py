@@ -313,22 +313,13 @@ class JointModel(nn.Module):
                 "LossWeights.parsing_at_refit_pose refits each frame's pose to its landmarks: pass the "
                 "frames' 468 landmarks to reconstruct()"
             )
-        fit_pose = refit_pose(
-            shapes[:, self.face.renderer.landmarks468_idx],
-            track.euler_rad,
-            track.translation_m,
-            landmarks468.reshape(b * n, *landmarks468.shape[2:]),
-            self.face.renderer.k,
-        )
+        idx, k = self.face.renderer.landmarks468_idx, self.face.renderer.k
+        targets = landmarks468.reshape(b * n, *landmarks468.shape[2:])
+        fit_pose = refit_pose(shapes[:, idx], track.euler_rad, track.translation_m, targets, k)
         routed = self._parsing_shapes(model, weights)
         parsing_pose = fit_pose
         if self.loss_weights.parsing_refit_follows_shape:
-            parsing_pose = refit_pose_response(
-                routed[:, self.face.renderer.landmarks468_idx],
-                *fit_pose,
-                landmarks468.reshape(b * n, *landmarks468.shape[2:]),
-                self.face.renderer.k,
-            )
+            parsing_pose = refit_pose_response(routed[:, idx], *fit_pose, targets, k)
         parsing = self.face.renderer.parsing_map(pose_to_camera(routed, *parsing_pose))
         return Reconstruction(model, track, shapes, replace(render, parsing=parsing), fit_pose)
 
