@@ -56,6 +56,13 @@ def _jacobian(
     return torch.stack(columns, dim=-1)  # (F, 2L, 6)
 
 
+def _gauss_newton_system(jac: torch.Tensor, residual: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normal matrix ``J^T J`` (F, 6, 6) and gradient ``J^T r`` (F, 6) of Jacobians (F, 2L, 6)
+    and residuals (F, 2L)."""
+    transposed = jac.transpose(1, 2)
+    return transposed @ jac, (transposed @ residual.unsqueeze(-1)).squeeze(-1)
+
+
 def refit_pose(
     points_m: torch.Tensor,
     euler_rad: torch.Tensor,
@@ -104,9 +111,7 @@ def refit_pose(
         eye = torch.eye(6, dtype=torch.float64, device=pose.device)
         for _ in range(iterations):
             residual = reprojection_residuals(x, pose, tgt, kk)
-            jac = _jacobian(x, pose, tgt, kk)
-            normal = jac.transpose(1, 2) @ jac
-            grad = (jac.transpose(1, 2) @ residual.unsqueeze(-1)).squeeze(-1)
+            normal, grad = _gauss_newton_system(_jacobian(x, pose, tgt, kk), residual)
             diag = torch.diagonal(normal, dim1=1, dim2=2)
             damped = normal + (damping[:, None] * diag + DIAGONAL_FLOOR).unsqueeze(-1) * eye
             step = torch.linalg.solve(damped, grad.unsqueeze(-1)).squeeze(-1)
@@ -155,10 +160,8 @@ def refit_pose_response(
     pose = torch.cat([euler_rad, translation_m], dim=1).detach().double()
     with torch.no_grad():
         jac = _jacobian(x.detach(), pose, tgt, kk)
-        normal = jac.transpose(1, 2) @ jac + DIAGONAL_FLOOR * torch.eye(
-            6, dtype=torch.float64, device=pose.device
-        )
-    residual = reprojection_residuals(x, pose, tgt, kk)
-    step = torch.linalg.solve(normal, (jac.transpose(1, 2) @ residual.unsqueeze(-1))).squeeze(-1)
+    normal, grad = _gauss_newton_system(jac, reprojection_residuals(x, pose, tgt, kk))
+    floor = DIAGONAL_FLOOR * torch.eye(6, dtype=torch.float64, device=pose.device)
+    step = torch.linalg.solve(normal + floor, grad.unsqueeze(-1)).squeeze(-1)
     followed = pose - (step - step.detach())
     return followed[:, :3].to(euler_rad.dtype), followed[:, 3:].to(euler_rad.dtype)
