@@ -88,3 +88,23 @@ def test_table1_reads_a_set_like_the_synthetic_one(template, tmp_path: Path) -> 
         table1.evaluate_checkpoint(
             checkpoint, 0, 0, 0, replace(set_from_corpus(template, 1), template_id="other")
         )
+
+
+@pytest.mark.slow
+def test_table1_reads_a_rows_own_calibration(template, tmp_path: Path) -> None:
+    """A FaceMesh set's lift goes through the calibration given for the row: gain 0 switches the
+    lift off, gain 1 with no bias keeps it, and the personalized model differs between them."""
+    from ml_backend.lift_calibration import LiftCalibration, save
+
+    config = tiny_config(stage1=1, stage2=0)
+    loop.train(config, template, tmp_path, device=torch.device("cpu"))
+    checkpoint = tmp_path / loop.CHECKPOINT_NAME
+    facemesh = replace(set_from_corpus(template, 1), landmark_source="facemesh")
+    zero = np.zeros((468, 3))
+    off, on = (
+        save(LiftCalibration.constant(zero, gain, template.template_id), tmp_path / f"gain{gain}.npz")
+        for gain in (0.0, 1.0)
+    )
+    lift_off = table1.evaluate_checkpoint(checkpoint, 0, 0, 0, facemesh, calibration=off)
+    lift_on = table1.evaluate_checkpoint(checkpoint, 0, 0, 0, facemesh, calibration=on)
+    assert lift_off.model_mm != pytest.approx(lift_on.model_mm, rel=1e-4)

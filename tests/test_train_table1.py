@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -56,6 +57,20 @@ def test_checks() -> None:
         np.std([-0.1, -0.2, 0.0], ddof=1) / math.sqrt(3)
     )
     assert "final vs A_prior: -0.100 +- 0.058 mm" in table1.format_table({"A_prior": upper, "final": lower})
+
+
+def test_calibration_option_is_checked(tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser()
+    table1.register(parser.add_subparsers())
+
+    def run(*options: str) -> int:
+        args = parser.parse_args(["bench", "table1", "--root", str(tmp_path), *options])
+        return args.func(args)
+
+    with pytest.raises(InputError, match="FaceMesh landmarks"):  # the synthetic set has exact landmarks
+        run("--calibration", "final=lift.npz")
+    with pytest.raises(InputError, match=r"ROW=CALIBRATION\.npz"):
+        run("--calibration", "last=lift.npz")
 
 
 @pytest.mark.slow

@@ -154,11 +154,17 @@ def heldout_samples(heldout: HeldoutSet, image_px: int) -> Iterator[EvalSample]:
 
 
 def evaluate_checkpoint(
-    checkpoint: Path, identities: int, frames: int, seed: int, heldout: HeldoutSet | None = None
+    checkpoint: Path,
+    identities: int,
+    frames: int,
+    seed: int,
+    heldout: HeldoutSet | None = None,
+    calibration: Path | None = None,
 ) -> RowResult:
     """All Table 1 metrics of one checkpoint on the held-out set: the synthetic one at ``seed``
     (``identities`` x ``frames``), or ``heldout`` (all of it).  With a set's FaceMesh landmarks
-    the landmark lift is corrected by the shipped calibration, as ``personalize`` does."""
+    the landmark lift is corrected by a calibration, as ``personalize`` does: ``calibration``
+    (``tools/calibrate_facemesh_lift.py`` run for these nets), else the shipped one."""
     import torch
 
     from ..lift_calibration import load as load_calibration
@@ -179,7 +185,7 @@ def evaluate_checkpoint(
             )
         samples = heldout_samples(heldout, config.dims.image_px)
     if heldout is not None and heldout.landmark_source == "facemesh" and config.dims.landmark_lift:
-        joint.lift_calibration = load_calibration()
+        joint.lift_calibration = load_calibration() if calibration is None else load_calibration(calibration)
     skin = template.vertex_part == SKIN
     frame_err, model_err, nme, photo, expression = [], [], [], [], []
     for sample in samples:
@@ -291,7 +297,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="evaluate on this held-out set file (another renderer's frames, tools/make_heldout_set.py) "
         "instead of the synthetic one; --identities, --frames and --seed are then ignored",
     )
+    table.add_argument(
+        "--calibration",
+        action="append",
+        default=[],
+        metavar="ROW=CALIBRATION.npz",
+        help="with a FaceMesh --set: that row's FaceMesh lift calibration, measured for its nets by "
+        "tools/calibrate_facemesh_lift.py (default: the shipped one, measured for the shipped nets)",
+    )
     table.set_defaults(func=run_table1)
+
+
+def _row_paths(items: list[str], option: str, value: str) -> dict[str, Path]:
+    """``ROW=PATH`` options -> {row: path}, naming the rows when one is unknown."""
+    paths = {}
+    for item in items:
+        row, _, path = item.partition("=")
+        if row not in ABLATION_ROWS or not path:
+            raise InputError(
+                f"bench table1: {option} must be ROW={value} with ROW in {sorted(ABLATION_ROWS)}"
+            )
+        paths[row] = Path(path)
+    return paths
 
 
 def run_table1(args: argparse.Namespace) -> int:
@@ -301,18 +328,18 @@ def run_table1(args: argparse.Namespace) -> int:
     if args.identities < 1 or args.frames < 1:
         raise InputError("bench table1: --identities and --frames must be at least 1")
     paths = {row: args.root / row / CHECKPOINT_NAME for row in ABLATION_ROWS}
-    for item in args.row:
-        row, _, path = item.partition("=")
-        if row not in ABLATION_ROWS or not path:
-            raise InputError(
-                f"bench table1: --row must be ROW=CHECKPOINT with ROW in {sorted(ABLATION_ROWS)}"
-            )
-        paths[row] = Path(path)
+    paths.update(_row_paths(args.row, "--row", "CHECKPOINT"))
+    calibrations = _row_paths(args.calibration, "--calibration", "CALIBRATION.npz")
     heldout = load_heldout(args.set) if args.set is not None else None
+    if calibrations and (heldout is None or heldout.landmark_source != "facemesh"):
+        raise InputError(
+            "bench table1: --calibration corrects FaceMesh landmarks; give a held-out set with FaceMesh "
+            "landmarks (--set, tools/make_heldout_set.py) or drop --calibration"
+        )
     results: dict[str, RowResult | None] = {}
     for row, path in paths.items():
         results[row] = (
-            evaluate_checkpoint(path, args.identities, args.frames, args.seed, heldout)
+            evaluate_checkpoint(path, args.identities, args.frames, args.seed, heldout, calibrations.get(row))
             if path.exists()
             else None
         )
