@@ -93,6 +93,12 @@ def test_train_personalization_cli_json_progress(
     assert final["steps"] == 2 and set(final["before"]) == {"landmark_nme", "photometric_l21"}
     nets = FaceNets(final["models_dir"])
     assert nets.info.trained  # the fine-tuned export records its steps
+    loss = {
+        where: json.loads((Path(folder) / "facepersona_nets.json").read_text())["config"]["loss"]
+        for where, folder in (("start", models), ("fine-tuned", final["models_dir"]))
+    }
+    assert loss["start"]["parsing_at_refit_pose"]  # trained with eq. 5 at the refitted pose,
+    assert not loss["fine-tuned"]["parsing_at_refit_pose"]  # fine-tuned at TrackNet's (FaceMesh targets)
     from ml_backend.persona import load as load_persona
 
     persona = load_persona(final["persona_path"])

@@ -120,11 +120,15 @@ def test_crop_render_parsing_targets_are_the_crop_renderers_map_of_the_true_face
         SyntheticCorpus(template, replace(config.corpus, parsing_target="blurred"), config.dims, seed=11)
 
 
+AT_TRACKNET_POSE = {"parsing_at_refit_pose": False, "parsing_refit_follows_shape": False}
+"""LossWeights overrides for eq. 5 at TrackNet's pose (the paper's; the default is the refitted pose)."""
+
+
 def test_parsing_min_facing_leaves_the_contours_out_of_eq5(template) -> None:
     """The joint model renders ``facing`` when eq. 5 needs it, and leaving the contour pixels out
     lowers eq. 5 (they are part of its difference)."""
-    with_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.0)
-    without_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.3)
+    with_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.0, **AT_TRACKNET_POSE)
+    without_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.3, **AT_TRACKNET_POSE)
     assert 0.0 < without_contours < with_contours
 
 
@@ -133,25 +137,24 @@ def test_parsing_at_refit_pose_trains_the_shapes_at_the_pose_that_fits_the_landm
     untrained nets' face up with the targets better than TrackNet's pose does; it trains D_S and
     sends TrackNet nothing (its pose is the refit's, its weights' share is 0); the landmark
     terms reuse the same refit."""
-    at_fit, fit_grads = _joint_gradients(template, "parsing", parsing_at_refit_pose=True)
-    at_net, net_grads = _joint_gradients(template, "parsing", parsing_at_refit_pose=False)
+    held = {"parsing_at_refit_pose": True, "parsing_refit_follows_shape": False}
+    at_fit, fit_grads = _joint_gradients(template, "parsing", **held)
+    at_net, net_grads = _joint_gradients(template, "parsing", **AT_TRACKNET_POSE)
     assert 0.0 < at_fit < at_net
     assert fit_grads["tracknet"].abs().max() == 0 < net_grads["tracknet"].abs().max()
     assert fit_grads["shape_decoder"].abs().max() > 0
-    refit_fit, _ = _joint_gradients(template, "landmark_refit", parsing_at_refit_pose=True)
-    refit_net, _ = _joint_gradients(template, "landmark_refit", parsing_at_refit_pose=False)
+    refit_fit, _ = _joint_gradients(template, "landmark_refit", **held)
+    refit_net, _ = _joint_gradients(template, "landmark_refit", **AT_TRACKNET_POSE)
     assert refit_fit == pytest.approx(refit_net, rel=1e-6)
     with pytest.raises(InputError, match="set one of them"):
-        _joint_gradients(template, "parsing", parsing_at_refit_pose=True, parsing_min_facing=0.3)
-    follows, follow_grads = _joint_gradients(
-        template, "parsing", parsing_at_refit_pose=True, parsing_refit_follows_shape=True
-    )
+        _joint_gradients(template, "parsing", **held, parsing_min_facing=0.3)
+    follows, follow_grads = _joint_gradients(template, "parsing")  # the default: the pose follows
     assert follows == pytest.approx(at_fit, rel=1e-6)  # the same pose, so the same value
     assert follow_grads["tracknet"].abs().max() == 0
     change = (follow_grads["shape_decoder"] - fit_grads["shape_decoder"]).norm()
     assert 0 < change < fit_grads["shape_decoder"].norm()
     with pytest.raises(InputError, match="needs parsing_at_refit_pose"):
-        _joint_gradients(template, "parsing", parsing_refit_follows_shape=True)
+        _joint_gradients(template, "parsing", parsing_at_refit_pose=False, parsing_refit_follows_shape=True)
 
 
 def test_train_overrides_set_loss_and_corpus_fields_and_name_bad_ones() -> None:
@@ -430,6 +433,8 @@ def _joint_gradients(
 
 @pytest.mark.parametrize(
     ("loss_name", "field", "kept", "changed"),
+    # eq. 5's cases at TrackNet's pose, where it also trains TrackNet (at the refitted pose it
+    # trains the shapes only, test_parsing_at_refit_pose_...)
     [
         # eq. 5 into the weights: ModelNet's shape gradient is the same, TrackNet's (weights) is not
         ("parsing", "parsing_to_weights", "shape_decoder", "tracknet"),
@@ -449,8 +454,9 @@ def test_gradient_routing_scales_one_path_and_keeps_the_rest(
 ) -> None:
     """Each routing field of LossWeights: the loss value and the gradient of ``kept`` are those of
     the full gradient; ``changed`` still learns (non-zero) but differently."""
-    routed_value, routed = _joint_gradients(template, loss_name, **{field: 0.0})
-    full_value, full = _joint_gradients(template, loss_name, **{field: 1.0})
+    pose = AT_TRACKNET_POSE if loss_name == "parsing" else {}
+    routed_value, routed = _joint_gradients(template, loss_name, **{field: 0.0}, **pose)
+    full_value, full = _joint_gradients(template, loss_name, **{field: 1.0}, **pose)
     assert routed_value == pytest.approx(full_value, rel=1e-6)
     assert full[kept].abs().max() > 0
     assert torch.allclose(routed[kept], full[kept], rtol=1e-4, atol=1e-9)
