@@ -72,11 +72,14 @@ table1: setup
 
 # Table 1 on frames from another renderer: 24 new identities x 8 frames rendered by Cycles, run
 # through the real front end (FaceMesh landmarks; a twin set with the true landmarks), then every
-# row of out/table1 on both (~25 min of rendering on 2 cores).
+# row of out/table1 on both, the FaceMesh set through each row's own lift calibration
+# (~25 min of Cycles rendering on 2 cores, and ~30 min of Workbench calibration renders the first
+# time: they are cached in out/calib_renders).
 HELDOUT := out/heldout/cycles_facemesh.npz
 heldout: setup
 	$(PY) tools/make_heldout_set.py $(HELDOUT) --other-out out/heldout/cycles_truth.npz --engine cycles \
 		--identities 24 --frames 8
+	tools/calibrate_table1_rows.sh out/table1
 	$(PY) -m ml_backend.cli bench table1 --root out/table1 --set $(HELDOUT)
 	$(PY) -m ml_backend.cli bench table1 --root out/table1 --set out/heldout/cycles_truth.npz
 

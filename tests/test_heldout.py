@@ -91,7 +91,9 @@ def test_table1_reads_a_set_like_the_synthetic_one(template, tmp_path: Path) -> 
 
 
 @pytest.mark.slow
-def test_table1_reads_a_rows_own_calibration(template, tmp_path: Path) -> None:
+def test_table1_reads_a_rows_own_calibration(
+    template, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A FaceMesh set's lift goes through the calibration given for the row: gain 0 switches the
     lift off, gain 1 with no bias keeps it, and the personalized model differs between them."""
     from ml_backend.lift_calibration import LiftCalibration, save
@@ -108,3 +110,15 @@ def test_table1_reads_a_rows_own_calibration(template, tmp_path: Path) -> None:
     lift_off = table1.evaluate_checkpoint(checkpoint, 0, 0, 0, facemesh, calibration=off)
     lift_on = table1.evaluate_checkpoint(checkpoint, 0, 0, 0, facemesh, calibration=on)
     assert lift_off.model_mm != pytest.approx(lift_on.model_mm, rel=1e-4)
+    # bench table1 reads the calibration beside a row's checkpoint; --calibration overrides it
+    import shutil
+
+    from ml_backend import cli
+
+    shutil.copy(off, tmp_path / table1.ROW_CALIBRATION_NAME)
+    set_file = heldout.save(facemesh, tmp_path / "facemesh_set.npz")
+    base = ["bench", "table1", "--root", str(tmp_path / "none"), "--row", f"final={checkpoint}"]
+    assert cli.main([*base, "--set", str(set_file)]) == 0
+    assert f"per row: final {tmp_path / table1.ROW_CALIBRATION_NAME}" in capsys.readouterr().out
+    assert cli.main([*base, "--set", str(set_file), "--calibration", f"final={on}"]) == 0
+    assert f"per row: final {on}" in capsys.readouterr().out

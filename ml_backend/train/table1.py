@@ -271,6 +271,11 @@ def check_lines(results: dict[str, RowResult | None]) -> list[str]:
     return out
 
 
+ROW_CALIBRATION_NAME = "facemesh_lift.npz"
+"""A FaceMesh lift calibration measured for a row's nets, beside its checkpoint
+(``tools/calibrate_table1_rows.sh``); read for FaceMesh sets unless ``--calibration`` says another."""
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``bench`` with the ``table1`` benchmark."""
     bench = subparsers.add_parser("bench", help="benchmarks")
@@ -303,7 +308,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=[],
         metavar="ROW=CALIBRATION.npz",
         help="with a FaceMesh --set: that row's FaceMesh lift calibration, measured for its nets by "
-        "tools/calibrate_facemesh_lift.py (default: the shipped one, measured for the shipped nets)",
+        "tools/calibrate_facemesh_lift.py (default: facemesh_lift.npz beside the row's checkpoint, "
+        "tools/calibrate_table1_rows.sh; else the shipped one, measured for the shipped nets)",
     )
     table.set_defaults(func=run_table1)
 
@@ -329,13 +335,19 @@ def run_table1(args: argparse.Namespace) -> int:
         raise InputError("bench table1: --identities and --frames must be at least 1")
     paths = {row: args.root / row / CHECKPOINT_NAME for row in ABLATION_ROWS}
     paths.update(_row_paths(args.row, "--row", "CHECKPOINT"))
-    calibrations = _row_paths(args.calibration, "--calibration", "CALIBRATION.npz")
+    given = _row_paths(args.calibration, "--calibration", "CALIBRATION.npz")
     heldout = load_heldout(args.set) if args.set is not None else None
-    if calibrations and (heldout is None or heldout.landmark_source != "facemesh"):
+    facemesh = heldout is not None and heldout.landmark_source == "facemesh"
+    if given and not facemesh:
         raise InputError(
             "bench table1: --calibration corrects FaceMesh landmarks; give a held-out set with FaceMesh "
             "landmarks (--set, tools/make_heldout_set.py) or drop --calibration"
         )
+    calibrations = {}
+    if facemesh:
+        found = ((row, path.parent / ROW_CALIBRATION_NAME) for row, path in paths.items())
+        calibrations = {row: file for row, file in found if file.is_file()}
+        calibrations.update(given)
     results: dict[str, RowResult | None] = {}
     for row, path in paths.items():
         results[row] = (
@@ -349,6 +361,9 @@ def run_table1(args: argparse.Namespace) -> int:
         )
     else:
         print(f"held-out set {args.set}: {heldout.describe()}")
+    if facemesh:
+        read = [f"{row} {calibrations.get(row, 'shipped')}" for row in paths if results[row] is not None]
+        print("FaceMesh lift calibration per row: " + ", ".join(read))
     print(format_table(results))
     if not math.isfinite(sum(r.frame_mm for r in results.values() if r is not None) or 0.0):
         return 1
