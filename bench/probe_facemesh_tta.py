@@ -26,11 +26,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ml_backend.runtime.face_mesh import FaceMesh, Roi, roi_from_landmarks
+from ml_backend.runtime.face_mesh import ROI_EYE_LANDMARKS, FaceMesh, Roi, roi_from_landmarks
 from ml_backend.template import load
 
-EYE_CORNERS = (33, 263)
-"""FaceMesh outer eye corners: their true distance normalises the errors."""
 SHIFT_FRACTION = 0.03
 """ROI jitter: shift as a fraction of the ROI side."""
 SCALE_STEP = 0.05
@@ -114,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             found = variants(mesh, crops[i, f], roi_from_landmarks(start[i, f]), mirror)
             for name, points in found.items():
                 results.setdefault(name, np.zeros(truth.shape))[i, f] = points
-    eye = np.linalg.norm(truth[:, :, EYE_CORNERS[0]] - truth[:, :, EYE_CORNERS[1]], axis=-1)
+    eye = np.linalg.norm(truth[:, :, ROI_EYE_LANDMARKS[0]] - truth[:, :, ROI_EYE_LANDMARKS[1]], axis=-1)
     print(
         f"{args.facemesh}: {crops.shape[0]} identities x {crops.shape[1]} frames, {crops.shape[2]} px crops"
     )

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from .errors import FormatError, InputError, NoFaceError
+from .nets.config import EQ5_AT_TRACKNET_POSE
 from .progress import ProgressCallback, check_cancel, null_progress
 from .runtime.nets import MODELS_DIR, has_nets
 
@@ -54,14 +55,6 @@ MIN_TRAIN_FRAMES = 2
 EMA_DECAY = 0.9
 """Smoothing of the loss curve used for early stopping and for picking the best state."""
 EYE_CORNERS = (33, 263)
-AT_TRACKNET_POSE = {"parsing_at_refit_pose": False, "parsing_refit_follows_shape": False}
-"""Fine-tuning renders eq. 5 at TrackNet's pose, whatever the nets trained with.  The training's
-default (``LossWeights.parsing_at_refit_pose``) keeps eq. 5's pose error out of the shapes when
-the targets are exact; here the parsing targets are drawn from FaceMesh's landmarks, and at a
-pose refitted to those (debiased) landmarks eq. 5 hands all of FaceMesh's remaining parsing
-error to the shapes.  Measured on the embedded sample with session 11's nets (``bench engine``,
-60 s budget, same machine): fine-tuned neutral 2.323 mm from the true face at the refitted pose,
-2.058 mm at TrackNet's (un-fine-tuned 2.073, template 2.232)."""
 
 
 @dataclass(frozen=True)
@@ -379,7 +372,14 @@ def finetune(
     template = load_template()
     progress(0.02, "loading the nets")
     config, modelnet, tracknet, start = _build(options, template)
-    config = replace(config, loss=replace(config.loss, **AT_TRACKNET_POSE))
+    # Eq. 5 at TrackNet's pose, whatever the nets trained with.  The training's default (the
+    # refitted pose) keeps eq. 5's pose error out of the shapes when the targets are exact; here
+    # the parsing targets are drawn from FaceMesh's landmarks, and at a pose refitted to those
+    # (debiased) landmarks eq. 5 hands all of FaceMesh's remaining parsing error to the shapes.
+    # Measured on the embedded sample with session 11's nets (bench engine, 60 s budget): the
+    # fine-tuned neutral 2.323 mm from the true face at the refitted pose, 2.058 mm at TrackNet's
+    # (un-fine-tuned 2.073, template 2.232).
+    config = replace(config, loss=replace(config.loss, **EQ5_AT_TRACKNET_POSE))
     base_steps = _base_steps(options)
     LOG.info("fine-tuning from %s", start)
     face = FaceModelTensors(template, config.dims, torch.device("cpu"))

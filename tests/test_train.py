@@ -10,7 +10,14 @@ import pytest
 import torch
 
 from ml_backend.errors import InputError
-from ml_backend.nets.config import ABLATION_ROWS, CorpusConfig, NetDims, OptimConfig, TrainingConfig
+from ml_backend.nets.config import (
+    ABLATION_ROWS,
+    EQ5_AT_TRACKNET_POSE,
+    CorpusConfig,
+    NetDims,
+    OptimConfig,
+    TrainingConfig,
+)
 from ml_backend.template import SKIN, load, mesh_ops
 from ml_backend.train.compose import (
     FaceModelTensors,
@@ -120,15 +127,13 @@ def test_crop_render_parsing_targets_are_the_crop_renderers_map_of_the_true_face
         SyntheticCorpus(template, replace(config.corpus, parsing_target="blurred"), config.dims, seed=11)
 
 
-AT_TRACKNET_POSE = {"parsing_at_refit_pose": False, "parsing_refit_follows_shape": False}
-"""LossWeights overrides for eq. 5 at TrackNet's pose (the paper's; the default is the refitted pose)."""
-
-
 def test_parsing_min_facing_leaves_the_contours_out_of_eq5(template) -> None:
     """The joint model renders ``facing`` when eq. 5 needs it, and leaving the contour pixels out
     lowers eq. 5 (they are part of its difference)."""
-    with_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.0, **AT_TRACKNET_POSE)
-    without_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.3, **AT_TRACKNET_POSE)
+    with_contours, _ = _joint_gradients(template, "parsing", parsing_min_facing=0.0, **EQ5_AT_TRACKNET_POSE)
+    without_contours, _ = _joint_gradients(
+        template, "parsing", parsing_min_facing=0.3, **EQ5_AT_TRACKNET_POSE
+    )
     assert 0.0 < without_contours < with_contours
 
 
@@ -139,12 +144,12 @@ def test_parsing_at_refit_pose_trains_the_shapes_at_the_pose_that_fits_the_landm
     terms reuse the same refit."""
     held = {"parsing_at_refit_pose": True, "parsing_refit_follows_shape": False}
     at_fit, fit_grads = _joint_gradients(template, "parsing", **held)
-    at_net, net_grads = _joint_gradients(template, "parsing", **AT_TRACKNET_POSE)
+    at_net, net_grads = _joint_gradients(template, "parsing", **EQ5_AT_TRACKNET_POSE)
     assert 0.0 < at_fit < at_net
     assert fit_grads["tracknet"].abs().max() == 0 < net_grads["tracknet"].abs().max()
     assert fit_grads["shape_decoder"].abs().max() > 0
     refit_fit, _ = _joint_gradients(template, "landmark_refit", **held)
-    refit_net, _ = _joint_gradients(template, "landmark_refit", **AT_TRACKNET_POSE)
+    refit_net, _ = _joint_gradients(template, "landmark_refit", **EQ5_AT_TRACKNET_POSE)
     assert refit_fit == pytest.approx(refit_net, rel=1e-6)
     with pytest.raises(InputError, match="set one of them"):
         _joint_gradients(template, "parsing", **held, parsing_min_facing=0.3)
@@ -454,7 +459,7 @@ def test_gradient_routing_scales_one_path_and_keeps_the_rest(
 ) -> None:
     """Each routing field of LossWeights: the loss value and the gradient of ``kept`` are those of
     the full gradient; ``changed`` still learns (non-zero) but differently."""
-    pose = AT_TRACKNET_POSE if loss_name == "parsing" else {}
+    pose = EQ5_AT_TRACKNET_POSE if loss_name == "parsing" else {}
     routed_value, routed = _joint_gradients(template, loss_name, **{field: 0.0}, **pose)
     full_value, full = _joint_gradients(template, loss_name, **{field: 1.0}, **pose)
     assert routed_value == pytest.approx(full_value, rel=1e-6)

@@ -11,13 +11,14 @@
 #
 # Each row's nets are exported to ROOT/<row>/nets (ONNX, parity-checked), then calibrated on the
 # Workbench renders cached in RENDERS (default out/calib_renders: rendered once, ~30 min on 2
-# cores, then ~1.5 min per row).  A row whose calibration is newer than its checkpoint is skipped.
+# cores, then ~1.5 min per row).  A row whose calibration is newer than its checkpoint is skipped,
+# and so is A_prior: with its shape corrections off its nets never add the lift.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
 ROOT=${1:-out/table1}
 RENDERS=${RENDERS:-out/calib_renders}
-for row in A_prior B_blendshapes C_albedo D_parsing final; do
+for row in B_blendshapes C_albedo D_parsing final; do
     checkpoint="$ROOT/$row/checkpoint.safetensors"
     calibration="$ROOT/$row/facemesh_lift.npz"
     [ -f "$checkpoint" ] || { echo "$row: no checkpoint, skipped"; continue; }

@@ -281,6 +281,11 @@ class LossWeights:
     strength."""
 
 
+EQ5_AT_TRACKNET_POSE = {"parsing_at_refit_pose": False, "parsing_refit_follows_shape": False}
+""":class:`LossWeights` fields (for ``dataclasses.replace``) that render eq. 5 at TrackNet's pose,
+the paper's, instead of the default refitted pose."""
+
+
 @dataclass(frozen=True)
 class Ablation:
     """Switches reproducing the rows of the paper's Table 1.
