@@ -60,6 +60,7 @@ def test_manifest_lists_models_with_matching_hashes():
         "face_detection_short_range",
         "face_detection_full_range",
         "face_landmark",
+        "face_landmark_with_attention",
         "iris_landmark",
     }
     manifest = json.loads((MODELS_DIR / "manifest.json").read_text())
@@ -111,7 +112,7 @@ def test_detector_onnx_matches_litert(options):
 
 def test_mesh_onnx_matches_litert_and_tracks_the_face():
     detector = FaceDetector()
-    mesh = FaceMesh()
+    mesh = FaceMesh(model="base")
     reference = _litert("face_landmark")
     for image in _test_images():
         (detection,) = detector.detect(image)
@@ -136,7 +137,7 @@ def test_iris_onnx_matches_litert():
         iris_input,
     )
 
-    detector, mesh, iris = FaceDetector(), FaceMesh(), IrisModel()
+    detector, mesh, iris = FaceDetector(), FaceMesh(model="base"), IrisModel()
     reference = _litert("iris_landmark")
     for image in _test_images():
         (detection,) = detector.detect(image)
@@ -162,6 +163,11 @@ def test_detection_tiles_overlap_and_cover_the_frame():
 
 
 def test_no_face_in_noise():
-    rng = np.random.default_rng(0)
-    noise = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
-    assert FaceDetector().detect(noise) == []
+    """Noise may fool the detector (it sees MediaPipe's aliased bilinear letterbox, as MediaPipe
+    does), never the front end: the mesh's face presence rejects it."""
+    from ml_backend.video.tracking import FaceTracker
+
+    for seed in range(3):
+        noise = np.random.default_rng(seed).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+        assert all(d.score < 0.7 for d in FaceDetector().detect(noise))
+        assert not FaceTracker(FaceDetector(), FaceMesh()).observe(noise).found

@@ -130,7 +130,13 @@ def test_face_lost_mid_video_is_marked(tmp_path):
     result = analyze(path, tmp_path / "work", select=3)
     assert result.found.tolist() == [t not in range(6, 10) for t in range(16)]
     assert np.isnan(result.landmarks[6:10]).all() and (result.crops[6:10] == 0).all()
-    assert np.isnan(result.iris).all(), "iris off by default"
+    assert np.isnan(result.iris[6:10]).all(), "no iris without a face"
+    assert np.isfinite(result.iris[:6]).all(), "the attention mesh gives the irises"
+    centers, eyes = result.iris[:6, :, 0], result.landmarks[:6][:, [33, 263]]
+    assert (
+        np.linalg.norm(centers - eyes, axis=-1)
+        < np.linalg.norm(eyes[:, 0] - eyes[:, 1], axis=-1)[:, None] / 2
+    ).all()
     assert any("no face in 4 of 16 frames: 6-9" in w for w in result.warnings)
     assert set(result.selected.tolist()).isdisjoint(range(6, 10))
 

@@ -149,24 +149,23 @@ def weighted_nms(
 
 
 def letterbox_matrix(width: int, height: int, size: int) -> np.ndarray:
-    """(2, 3) source px -> tensor px: fit the image into a size x size square, centered."""
+    """(2, 3) source px -> tensor px: the image centered in a size x size square (its long side
+    spans the square), as MediaPipe's ``keep_aspect_ratio`` ImageToTensor."""
     scale = size / max(width, height)
-    new_w, new_h = max(round(width * scale), 1), max(round(height * scale), 1)
-    pad_x, pad_y = (size - new_w) // 2, (size - new_h) // 2
-    return np.array([[new_w / width, 0.0, pad_x], [0.0, new_h / height, pad_y]])
+    return np.array([[scale, 0.0, (size - scale * width) / 2.0], [0.0, scale, (size - scale * height) / 2.0]])
 
 
 def letterbox(image_u8: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """RGB uint8 (H, W, 3) -> (size, size, 3) uint8 letterboxed with zeros, and its matrix."""
+    """RGB uint8 (H, W, 3) -> (size, size, 3) uint8 letterboxed with zeros, and its matrix.
+
+    Sampled as MediaPipe's ``ImageToTensorCalculator`` samples (bilinear, the matrix given to
+    OpenCV as it is: image corners to tensor corners in integer pixel coordinates), so the
+    detector sees the input it was trained and calibrated on."""
     height, width = image_u8.shape[:2]
     matrix = letterbox_matrix(width, height, size)
-    new_w = round(matrix[0, 0] * width)
-    new_h = round(matrix[1, 1] * height)
-    interp = cv2.INTER_AREA if new_w < width else cv2.INTER_LINEAR
-    resized = cv2.resize(image_u8, (new_w, new_h), interpolation=interp)
-    out = np.zeros((size, size, 3), dtype=np.uint8)
-    x0, y0 = int(matrix[0, 2]), int(matrix[1, 2])
-    out[y0 : y0 + new_h, x0 : x0 + new_w] = resized
+    out = cv2.warpAffine(
+        image_u8, matrix, (size, size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
     return out, matrix
 
 

@@ -1,7 +1,12 @@
-"""MediaPipe FaceMesh (468 landmarks + face presence) on onnxruntime.
+"""MediaPipe's face landmark model (468 landmarks, irises, face presence) on onnxruntime.
 
-The model sees a rotated square region of interest (ROI) resized to 192 x 192 RGB in [0, 1]
-(border pixels replicated), as MediaPipe's ``face_landmark_cpu`` graph.  ROIs come from a
+The default model is MediaPipe's attention mesh (``face_landmark_with_attention``: lips, both
+lids and irises refined on their own crops, :mod:`.attention_mesh`); ``model="base"`` runs the
+base FaceMesh (no irises).  The model sees a rotated square region of interest (ROI) resized to
+192 x 192 RGB in [0, 1] (border pixels replicated), sampled as MediaPipe's
+``ImageToTensorCalculator`` samples it: the ROI's corners map to the tensor's corners in
+OpenCV's integer pixel coordinates (:func:`mesh_input`; the half-pixel-exact crop put every
+landmark ~0.3 px off MediaPipe's own output).  ROIs come from a
 detection (``face_detection_front_detection_to_roi``: box center, eye keypoints for the
 rotation, 1.5 x the long side) or from the previous frame's landmarks
 (``face_landmark_landmarks_to_roi``: landmark bounding box, eye corners 33 -> 263, 1.5 x).
@@ -16,11 +21,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..video.crops import invert_crop, to_cv2_matrix, transform_points
+from ..video.crops import invert_crop, transform_points
+from . import attention_mesh
 from .face_detector import Detection
 from .face_models import DEFAULT_THREADS, OnnxModel
 
-MESH_MODEL = "face_landmark"
+MESH_MODELS = {"attention": "face_landmark_with_attention", "base": "face_landmark"}
+"""Landmark models by kind: the attention mesh (default) and the base FaceMesh."""
+DEFAULT_MESH_MODEL = "attention"
 MESH_INPUT = 192
 """Side of the FaceMesh input tensor in pixels."""
 NUM_MESH_LANDMARKS = 468
@@ -74,33 +82,48 @@ def roi_from_landmarks(landmarks_px: np.ndarray) -> Roi:
 
 @dataclass(frozen=True)
 class MeshResult:
-    """Landmarks (468, 3) in source px (x, y, relative z) and the face-presence score in [0, 1]."""
+    """Landmarks (468, 3) in source px (x, y, relative z), the face-presence score in [0, 1], and
+    the irises (2, 5, 2) source px (subject's right, left; center, then 4 contour points) or None
+    (base model)."""
 
     landmarks: np.ndarray
     presence: float
+    iris: np.ndarray | None = None
 
 
 class FaceMesh:
-    """FaceMesh on one ROI at a time."""
+    """The landmark model on one ROI at a time (``model``: a key of :data:`MESH_MODELS`)."""
 
-    def __init__(self, threads: int = DEFAULT_THREADS) -> None:
-        self.model = OnnxModel(MESH_MODEL, threads)
+    def __init__(self, threads: int = DEFAULT_THREADS, model: str = DEFAULT_MESH_MODEL) -> None:
+        if model not in MESH_MODELS:
+            raise ValueError(f"model must be one of {sorted(MESH_MODELS)}, got {model!r}")
+        self.kind = model
+        self.model = OnnxModel(MESH_MODELS[model], threads)
         self.runs = 0
         """How many times the model ran (for statistics)."""
 
     def run(self, image_u8: np.ndarray, roi: Roi) -> MeshResult:
         """Landmarks of the face in ``roi`` of an RGB uint8 image (H, W, 3)."""
-        batch = mesh_input(image_u8, roi)
-        raw_landmarks, raw_presence = self.model.run(batch)
+        outputs = self.model.run(mesh_input(image_u8, roi))
         self.runs += 1
-        return decode_mesh(raw_landmarks, raw_presence, roi)
+        if self.kind == "base":
+            return decode_mesh(outputs[0], outputs[1], roi)
+        mesh, iris = attention_mesh.refine_mesh(outputs)
+        result = decode_mesh(mesh, outputs[-1], roi)
+        back = invert_crop(roi.matrix(MESH_INPUT))
+        return MeshResult(
+            result.landmarks, result.presence, transform_points(iris.reshape(-1, 2), back).reshape(2, -1, 2)
+        )
 
 
 def mesh_input(image_u8: np.ndarray, roi: Roi) -> np.ndarray:
-    """The FaceMesh input: ``roi`` of an RGB uint8 image as float32 NCHW (1, 3, 192, 192) in [0, 1]."""
+    """The model input: ``roi`` of an RGB uint8 image as float32 NCHW (1, 3, 192, 192) in [0, 1].
+
+    The ROI matrix is given to OpenCV as it is (MediaPipe's convention: ROI corners to tensor
+    corners in integer pixel coordinates), not through :func:`to_cv2_matrix`."""
     patch = cv2.warpAffine(
         image_u8,
-        to_cv2_matrix(roi.matrix(MESH_INPUT)),
+        roi.matrix(MESH_INPUT),
         (MESH_INPUT, MESH_INPUT),
         flags=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,

@@ -36,7 +36,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N|LIST",
         help=f"frames to choose for personalization: a count (default {DEFAULT_SELECT}) or a list '3,40,97'",
     )
-    parser.add_argument("--iris", action="store_true", help="also find the irises (MediaPipe's iris model)")
+    parser.add_argument(
+        "--iris",
+        action="store_true",
+        help="also run MediaPipe's iris model (the default mesh finds irises itself)",
+    )
+    parser.add_argument(
+        "--mesh-model",
+        choices=("attention", "base"),
+        default="attention",
+        help="landmark model: MediaPipe's attention mesh (refined lips, lids, irises; default) or the base mesh",
+    )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads per model (default 1)")
     parser.add_argument("--force", action="store_true", help="analyze again even if the cache matches")
     parser.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
@@ -71,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         threads=args.threads,
         force=args.force,
         iris=args.iris,
+        mesh_model=args.mesh_model,
     )
     stream = sys.stderr if args.progress_json else sys.stdout
     for message in analysis.warnings:

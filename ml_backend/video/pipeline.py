@@ -20,7 +20,7 @@ from ..errors import FormatError, InputError, NoFaceError
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..runtime.face_detector import FaceDetector
 from ..runtime.face_iris import IrisModel
-from ..runtime.face_mesh import FaceMesh
+from ..runtime.face_mesh import DEFAULT_MESH_MODEL, MESH_MODELS, FaceMesh
 from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
 from . import cache
 from .background import BackgroundConsumer
@@ -89,7 +89,12 @@ class _Collector:
         matrix = crop_transform(points[:, :2])
         crop = apply_crop(frame, matrix)
         crop_points = transform_points(points[:, :2], matrix)
-        iris = self.iris.run(frame, points) if self.iris is not None else self.missing_items["iris"]
+        if self.iris is not None:
+            iris = self.iris.run(frame, points)
+        elif observation.iris is not None:
+            iris = observation.iris
+        else:
+            iris = self.missing_items["iris"]
         if mirrored:
             # The frame was flipped for the models; report source-file pixels.
             flip = mirror_matrix(frame.shape[1])
@@ -152,10 +157,16 @@ def _face_extent(observation: Observation) -> float | None:
 
 
 def _options_key(
-    spec: FrameSpec, mirrored: bool, select: int | Sequence[int], iris: bool
+    spec: FrameSpec, mirrored: bool, select: int | Sequence[int], iris: bool, mesh_model: str
 ) -> dict[str, object]:
     chosen: object = int(select) if isinstance(select, int | np.integer) else sorted(int(f) for f in select)
-    return {"frames": spec.text, "mirrored": bool(mirrored), "select": chosen, "iris": bool(iris)}
+    return {
+        "frames": spec.text,
+        "mirrored": bool(mirrored),
+        "select": chosen,
+        "iris": bool(iris),
+        "mesh_model": mesh_model,
+    }
 
 
 def _choose(
@@ -194,6 +205,7 @@ def analyze(
     threads: int = DEFAULT_THREADS,
     force: bool = False,
     iris: bool = False,
+    mesh_model: str = DEFAULT_MESH_MODEL,
 ) -> cache.Analysis:
     """Analyze a video, image folder or image into ``workdir``; returns the loaded analysis.
 
@@ -201,16 +213,21 @@ def analyze(
     ``mirrored``: the input is a mirrored (selfie) view; frames are flipped before the models
     run, landmarks are reported in the file's pixels, crops are un-mirrored (docs/video.md).
     ``select``: how many frames to choose for personalization, or an explicit list.
-    ``iris``: also run MediaPipe's iris model (about two more model runs per frame).
+    ``iris``: also run MediaPipe's iris model (about two more model runs per frame); the
+    default attention mesh gives the irises without it.
+    ``mesh_model``: "attention" (MediaPipe's attention mesh: refined lips, lids, irises) or
+    "base" (the base FaceMesh, no irises).
     Raises InputError (unreadable input, zero frames) or NoFaceError (no face anywhere).
     """
+    if mesh_model not in MESH_MODELS:
+        raise InputError(f"mesh_model must be one of {sorted(MESH_MODELS)}, got {mesh_model!r}")
     input_path = Path(input_path)
     workdir = Path(workdir)
     spec = parse_frame_spec(frames)
     source = open_source(input_path)
     key = {
         "input": cache.input_fingerprint(input_path),
-        "options": _options_key(spec, mirrored, select, iris),
+        "options": _options_key(spec, mirrored, select, iris, mesh_model),
         "models": models_fingerprint(),
         "version": cache.ANALYSIS_VERSION,
     }
@@ -226,7 +243,7 @@ def analyze(
             return analysis
     (workdir / cache.MANIFEST_NAME).unlink(missing_ok=True)
     progress(0.0, "loading face models")
-    tracker = FaceTracker(FaceDetector(threads), FaceMesh(threads))
+    tracker = FaceTracker(FaceDetector(threads), FaceMesh(threads, mesh_model))
     collector = _Collector(workdir, IrisModel(threads) if iris else None)
     try:
         stats = _run(source, spec, tracker, collector, mirrored, progress, cancel)

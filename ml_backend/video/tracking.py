@@ -3,9 +3,10 @@
 Per frame: if a face was tracked, run the mesh on the ROI from the previous landmarks; when its
 face-presence score stays above ``MIN_PRESENCE`` the face is tracked.  Otherwise (first frame,
 or the face was lost) run the detector (short range, then full range for small faces), take
-the largest face, run the mesh on its ROI and once more on the ROI of those landmarks (the
-detector's box is coarse; the second pass settles the mesh as tracking would).  When the face
-moved fast (the landmarks' own ROI differs from the one used by more than the SETTLE_*
+the largest face and run the mesh on its ROI: MediaPipe's own rules, so a detected frame's
+landmarks match MediaPipe's FaceMesh on the same image (``tests/test_front_end_parity.py``;
+a second pass on the landmarks' own ROI moved them 1.2 % of the eye distance away from
+MediaPipe's output and no closer to the truth).  When a tracked face moved fast (the landmarks' own ROI differs from the one used by more than the SETTLE_*
 tolerances), the mesh runs again on the new ROI, at most MAX_SETTLE_RUNS times.
 """
 
@@ -32,13 +33,15 @@ MAX_SETTLE_RUNS = 2
 
 @dataclass(frozen=True)
 class Observation:
-    """One frame's result: landmarks (468, 3) px or None, presence, detector score, faces seen."""
+    """One frame's result: landmarks (468, 3) px or None, presence, detector score, faces seen,
+    and the mesh's irises (2, 5, 2) px when its model gives them."""
 
     landmarks: np.ndarray | None
     presence: float
     detector_score: float
     faces_detected: int
     detected: bool
+    iris: np.ndarray | None = None
 
     @property
     def found(self) -> bool:
@@ -67,7 +70,7 @@ class FaceTracker:
             result = self._settle(frame_u8, roi_from_landmarks(self.previous.landmarks))
             if result.presence >= self.min_presence:
                 self.previous = result
-                return Observation(result.landmarks, result.presence, float("nan"), 1, False)
+                return Observation(result.landmarks, result.presence, float("nan"), 1, False, result.iris)
         return self._detect(frame_u8)
 
     def _detect(self, frame_u8: np.ndarray) -> Observation:
@@ -76,13 +79,13 @@ class FaceTracker:
         if not detections:
             return NOT_FOUND
         largest = max(detections, key=lambda d: d.area)
-        first = self.mesh.run(frame_u8, roi_from_detection(largest))
-        if first.presence < self.min_presence:
-            return Observation(None, first.presence, largest.score, len(detections), True)
-        refined = self._settle(frame_u8, roi_from_landmarks(first.landmarks))
-        result = refined if refined.presence >= self.min_presence else first
+        result = self.mesh.run(frame_u8, roi_from_detection(largest))
+        if result.presence < self.min_presence:
+            return Observation(None, result.presence, largest.score, len(detections), True)
         self.previous = result
-        return Observation(result.landmarks, result.presence, largest.score, len(detections), True)
+        return Observation(
+            result.landmarks, result.presence, largest.score, len(detections), True, result.iris
+        )
 
     def _settle(self, frame_u8: np.ndarray, roi: Roi) -> MeshResult:
         """Run the mesh on ``roi``; re-run on the landmarks' own ROI while that moved a lot."""
