@@ -203,6 +203,50 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         )
     bench.set_defaults(func=_run)
     engine.set_defaults(func=_run)
+    expressions = which.add_parser(
+        "expressions",
+        help="tracked expression weights vs the truth on Cycles renders of unseen identities",
+        description="Per channel r and MAE and the 3D expression error of TrackNet alone, the landmark solve "
+        "alone and the final pipeline, each with the front end's and with the true landmarks "
+        "(ml_backend/track/expression_bench.py); the set comes from tools/make_expression_set.py.",
+    )
+    expressions.add_argument(
+        "--set",
+        type=Path,
+        default=Path("out/expressions"),
+        help="the expression set folder (default out/expressions)",
+    )
+    expressions.add_argument("--identities", type=int, default=None, help="only the first N identities")
+    expressions.add_argument(
+        "--mesh-model",
+        choices=("attention", "base"),
+        default="attention",
+        help="the front end's landmark model",
+    )
+    expressions.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    expressions.add_argument(
+        "--no-sample", action="store_true", help="skip the embedded sample's correlations"
+    )
+    expressions.set_defaults(func=_run_expressions)
+
+
+def _run_expressions(args: argparse.Namespace) -> int:
+    import json
+
+    from .track import expression_bench
+
+    results, summary = expression_bench.run(args.set, args.mesh_model, args.identities)
+    sample = None if args.no_sample else expression_bench.sample_correlations()
+    if sample is not None:
+        summary["sample_r"] = sample
+    print(
+        f"{summary['identities']} identities x {summary['frames'] // max(summary['identities'], 1)} frames "
+        f"({summary['engine']}), front end: {args.mesh_model} mesh; {machine()}"
+    )
+    print(expression_bench.format_table(results, sample))
+    if args.json is not None:
+        args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -44,7 +44,7 @@ def test_one_euro_removes_jitter_and_follows_steps() -> None:
     clean = np.where(times < 2.0, 0.2, 0.8)[:, None]
     noisy = clean + rng.normal(0.0, 0.03, size=clean.shape)
     out = smoothing.one_euro(noisy, times, OneEuroSettings())
-    assert smoothing.jitter(out) < 0.3 * smoothing.jitter(noisy)
+    assert smoothing.jitter(out) < 0.4 * smoothing.jitter(noisy)  # the defaults keep fast blinks too
     assert abs(out[-1, 0] - 0.8) < 0.03  # settles after the step
     assert abs(out[75, 0] - 0.8) < 0.1  # 0.5 s after the step it has (nearly) caught up
     with pytest.raises(InputError):

@@ -10,7 +10,7 @@ reads like a set of photos (the detector runs on every frame).
 
 Writes ``OUT/<seed>/frames/frame_*.png`` and ``OUT/<seed>/truth.npz`` (``weights (T, K)``,
 ``rotation (T, 3)`` Blender 'XYZ' radians, ``vertices (T, V, 3)`` m unposed, ``neutral (V, 3)``,
-``names``), plus ``OUT/expression_set.json`` (format, version, seeds, engine).  Identities
+``landmarks468 (T, 468, 2)`` source px: the true landmark vertices projected, ``names``), plus ``OUT/expression_set.json`` (format, version, seeds, engine).  Identities
 already rendered are kept, so an interrupted run resumes.
 
 Usage: ``python tools/make_expression_set.py OUT [--identities 24] [--engine cycles]``
@@ -30,7 +30,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from make_sample_video import SIZE_PX, person, render_video  # noqa: E402  (beside this script)
+from make_heldout_set import project_render  # noqa: E402  (beside this script)
+from make_sample_video import SIZE_PX, person, render_video  # noqa: E402
 
 SET_FORMAT = "facepersona.expression_set"
 SET_VERSION = 1
@@ -92,14 +93,33 @@ def render_identity(index: int, seed: int, engine: str, out: Path) -> None:
         frames.mkdir(parents=True, exist_ok=True)
         for png in sorted((work / "frames").glob("frame_*.png")):
             png.replace(frames / png.name)
+    landmarks = np.stack(
+        [project_render(v, r, SIZE_PX)[template.landmarks468] for v, r in zip(vertices, rotation)]
+    )
     np.savez_compressed(
         folder / "truth.npz",
         weights=weights,
         rotation=rotation,
         vertices=vertices.astype(np.float32),
         neutral=identity.neutral.astype(np.float32),
+        landmarks468=landmarks.astype(np.float32),
         names=np.asarray(template.names),
     )
+
+
+def add_landmarks(truth_path: Path) -> None:
+    """Add ``landmarks468`` to a truth file written without it."""
+    from ml_backend.template import load
+
+    with np.load(truth_path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    if "landmarks468" in arrays:
+        return
+    ids = load().landmarks468
+    arrays["landmarks468"] = np.stack(
+        [project_render(v, r, SIZE_PX)[ids] for v, r in zip(arrays["vertices"], arrays["rotation"])]
+    ).astype(np.float32)
+    np.savez_compressed(truth_path, **arrays)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [args.first_seed + i for i in range(args.identities)]
     for index, seed in enumerate(seeds):
         if (args.out / str(seed) / "truth.npz").exists():
+            add_landmarks(args.out / str(seed) / "truth.npz")
             continue
         render_identity(index, seed, args.engine, args.out)
         print(f"identity {seed}: {index + 1}/{len(seeds)}", flush=True)

@@ -43,6 +43,22 @@ LOG = logging.getLogger(__name__)
 DEFAULT_FPS = 30.0
 """Frame rate given to motions tracked from image folders (which have none)."""
 REFINE_MODES = ("auto", "always", "never")
+WEIGHT_PRIORS = ("tracknet", "neutral")
+CHANNEL_PRIOR_SCALE = {
+    "eyeBlinkLeft": 0.1,
+    "eyeBlinkRight": 0.1,
+    "eyeSquintLeft": 10.0,
+    "eyeSquintRight": 10.0,
+    "eyeWideLeft": 4.0,
+    "eyeWideRight": 4.0,
+}
+"""Per-channel factors on ``TrackOptions.prior_strength``.  Blink and squint both close the
+lids, and the landmarks cannot tell them apart; ARKit reads a closed eye as eyeBlink.  With one
+prior for all, real blinks (labelled by eye, ``bench real``) reached eyeBlink >= 0.7 on 1 % of
+blink frames; with these factors on 56 %, while open eyes stayed <= 0.2 on every open frame."""
+RELAXED_SHARE = 0.1
+"""Share of the refined frames (the least expressive ones, at least one) whose landmark residual
+becomes the neutral offset (``TrackOptions.absorb_neutral``)."""
 NEUTRAL_SH = np.concatenate([[0.8] + [0.0] * 8] * 3).astype(np.float32)
 """Ambient-only light (the renderer's AMBIENT_INIT) used when there is no TrackNet."""
 INITIAL_TRANSLATION_M = (0.0, 0.0, 1.2)
@@ -60,21 +76,43 @@ class TrackOptions:
     """None: no calibration; "auto": the most relaxed frame; an int: that source frame."""
     calibrate_head: bool = False
     """With a neutral frame, also make its head rotation the rest pose."""
-    refine: str = "auto"
-    """"auto": refine frames whose TrackNet NME exceeds ``refine_nme``; "always"; "never"."""
+    refine: str = "always"
+    """"always" (default): the landmark solve reads every frame; "auto": only frames whose
+    TrackNet NME exceeds ``refine_nme``; "never": TrackNet alone.  TrackNet's weights read
+    nothing on renders by another renderer (r ~ 0, ``bench expressions``), so by default it only
+    gives the starting pose and the lighting."""
     refine_nme: float = 0.025
     """NME (per inter-ocular distance) above which TrackNet is not trusted: 2.5 % is about 1.7 px
     on a 224 px crop (inter-ocular ~68 px).  With 4 % the demo kept a briefly fine-tuned
     TrackNet's raw estimate on 40 of 96 sample frames, whose FaceMesh fit is ~2.5 %."""
     refine_iterations: int = fitting.MAX_ITERATIONS
+    weight_prior: str = "neutral"
+    """What the landmark solve pulls the weights toward: "neutral" (zero, default) or
+    "tracknet" (TrackNet's estimate, which carries no expression on other renderers)."""
+    prior_strength: float = fitting.WEIGHT_PRIOR
+    """lambda of that pull, px^2 per unit weight^2 (:data:`.refine.WEIGHT_PRIOR`)."""
+    absorb_neutral: bool = True
+    """Take the landmark model's neutral from the video: the mean residual of the most relaxed
+    frames (fitted rigidly, weights at zero) is added to the persona's landmark vertices, then
+    every frame is solved again, so an identity mismatch or the detector's own offsets are not
+    read as expressions (:func:`.refine.neutral_residual`)."""
     gaze: bool = True
     """Estimate eyeLook* channels and eye rotations from the iris."""
-    photometric_blink: bool = True
-    """Also read blinks from the eye's image contrast (:func:`.gaze.blink_from_contrast`)."""
+    photometric_blink: bool = False
+    """Also read blinks from the eye's image contrast (:func:`.gaze.blink_from_contrast`).  Off
+    by default: with the attention mesh's lids it fired on open eyes (blink r 0.69 / 0.97 ->
+    0.28 / 0.23 with true landmarks, ``bench expressions``)."""
+    tracknet: bool = True
+    """Start from TrackNet's estimate (False: every frame starts from the neutral frontal face,
+    and the landmark solve alone reads the weights)."""
     models_dir: Path = MODELS_DIR
     threads: int = DEFAULT_THREADS
 
     def __post_init__(self) -> None:
+        if self.weight_prior not in WEIGHT_PRIORS:
+            raise InputError(f"weight_prior must be one of {WEIGHT_PRIORS}, got {self.weight_prior!r}")
+        if not (np.isfinite(self.prior_strength) and self.prior_strength >= 0):
+            raise InputError(f"prior_strength must be >= 0, got {self.prior_strength}")
         if self.refine not in REFINE_MODES:
             raise InputError(f"refine must be one of {REFINE_MODES}, got {self.refine!r}")
         if not (np.isfinite(self.refine_nme) and self.refine_nme >= 0):
@@ -130,6 +168,64 @@ def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.
     return gaze.gaze_angles(np.asarray(analysis.crops[position]), crop_landmarks)
 
 
+def _relaxed_positions(weights: np.ndarray, wanted: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Positions of the :data:`RELAXED_SHARE` most relaxed refined frames: the least total
+    weight among those whose inner-lip gap in ``targets (T, 468, 2)`` is at most the median (a
+    mouth the first pass misread as closed is not taken for the neutral)."""
+    gap = np.linalg.norm(targets[:, 13] - targets[:, 14], axis=1)
+    candidates = np.flatnonzero(wanted & (gap <= np.median(gap[wanted])))
+    count = max(1, round(RELAXED_SHARE * len(candidates)))
+    order = np.argsort(weights[candidates].sum(axis=1), kind="stable")
+    return candidates[order[:count]]
+
+
+def _refine_frames(
+    model: fitting.FitModel,
+    targets: np.ndarray,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray],
+    prior: np.ndarray,
+    strength: np.ndarray,
+    wanted: np.ndarray,
+    options: TrackOptions,
+    progress: ProgressCallback,
+    cancel: threading.Event | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The landmark solve on the ``wanted (T,)`` frames: ``(weights (T, K), euler (T, 3),
+    translation (T, 3), nme (T,))``, each frame started from ``start`` or from the previous
+    frame's fit where that fits its landmarks better, and pulled toward ``prior (T, K)`` with
+    ``strength (K,)``."""
+    weights, euler, translation = (np.array(a, np.float64, copy=True) for a in start)
+    nme = np.full(len(targets), np.nan)
+    previous: fitting.Fit | None = None
+    for i in range(len(targets)):
+        if i % 8 == 0:
+            check_cancel(cancel)
+            progress(i / len(targets), f"refining {i}/{len(targets)}")
+        if not wanted[i]:
+            previous = None
+            continue
+        init = (weights[i], euler[i], translation[i])
+        if previous is not None:
+            mine = fitting.nme(fitting.project_landmarks(model, *init), targets[i])
+            theirs = fitting.nme(
+                fitting.project_landmarks(model, previous.weights, previous.euler, previous.translation),
+                targets[i],
+            )
+            if theirs < mine:
+                init = (previous.weights, previous.euler, previous.translation)
+        fit = fitting.fit_frame(
+            model,
+            targets[i],
+            *init,
+            weight_prior=prior[i],
+            iterations=options.refine_iterations,
+            prior_strength=strength,
+        )
+        weights[i], euler[i], translation[i], nme[i] = fit.weights, fit.euler, fit.translation, fit.nme
+        previous = fit
+    return weights, euler, translation, nme
+
+
 def track_with_report(
     workdir: str | Path,
     persona: Persona | None = None,
@@ -166,7 +262,7 @@ def track_with_report(
     euler = np.zeros((t, 3))
     translation = np.tile(np.asarray(INITIAL_TRANSLATION_M), (t, 1))
     sh = np.tile(NEUTRAL_SH, (t, 1)).astype(np.float64)
-    if has_nets(options.models_dir):
+    if options.tracknet and has_nets(options.models_dir):
         nets = FaceNets(options.models_dir, options.threads)
         if tuple(nets.info.blendshape_names) != tuple(names):
             raise InputError(
@@ -183,13 +279,14 @@ def track_with_report(
             weights[start:end], euler[start:end] = out.weights, out.euler_rad
             translation[start:end], sh[start:end] = out.translation_m, out.sh
             progress(0.3 * end / t, f"TrackNet {end}/{t}")
-    else:
+    elif options.tracknet:
         notes.append(f"no TrackNet ONNX in {options.models_dir}: tracking by landmark fitting alone")
         if options.refine == "never":
             notes.append("refine='never' without TrackNet gives a static neutral face")
 
     # 2. Confidence and refinement.
     model = fitting.FitModel.from_persona(persona.neutral, persona.blendshapes, landmark_vertices, names)
+    model = model.with_closed_lids(names)
     targets = np.asarray(analysis.crop_landmarks[positions], np.float64)
     nme_tracknet = np.array(
         [
@@ -197,40 +294,43 @@ def track_with_report(
             for i in range(t)
         ]
     )
-    nme_final = nme_tracknet.copy()
-    refined = np.zeros(t, bool)
-    refine_progress = sub_progress(progress, 0.3, 0.85)
-    previous: fitting.Fit | None = None
-    for i in range(t):
-        if i % 8 == 0:
-            check_cancel(cancel)
-            refine_progress(i / t, f"refining {i}/{t}")
-        wanted = options.refine == "always" or (
-            options.refine == "auto" and nme_tracknet[i] > options.refine_nme
+    prior = weights.copy() if options.weight_prior == "tracknet" else np.zeros_like(weights)
+    strength = options.prior_strength * np.array([CHANNEL_PRIOR_SCALE.get(n, 1.0) for n in names])
+    wanted = options.refine == "always" or (options.refine == "auto") & (nme_tracknet > options.refine_nme)
+    wanted = np.broadcast_to(wanted, (t,))
+    fits = _refine_frames(
+        model,
+        targets,
+        (weights, euler, translation),
+        prior,
+        strength,
+        wanted,
+        options,
+        sub_progress(progress, 0.3, 0.6),
+        cancel,
+    )
+    if options.absorb_neutral and wanted.any():
+        relaxed = _relaxed_positions(fits[0], wanted, targets)
+        offset = fitting.neutral_residual(model, targets[relaxed], fits[1][relaxed], fits[2][relaxed])
+        model = fitting.FitModel(model.neutral + offset, model.deltas, model.fitted).with_closed_lids(names)
+        notes.append(
+            f"landmark neutral taken from {len(relaxed)} relaxed frames "
+            f"(mean offset {1000 * float(np.linalg.norm(offset, axis=1).mean()):.2f} mm)"
         )
-        if not wanted:
-            previous = None
-            continue
-        start_w, start_e, start_t = weights[i], euler[i], translation[i]
-        if previous is not None:
-            prev_nme = fitting.nme(
-                fitting.project_landmarks(model, previous.weights, previous.euler, previous.translation),
-                targets[i],
-            )
-            if prev_nme < nme_tracknet[i]:
-                start_w, start_e, start_t = previous.weights, previous.euler, previous.translation
-        fit = fitting.fit_frame(
+        fits = _refine_frames(
             model,
-            targets[i],
-            start_w,
-            start_e,
-            start_t,
-            weight_prior=weights[i],
-            iterations=options.refine_iterations,
+            targets,
+            fits[:3],
+            prior,
+            strength,
+            wanted,
+            options,
+            sub_progress(progress, 0.6, 0.85),
+            cancel,
         )
-        weights[i], euler[i], translation[i] = fit.weights, fit.euler, fit.translation
-        nme_final[i], refined[i] = fit.nme, True
-        previous = fit
+    weights, euler, translation, nme_final = fits
+    nme_final = np.where(wanted, nme_final, nme_tracknet)
+    refined = wanted.copy()
     progress(0.85, "gaze and head pose")
 
     # 3. Gaze.

@@ -35,6 +35,27 @@ CONVERGED_REL = 1e-5
 """Stop when the cost improves by less than this fraction."""
 EYE_CORNERS = (33, 263)
 """Outer eye corners: the NME normaliser (inter-ocular distance)."""
+OPENING_PAIRS = np.array(
+    [
+        # subject's left eye: upper lid margin / lower lid margin
+        *zip((466, 388, 387, 386, 385, 384, 398), (249, 390, 373, 374, 380, 381, 382), strict=True),
+        # subject's right eye
+        *zip((246, 161, 160, 159, 158, 157, 173), (7, 163, 144, 145, 153, 154, 155), strict=True),
+        # inner lips: upper / lower
+        *zip(
+            (191, 80, 81, 82, 13, 312, 311, 310, 415), (95, 88, 178, 87, 14, 317, 402, 318, 324), strict=True
+        ),
+    ]
+)
+"""Landmark pairs across the eyes' and the mouth's openings (MediaPipe indices)."""
+BLINK_PAIRS = {"eyeBlinkLeft": OPENING_PAIRS[:7], "eyeBlinkRight": OPENING_PAIRS[7:14]}
+"""The lid-margin pairs each blink closes."""
+OPENING_WEIGHT = 64.0
+"""Weight of each pair's gap residual (projected minus observed upper-to-lower offset) against
+one landmark's position residual.  An opening is what eyeBlink, jawOpen and lipsPart mean,
+and the detector sees it more reliably than where the lids or lips sit on the face: without
+these terms the solve closed a real blink only to weight 0.2 (the persona's lid crease points
+move with the lid, MediaPipe's do not); ``bench real`` and ``bench expressions`` measure it."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +65,17 @@ class FitModel:
     neutral: np.ndarray
     deltas: np.ndarray
     fitted: np.ndarray
+
+    def with_closed_lids(self, names: Sequence[str]) -> FitModel:
+        """This model with each eyeBlink shape moved so its upper lid margin lands on the lower
+        one (ARKit's blink = 1 is a closed eye, whatever the neutral's lid opening)."""
+        deltas = self.deltas.copy()
+        for name, pairs in BLINK_PAIRS.items():
+            if name in names:
+                k = list(names).index(name)
+                closed = self.neutral + deltas[k]
+                deltas[k, pairs[:, 0]] -= closed[pairs[:, 0]] - closed[pairs[:, 1]]
+        return FitModel(self.neutral, deltas, self.fitted)
 
     @classmethod
     def from_persona(
@@ -104,7 +136,21 @@ def _residual_and_jacobian(
         columns.append(dproj[:, :, axis].reshape(-1))
     pose_jac = np.stack(columns, axis=1)  # (2V, 6)
     dw = np.einsum("vij,kvj->vik", dproj, model.deltas @ r.T)[:, :, free].reshape(len(p) * 2, -1)
-    return residual, np.concatenate([pose_jac, dw], axis=1)
+    return with_openings(residual, np.concatenate([pose_jac, dw], axis=1))
+
+
+def with_openings(residual: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Append the gap residuals of :data:`OPENING_PAIRS` (weighted by :data:`OPENING_WEIGHT`) to
+    the ``(2V,)`` position residuals and their ``(2V, P)`` Jacobian (V = 468 landmarks)."""
+    if len(residual) != 2 * 468:
+        return residual, jac
+    per_point = residual.reshape(-1, 2)
+    rows = jac.reshape(-1, 2, jac.shape[1])
+    upper, lower = OPENING_PAIRS[:, 0], OPENING_PAIRS[:, 1]
+    scale = np.sqrt(OPENING_WEIGHT)
+    gap = scale * (per_point[upper] - per_point[lower]).reshape(-1)
+    gap_jac = scale * (rows[upper] - rows[lower]).reshape(-1, jac.shape[1])
+    return np.concatenate([residual, gap]), np.concatenate([jac, gap_jac])
 
 
 def fit_frame(
@@ -115,7 +161,7 @@ def fit_frame(
     translation: np.ndarray,
     weight_prior: np.ndarray | None = None,
     iterations: int = MAX_ITERATIONS,
-    prior_strength: float | None = None,
+    prior_strength: float | np.ndarray | None = None,
 ) -> Fit:
     """Refine one frame from an initial estimate; returns the fitted parameters.
 
@@ -124,26 +170,27 @@ def fit_frame(
         target_px: (468, 2) FaceMesh crop landmarks.
         weights, euler, translation: initial (K,), (3,) rad, (3,) camera-frame m.
         weight_prior: (K,) the prior mean of the weights (default: the initial weights).
+        prior_strength: lambda, one value or one per channel (K,) (default :data:`WEIGHT_PRIOR`).
     """
-    prior_strength = WEIGHT_PRIOR if prior_strength is None else prior_strength
+    strength = WEIGHT_PRIOR if prior_strength is None else prior_strength
+    strength = np.broadcast_to(np.asarray(strength, np.float64), (len(model.fitted),))[model.fitted]
     free = model.fitted
     w = np.clip(np.asarray(weights, np.float64), 0.0, 1.0)
     e = np.asarray(euler, np.float64).copy()
     t = np.asarray(translation, np.float64).copy()
     prior = w.copy() if weight_prior is None else np.clip(np.asarray(weight_prior, np.float64), 0.0, 1.0)
-    sqrt_lambda = np.sqrt(prior_strength)
+    sqrt_lambda = np.sqrt(strength)
 
     def cost_of(res: np.ndarray, w_now: np.ndarray) -> float:
-        return float(res @ res + prior_strength * np.sum((w_now[free] - prior[free]) ** 2))
+        return float(res @ res + np.sum(strength * (w_now[free] - prior[free]) ** 2))
 
     residual, jac = _residual_and_jacobian(model, w, e, t, target_px, free)
     cost = cost_of(residual, w)
     damping = INITIAL_DAMPING
-    n_free = int(free.sum())
     for _ in range(iterations):
         prior_res = sqrt_lambda * (w[free] - prior[free])
         jtj = jac.T @ jac
-        jtj[6:, 6:] += prior_strength * np.eye(n_free)
+        jtj[6:, 6:] += np.diag(strength)
         grad = jac.T @ residual
         grad[6:] += sqrt_lambda * prior_res
         improved = False
@@ -167,7 +214,7 @@ def fit_frame(
             damping *= 10.0
         if not improved or gain < CONVERGED_REL:
             break
-    predicted = residual.reshape(-1, 2) + target_px
+    predicted = residual[: target_px.size].reshape(-1, 2) + target_px
     return Fit(w, e, t, cost, nme(predicted, target_px))
 
 
@@ -190,3 +237,26 @@ def refit_rigid(
         eulers.append(fit.euler)
         translations.append(fit.translation)
     return np.stack(eulers), np.stack(translations)
+
+
+def neutral_residual(
+    model: FitModel, targets_px: np.ndarray, euler: np.ndarray, translation: np.ndarray
+) -> np.ndarray:
+    """The landmarks' mean offset from the model's neutral, ``(468, 3)`` m in the template frame.
+
+    Each frame of ``targets_px (F, 468, 2)`` (crop px) is fitted rigidly with every weight at
+    zero, from its pose ``euler (F, 3)`` rad / ``translation (F, 3)`` m; its residual (target
+    minus projection) is lifted into the camera frame at each landmark's depth (z unchanged) and
+    rotated back into the template frame.  Added to ``model.neutral`` it makes those frames'
+    landmarks the model's neutral."""
+    rigid = FitModel(model.neutral, np.zeros((0, *model.neutral.shape)), np.zeros(0, bool))
+    focal = intrinsics(CROP_SIZE)[0, 0]
+    offsets = []
+    for target, e0, t0 in zip(targets_px, euler, translation, strict=True):
+        fit = fit_frame(rigid, np.asarray(target, np.float64), np.zeros(0), e0, t0)
+        rotation = BLENDER_TO_CAMERA @ euler_xyz_to_matrix(fit.euler)
+        depth = (model.neutral @ rotation.T + fit.translation)[:, 2:3]
+        residual = target - project_landmarks(rigid, np.zeros(0), fit.euler, fit.translation)
+        camera = np.hstack([residual * depth / focal, np.zeros((len(depth), 1))])
+        offsets.append(camera @ rotation)
+    return np.mean(offsets, axis=0)

@@ -20,11 +20,13 @@ from ..errors import InputError
 class OneEuroSettings:
     """Filter settings; the defaults suit blendshape weights tracked at 24-60 fps."""
 
-    min_cutoff_hz: float = 1.5
-    """Cutoff for a still signal: 1.5 Hz removes frame-to-frame jitter, keeps blinks (~3-4 Hz
-    content) recognisable because a blink is fast and raises the cutoff through ``beta``."""
-    beta: float = 0.3
-    """Speed coefficient (seconds per unit): cutoff = min_cutoff + beta * |speed|."""
+    min_cutoff_hz: float = 2.0
+    """Cutoff for a still signal: 2 Hz removes about two thirds of frame-to-frame jitter."""
+    beta: float = 5.0
+    """Speed coefficient (seconds per unit): cutoff = min_cutoff + beta * |speed|.  A blink
+    changes a weight by ~10-20 units/s, which opens the filter: with these settings eyeBlink
+    reached 0.7 on 43 % of labelled real blink frames (56 % unsmoothed), with 1.5 Hz and 0.3 on
+    12 % (``bench real``)."""
     d_cutoff_hz: float = 1.0
     """Cutoff of the speed estimate (the paper's recommended 1 Hz)."""
 

@@ -1,0 +1,143 @@
+"""``facepersona bench real``: tracking on real footage against labels made by eye.
+
+Each clip (``docs/real_clips.md`` lists where to get them) is analyzed, personalized and
+tracked with :class:`~ml_backend.track.TrackOptions`.  Labels (``docs/real_clip_labels.json``,
+format ``facepersona.real_clip_labels`` v1) give, per clip, source frames where both eyes are
+closed (``blink``), clearly open (``open``), the mouth clearly open or closed.  Per clip:
+
+* speech: Pearson r of the tracked ``jawOpen`` with the inner-lip opening the front end sees
+  (landmarks 13-14 over the eye distance), and ``jawOpen``'s 95th percentile;
+* blinks: the share of labelled blink frames where both ``eyeBlink`` channels reach
+  :data:`BLINK_ON`, and of open-eye frames where both stay at or below :data:`BLINK_OFF`;
+* mouth: median ``jawOpen`` on open-mouth and on closed-mouth frames.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError, InputError
+from .pipeline import TrackOptions, track
+
+LABELS_FORMAT = "facepersona.real_clip_labels"
+LABELS_VERSION = 1
+BLINK_ON = 0.7
+"""A labelled blink counts as tracked when both eyeBlink channels reach this."""
+BLINK_OFF = 0.2
+"""An open-eye frame counts as tracked when both eyeBlink channels stay at or below this."""
+INNER_LIPS = (13, 14)
+EYE_CORNERS = (33, 263)
+
+
+@dataclass(frozen=True)
+class ClipResult:
+    """One clip's figures (module docstring)."""
+
+    clip: str
+    frames: int
+    jaw_r: float
+    jaw_p95: float
+    blinks_caught: float
+    open_kept: float
+    jaw_mouth_open: float
+    jaw_mouth_closed: float
+    blink_frames: int
+    open_frames: int
+
+
+def load_labels(path: Path) -> dict:
+    """The labels file, validated."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise InputError(f"{path}: cannot read the clip labels ({error})") from error
+    if data.get("format") != LABELS_FORMAT or data.get("version") != LABELS_VERSION:
+        raise FormatError(f"{path}: expected {LABELS_FORMAT} v{LABELS_VERSION}")
+    return data
+
+
+def lip_opening(landmarks_px: np.ndarray) -> np.ndarray:
+    """Inner-lip gap over the eye distance, ``(T,)``, of landmarks ``(T, 468, 2)`` px."""
+    eye = np.linalg.norm(landmarks_px[:, EYE_CORNERS[0]] - landmarks_px[:, EYE_CORNERS[1]], axis=1)
+    gap = np.linalg.norm(landmarks_px[:, INNER_LIPS[0]] - landmarks_px[:, INNER_LIPS[1]], axis=1)
+    return gap / np.maximum(eye, 1e-6)
+
+
+def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) -> ClipResult:
+    """Track the analyzed clip in ``workdir`` and score it against its ``labels`` entry."""
+    from ..personalize import personalize
+    from ..video import load_analysis
+
+    analysis = load_analysis(workdir)
+    motion = track(workdir, personalize(workdir), options)
+    rows = {int(f): i for i, f in enumerate(motion.frames)}
+    found = np.flatnonzero(analysis.found)
+    opening = lip_opening(np.asarray(analysis.landmarks)[found])
+    jaw = motion.weights[:, motion.names.index("jawOpen")]
+    blink = np.minimum(
+        motion.weights[:, motion.names.index("eyeBlinkLeft")],
+        motion.weights[:, motion.names.index("eyeBlinkRight")],
+    )
+    worst_open = np.maximum(
+        motion.weights[:, motion.names.index("eyeBlinkLeft")],
+        motion.weights[:, motion.names.index("eyeBlinkRight")],
+    )
+
+    def at(frames: list[int], values: np.ndarray) -> np.ndarray:
+        return np.array([values[rows[f]] for f in frames if f in rows])
+
+    blinks, opens = at(labels.get("blink", []), blink), at(labels.get("open", []), worst_open)
+    mouth_open, mouth_closed = at(labels.get("mouth_open", []), jaw), at(labels.get("mouth_closed", []), jaw)
+    return ClipResult(
+        clip=name,
+        frames=len(jaw),
+        jaw_r=float(np.corrcoef(jaw, opening)[0, 1]) if np.std(jaw) > 1e-9 else float("nan"),
+        jaw_p95=float(np.percentile(jaw, 95)),
+        blinks_caught=float(np.mean(blinks >= BLINK_ON)) if blinks.size else float("nan"),
+        open_kept=float(np.mean(opens <= BLINK_OFF)) if opens.size else float("nan"),
+        jaw_mouth_open=float(np.median(mouth_open)) if mouth_open.size else float("nan"),
+        jaw_mouth_closed=float(np.median(mouth_closed)) if mouth_closed.size else float("nan"),
+        blink_frames=int(blinks.size),
+        open_frames=int(opens.size),
+    )
+
+
+def run(
+    clips_dir: Path, labels_path: Path, work: Path, options: TrackOptions | None = None
+) -> list[ClipResult]:
+    """Analyze (cached in ``work/<clip>``) and score every labelled clip found in ``clips_dir``."""
+    from ..video import analyze
+
+    labels = load_labels(labels_path)
+    results = []
+    for name, entry in labels["clips"].items():
+        matches = sorted(Path(clips_dir).glob(f"{name}.*"))
+        if not matches:
+            continue
+        analyze(matches[0], Path(work) / name, select=16)
+        results.append(score_clip(name, Path(work) / name, entry, options or TrackOptions()))
+    if not results:
+        raise InputError(
+            f"{clips_dir}: none of the labelled clips is there; see docs/real_clips.md to get them"
+        )
+    return results
+
+
+def format_table(results: list[ClipResult]) -> str:
+    """One markdown row per clip."""
+    lines = [
+        "| clip | frames | jawOpen r vs lip gap | jawOpen p95 | blinks >= 0.7 | open eyes <= 0.2 "
+        "| jawOpen mouth open / closed |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        lines.append(
+            f"| {r.clip} | {r.frames} | {r.jaw_r:.2f} | {r.jaw_p95:.2f} | {100 * r.blinks_caught:.0f} % of "
+            f"{r.blink_frames} | {100 * r.open_kept:.0f} % of {r.open_frames} | "
+            f"{r.jaw_mouth_open:.2f} / {r.jaw_mouth_closed:.2f} |"
+        )
+    return "\n".join(lines)
