@@ -228,6 +228,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--no-sample", action="store_true", help="skip the embedded sample's correlations"
     )
     expressions.set_defaults(func=_run_expressions)
+    real = which.add_parser(
+        "real",
+        help="tracking on real clips against labels made by eye (docs/real_clips.md)",
+        description="jawOpen against the inner-lip opening, labelled blinks and open eyes, per clip "
+        "(ml_backend/track/real_clip_bench.py).",
+    )
+    real.add_argument("--clips", type=Path, default=Path("out/real_clips"), help="folder with the clips")
+    real.add_argument(
+        "--labels", type=Path, default=Path("docs/real_clip_labels.json"), help="the labels file"
+    )
+    real.add_argument("--work", type=Path, default=Path("out/real_work"), help="analysis cache folder")
+    real.set_defaults(func=_run_real)
 
 
 def _run_expressions(args: argparse.Namespace) -> int:
@@ -246,6 +258,15 @@ def _run_expressions(args: argparse.Namespace) -> int:
     print(expression_bench.format_table(results, sample))
     if args.json is not None:
         args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    return 0
+
+
+def _run_real(args: argparse.Namespace) -> int:
+    from .track import real_clip_bench
+
+    results = real_clip_bench.run(args.clips, args.labels, args.work)
+    print(f"{len(results)} real clips; {machine()}")
+    print(real_clip_bench.format_table(results))
     return 0
 
 

@@ -26,6 +26,7 @@ VERB_MODULES: tuple[str, ...] = (
     "ml_backend.engine_cli",
     "ml_backend.finetune_cli",
     "ml_backend.demo",
+    "ml_backend.preview",
     "ml_backend.bench_cli",
 )
 """Modules that register verbs, in the order ``--help`` lists them."""

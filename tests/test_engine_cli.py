@@ -14,7 +14,7 @@ import ml_backend.cli as cli
 from ml_backend import motion as motion_format
 
 NO_MODELS = "/nonexistent-facepersona-models"
-VERBS = ("personalize", "track", "export-motion", "train-personalization", "demo", "bench")
+VERBS = ("personalize", "track", "export-motion", "train-personalization", "demo", "bench", "preview")
 
 
 @pytest.fixture(scope="module")
@@ -148,6 +148,24 @@ def test_bench_prints_one_table(capsys: pytest.CaptureFixture[str]) -> None:
     # Without nets the persona is the template: its error against the sample's true face is the template's.
     found = re.search(r"true face\s*\|\s*([0-9.]+) mm \(template ([0-9.]+) mm", text)
     assert found and found.group(1) == found.group(2) and float(found.group(1)) > 0.5, text
+
+
+def test_preview_writes_input_beside_persona(workdir: Path, tmp_path: Path, capsys) -> None:
+    import cv2
+
+    out = tmp_path / "preview.mp4"
+    assert cli.main(["preview", str(workdir), "--out", str(out), "--progress-json"]) == 0
+    record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert record["preview_path"] == str(out)
+    capture = cv2.VideoCapture(str(out))
+    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+    ok, frame = capture.read()
+    assert ok and frame.shape[1] == 2 * frame.shape[0]
+    # The tracked landmarks are drawn on the input panel (green dots over the face).
+    left = frame[:, : frame.shape[0]].astype(int)
+    green = (left[:, :, 1] > 200) & (left[:, :, 2] < 150) & (left[:, :, 0] < 170)
+    assert green.sum() > 100
+    assert cli.main(["preview", str(workdir), "--out", str(out), "--step", "0"]) == 2
 
 
 def test_inference_modules_do_not_import_torch() -> None:

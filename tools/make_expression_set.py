@@ -94,7 +94,10 @@ def render_identity(index: int, seed: int, engine: str, out: Path) -> None:
         for png in sorted((work / "frames").glob("frame_*.png")):
             png.replace(frames / png.name)
     landmarks = np.stack(
-        [project_render(v, r, SIZE_PX)[template.landmarks468] for v, r in zip(vertices, rotation)]
+        [
+            project_render(v, r, SIZE_PX)[template.landmarks468]
+            for v, r in zip(vertices, rotation, strict=True)
+        ]
     )
     np.savez_compressed(
         folder / "truth.npz",
@@ -105,21 +108,6 @@ def render_identity(index: int, seed: int, engine: str, out: Path) -> None:
         landmarks468=landmarks.astype(np.float32),
         names=np.asarray(template.names),
     )
-
-
-def add_landmarks(truth_path: Path) -> None:
-    """Add ``landmarks468`` to a truth file written without it."""
-    from ml_backend.template import load
-
-    with np.load(truth_path, allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files}
-    if "landmarks468" in arrays:
-        return
-    ids = load().landmarks468
-    arrays["landmarks468"] = np.stack(
-        [project_render(v, r, SIZE_PX)[ids] for v, r in zip(arrays["vertices"], arrays["rotation"])]
-    ).astype(np.float32)
-    np.savez_compressed(truth_path, **arrays)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,7 +123,6 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [args.first_seed + i for i in range(args.identities)]
     for index, seed in enumerate(seeds):
         if (args.out / str(seed) / "truth.npz").exists():
-            add_landmarks(args.out / str(seed) / "truth.npz")
             continue
         render_identity(index, seed, args.engine, args.out)
         print(f"identity {seed}: {index + 1}/{len(seeds)}", flush=True)

@@ -242,9 +242,38 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         return [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
 
 
+class FACEPERSONA_OT_preview_tracking(BackgroundJobOperator, bpy.types.Operator):
+    """Render the input beside the persona at the tracked pose and expression (backend Python)"""
+
+    bl_idname = "facepersona.preview_tracking"
+    bl_label = "Preview Tracking"
+    bl_options = {"REGISTER"}
+
+    step: bpy.props.IntProperty(name="Every n-th Frame", default=1, min=1, max=30)  # type: ignore[valid-type]
+
+    def make_job(self, context: bpy.types.Context) -> Job:
+        workdir = sources.existing_workdir(context)
+        python = backend_python(context)
+        out = workdir / PREVIEW_FILE
+        command = [
+            python, "-m", "ml_backend.cli", "preview", str(workdir), "--out", str(out),
+            "--step", str(self.step), "--progress-json",
+        ]  # fmt: skip
+        return ProcessJob("preview tracking", command, {"PYTHONUNBUFFERED": "1"})
+
+    def finish(self, context: bpy.types.Context, result: Any) -> list[str]:
+        path = result.get("preview_path") if isinstance(result, dict) else None
+        self.report({"INFO"}, f"Tracking preview: {path}" if path else f"preview finished ({result!r})")
+        return []
+
+
+PREVIEW_FILE = "preview.mp4"
+"""The tracking preview's name in the work directory."""
+
 CLASSES: tuple[type, ...] = (
     FACEPERSONA_OT_analyze,
     FACEPERSONA_OT_personalize,
     FACEPERSONA_OT_train_personalization,
     FACEPERSONA_OT_track,
+    FACEPERSONA_OT_preview_tracking,
 )

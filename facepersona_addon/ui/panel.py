@@ -84,6 +84,7 @@ class FACEPERSONA_PT_animation(_Section, bpy.types.Panel):
         layout = self.layout
         op = layout.operator("facepersona.track", icon="TRACKER")
         op.head_bone = props.head_bone
+        layout.operator("facepersona.preview_tracking", icon="SEQUENCE")
         layout.separator()
         layout.prop(props, "motion_path")
         layout.prop(props, "head_bone")

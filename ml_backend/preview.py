@@ -1,0 +1,154 @@
+"""``facepersona preview WORKDIR --out preview.mp4``: does tracking follow the face?
+
+For an analyzed video (and its persona and motion: ``WORKDIR/persona.persona`` and
+``WORKDIR/motion.npz`` when present, else the persona is made and the video tracked here) this
+writes a side-by-side MPEG-4: the input frame with the tracked persona's landmarks drawn on it
+(projected with the motion's head pose), and the persona rendered at that frame's pose,
+expression and lighting, with the strongest channels written under it.  A user sees at once
+whether the jaw, lids and brows move with the person.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+LANDMARK_COLOR = (80, 230, 120)
+"""RGB of the drawn landmarks."""
+TEXT_COLOR = (240, 240, 240)
+SHOWN_CHANNELS = 3
+"""How many of the frame's strongest channels are written under the render."""
+MOTION_NAME = "motion.npz"
+
+
+def _motion_for(workdir: Path, persona: Any, motion_path: Path | None) -> Any:
+    from .motion import load as load_motion
+    from .track import track
+
+    path = motion_path or workdir / MOTION_NAME
+    if path.exists():
+        return load_motion(path)
+    return track(workdir, persona)
+
+
+def source_panels(analysis: Any, frames: np.ndarray, panel_px: int) -> dict[int, np.ndarray]:
+    """Source frames ``frames`` of the analyzed input as RGB ``(panel_px, panel_px, 3)``
+    letterboxed squares (any input ``analyze`` reads: video, image folder, image)."""
+    import cv2
+
+    from .video.frames import parse_frame_spec
+    from .video.sources import open_source
+
+    wanted = {int(f) for f in frames}
+    source = open_source(Path(analysis.manifest["key"]["input"]["path"]))
+    panels: dict[int, np.ndarray] = {}
+    for index, rgb in source.frames(parse_frame_spec(sorted(wanted))):
+        if rgb is None or index not in wanted:
+            continue
+        h, w = rgb.shape[:2]
+        side = max(h, w)
+        square = np.zeros((side, side, 3), np.uint8)
+        square[(side - h) // 2 : (side - h) // 2 + h, (side - w) // 2 : (side - w) // 2 + w] = rgb
+        panels[index] = cv2.resize(square, (panel_px, panel_px), interpolation=cv2.INTER_AREA)
+    return panels
+
+
+def annotated_input(
+    panel: np.ndarray, analysis: Any, persona: Any, motion: Any, row: int, landmark_ids: np.ndarray
+) -> np.ndarray:
+    """``panel`` (the letterboxed source frame of motion frame ``row``) with the persona's 468
+    landmarks drawn where the motion's head pose projects them."""
+    import cv2
+
+    from .track.pose import project_source
+
+    width, height = analysis.source_size
+    side = max(width, height)
+    points = persona.evaluate(motion.weights[row])[landmark_ids]
+    pixels = project_source(points, motion.rotation[row], motion.translation[row], analysis.source_size)
+    pixels = (pixels + np.array([side - width, side - height]) / 2.0) * (panel.shape[0] / side)
+    out = np.ascontiguousarray(panel).copy()
+    for x, y in np.rint(pixels).astype(int):
+        cv2.circle(out, (int(x), int(y)), 1, LANDMARK_COLOR, -1, cv2.LINE_AA)
+    return out
+
+
+def caption(panel: np.ndarray, motion: Any, row: int) -> np.ndarray:
+    """``panel`` with the frame's :data:`SHOWN_CHANNELS` strongest channels written at its foot."""
+    import cv2
+
+    weights = motion.weights[row]
+    order = [i for i in np.argsort(-weights) if not motion.names[i].startswith("eyeLook")][:SHOWN_CHANNELS]
+    text = "  ".join(f"{motion.names[i]} {weights[i]:.2f}" for i in order)
+    out = np.ascontiguousarray(panel)
+    cv2.putText(out, text, (6, out.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.38, TEXT_COLOR, 1, cv2.LINE_AA)
+    return out
+
+
+def write_tracking_preview(
+    workdir: str | Path, out: str | Path, motion_path: Path | None = None, step: int = 1
+) -> Path:
+    """Write the preview of ``workdir`` to ``out`` (every ``step``-th tracked frame); returns ``out``."""
+    from .demo import PANEL_PX, render_reconstruction, write_preview
+    from .persona import load as load_persona
+    from .personalize import PERSONA_NAME, personalize
+    from .video import load_analysis
+
+    workdir, out = Path(workdir), Path(out)
+    if step < 1:
+        raise InputError(f"--step must be at least 1, got {step}")
+    analysis = load_analysis(workdir)
+    persona_path = workdir / PERSONA_NAME
+    persona = load_persona(persona_path) if persona_path.exists() else personalize(workdir)
+    motion = _motion_for(workdir, persona, motion_path)
+    from .template import load as load_template
+
+    rows = np.arange(0, motion.num_frames, step)
+    renders = render_reconstruction(persona, motion, rows, PANEL_PX)
+    panels = source_panels(analysis, motion.frames[rows], PANEL_PX)
+    blank = np.zeros((PANEL_PX, PANEL_PX, 3), np.uint8)
+    ids = load_template().landmarks468
+    inputs = [
+        annotated_input(panels.get(int(motion.frames[r]), blank), analysis, persona, motion, int(r), ids)
+        for r in rows
+    ]
+    renders = [caption(p, motion, int(r)) for p, r in zip(renders, rows, strict=True)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return write_preview(out, [inputs, renders], ["input + tracked landmarks", "persona"], motion.fps / step)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``preview``."""
+    p = subparsers.add_parser(
+        "preview",
+        help="input beside the persona at the tracked pose and expression (mp4)",
+        description="Write a side-by-side video of an analyzed WORKDIR: each input frame with the tracked "
+        "persona's landmarks drawn on it, beside the persona rendered at the tracked pose, expression and "
+        "light.  Uses WORKDIR/persona.persona and WORKDIR/motion.npz when present.",
+    )
+    p.add_argument("workdir", type=Path, help="an analysis work directory (facepersona analyze)")
+    p.add_argument("--out", type=Path, required=True, help="the .mp4 to write")
+    p.add_argument(
+        "--motion", type=Path, default=None, help="a motion file (default: WORKDIR/motion.npz or track now)"
+    )
+    p.add_argument("--step", type=int, default=1, help="every n-th frame (default 1)")
+    p.add_argument("--progress-json", action="store_true", help="end with a JSON line naming the preview")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import json
+
+    path = write_tracking_preview(args.workdir, args.out, args.motion, args.step)
+    if args.progress_json:
+        print(
+            json.dumps({"progress": 1.0, "message": "preview written", "preview_path": str(path)}), flush=True
+        )
+    else:
+        print(f"wrote {path}")
+    return 0

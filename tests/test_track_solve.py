@@ -1,0 +1,151 @@
+"""The landmark expression solve: openings, closed lids, the neutral taken from the video, and
+the benchmarks that measure it (``bench expressions``, ``bench real``)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ml_backend.errors import FormatError, InputError
+from ml_backend.template import load
+from ml_backend.track import refine as fitting
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def template_model():
+    template = load()
+    model = fitting.FitModel.from_persona(
+        template.neutral, template.blendshapes, template.landmarks468, template.names
+    )
+    return template, model
+
+
+def _frontal_pose():
+    return np.zeros(3), np.array([0.0, 0.0, 1.2])
+
+
+def test_opening_rows_are_pair_differences(template_model):
+    template, model = template_model
+    euler, translation = _frontal_pose()
+    target = fitting.project_landmarks(model, np.zeros(len(template.names)), euler, translation) + 0.5
+    residual, jac = fitting._residual_and_jacobian(
+        model, np.zeros(len(template.names)), euler, translation, target, model.fitted
+    )
+    pairs = len(fitting.OPENING_PAIRS)
+    assert residual.shape == (2 * 468 + 2 * pairs,) and jac.shape[0] == residual.shape[0]
+    # A uniform shift of every landmark moves no opening.
+    np.testing.assert_allclose(residual[2 * 468 :], 0.0, atol=1e-9)
+
+
+def test_closed_lids_meet_at_full_blink(template_model):
+    template, model = template_model
+    shifted = fitting.FitModel(model.neutral * np.array([1.0, 1.0, 1.08]), model.deltas, model.fitted)
+    closed = shifted.with_closed_lids(template.names)
+    for name, pairs in fitting.BLINK_PAIRS.items():
+        k = template.names.index(name)
+        shape = closed.neutral + closed.deltas[k]
+        np.testing.assert_allclose(shape[pairs[:, 0]], shape[pairs[:, 1]], atol=1e-12)
+        before = shifted.neutral + shifted.deltas[k]
+        assert np.linalg.norm(before[pairs[:, 0]] - before[pairs[:, 1]], axis=1).max() > 1e-4
+
+
+def test_neutral_residual_recovers_a_landmark_offset(template_model):
+    template, model = template_model
+    rng = np.random.default_rng(3)
+    offset = rng.normal(0.0, 0.0015, model.neutral.shape)
+    offset[:, 1] = 0.0  # depth (template -Y) is not observable from one view
+    truth = fitting.FitModel(model.neutral + offset, model.deltas, model.fitted)
+    eulers = np.radians([[0.0, 0.0, 10.0], [5.0, 0.0, -15.0]])
+    translations = np.array([[0.0, 0.0, 1.2], [0.01, -0.01, 1.25]])
+    targets = np.stack(
+        [
+            fitting.project_landmarks(truth, np.zeros(len(template.names)), e, t)
+            for e, t in zip(eulers, translations, strict=True)
+        ]
+    )
+    recovered = fitting.neutral_residual(model, targets, eulers, translations)
+    error = np.linalg.norm(recovered - offset, axis=1).mean()
+    assert error < 0.35 * np.linalg.norm(offset, axis=1).mean()
+
+
+def test_solve_reads_a_blink_and_an_open_jaw(template_model):
+    """Rendered-free check of the per-frame solve: landmarks of the template at known weights."""
+    template, model = template_model
+    names = template.names
+    euler, translation = np.radians([4.0, 0.0, 12.0]), np.array([0.0, 0.0, 1.2])
+    from ml_backend.track.pipeline import CHANNEL_PRIOR_SCALE
+
+    strength = fitting.WEIGHT_PRIOR * np.array([CHANNEL_PRIOR_SCALE.get(n, 1.0) for n in names])
+    for channel, value in (("eyeBlinkLeft", 0.9), ("jawOpen", 0.6)):
+        weights = np.zeros(len(names))
+        weights[names.index(channel)] = value
+        target = fitting.project_landmarks(model, weights, euler, translation)
+        fit = fitting.fit_frame(
+            model,
+            target,
+            np.zeros(len(names)),
+            *_frontal_pose(),
+            np.zeros(len(names)),
+            prior_strength=strength,
+        )
+        assert abs(fit.weights[names.index(channel)] - value) < 0.15, channel
+        others = np.delete(fit.weights, names.index(channel))
+        assert others.max() < 0.15, names[int(np.argmax(fit.weights))]
+
+
+def test_real_clip_labels_are_validated(tmp_path):
+    from ml_backend.track import real_clip_bench
+
+    shipped = real_clip_bench.load_labels(REPO / "docs" / "real_clip_labels.json")
+    assert len(shipped["clips"]) >= 4
+    for entry in shipped["clips"].values():
+        assert entry["blink"] and entry["open"]
+        assert not set(entry["blink"]) & set(entry["open"])
+    bad = tmp_path / "labels.json"
+    bad.write_text(json.dumps({"format": "something else", "version": 1}))
+    with pytest.raises(FormatError):
+        real_clip_bench.load_labels(bad)
+    with pytest.raises(InputError, match="none of the labelled clips"):
+        real_clip_bench.run(tmp_path, REPO / "docs" / "real_clip_labels.json", tmp_path / "work")
+
+
+def test_expression_set_is_validated(tmp_path):
+    from ml_backend.track import expression_bench
+
+    with pytest.raises(InputError, match="make_expression_set"):
+        expression_bench.load_set(tmp_path)
+    (tmp_path / "expression_set.json").write_text(json.dumps({"format": "x", "version": 1}))
+    with pytest.raises(FormatError):
+        expression_bench.load_set(tmp_path)
+
+
+@pytest.mark.slow
+def test_bench_expressions_on_fresh_cycles_renders(tmp_path):
+    """Two unseen identities rendered by Cycles, through the real front end: the solve reads the
+    expressions (the full set's figures are in docs/tracking.md)."""
+    from ml_backend.track import expression_bench
+
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "tools" / "make_expression_set.py"),
+            str(tmp_path / "set"),
+            "--identities",
+            "2",
+        ],
+        check=True,
+    )
+    results, summary = expression_bench.run(tmp_path / "set")
+    rows = {(r.row, r.source): r for r in results}
+    assert summary["frames"] == 20
+    truth = rows[("final", "truth")]
+    assert truth.r["jawOpen"] > 0.8
+    assert truth.expression_mm < truth.zero_motion_mm
+    assert rows[("final", "front end")].r["jawOpen"] > 0.5
