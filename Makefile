@@ -5,7 +5,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 EXTENSION_ZIP := dist/facepersona-$(VERSION)-linux_x64.zip
 PYTEST_ARGS ?=
 
-.PHONY: help setup test test-fast test-slow lint format extension demo template train table1 heldout bench lock clean
+.PHONY: help setup test test-fast test-slow lint format extension demo template train table1 heldout bench expressions lock clean
 
 help:
 	@echo "make demo       run the main job on the embedded sample (writes out/demo/)"
@@ -18,6 +18,7 @@ help:
 	@echo "make table1     train all five Table 1 rows (~100 min on 2 cores) and print the table"
 	@echo "make heldout    Table 1 of out/table1's rows on Cycles renders through the real front end"
 	@echo "make bench      run the benchmarks (each prints a table)"
+	@echo "make expressions  tracked expressions vs the truth on Cycles renders of unseen faces"
 
 setup:
 	@bash tools/setup_venv.sh
@@ -90,6 +91,12 @@ template: setup
 
 bench: setup
 	@for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+
+# Tracking against the truth: 24 unseen identities x 10 frames rendered by Cycles (~25 min the
+# first time; kept in out/expressions), then every row of docs/tracking.md's table (~2 min).
+expressions: setup
+	$(PY) tools/make_expression_set.py out/expressions --identities 24
+	$(PY) -m ml_backend.cli bench expressions --set out/expressions --json out/expressions.json
 
 lock: setup
 	{ head -2 requirements.lock; $(PY) -m pip freeze --exclude-editable | grep -v -i '^facepersona'; } > requirements.lock.new

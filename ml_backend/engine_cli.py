@@ -75,6 +75,7 @@ def parse_frames(text: str | None) -> list[int] | None:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``personalize``, ``track`` and ``export-motion``."""
     from .runtime.nets import MODELS_DIR
+    from .track import OneEuroSettings, TrackOptions
 
     p = subparsers.add_parser(
         "personalize",
@@ -92,8 +93,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     t = subparsers.add_parser(
         "track",
-        help="TrackNet + landmark refinement over a whole video -> a motion",
-        description="Track every analyzed frame: TrackNet, landmark refinement where it is unsure, gaze from "
+        help="the landmark expression solve over a whole video -> a motion",
+        description="Track every analyzed frame: TrackNet for the starting pose and light, the landmark expression solve, gaze from "
         "the iris, One-Euro smoothing, optional neutral calibration. Writes a motion (.npz) and optionally "
         "a Live Link Face CSV.",
     )
@@ -104,15 +105,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--out", type=Path, help="motion file (default: WORKDIR/motion.npz)")
     t.add_argument("--csv", type=Path, help="also write a Live Link Face CSV here")
     t.add_argument("--models", type=Path, default=MODELS_DIR, help="folder with tracknet.onnx")
-    t.add_argument("--min-cutoff", type=float, default=1.5, help="One-Euro min cutoff in Hz (default 1.5)")
-    t.add_argument("--beta", type=float, default=0.3, help="One-Euro speed coefficient (default 0.3)")
+    euro = OneEuroSettings()
+    t.add_argument(
+        "--min-cutoff",
+        type=float,
+        default=euro.min_cutoff_hz,
+        help=f"One-Euro min cutoff in Hz (default {euro.min_cutoff_hz})",
+    )
+    t.add_argument(
+        "--beta", type=float, default=euro.beta, help=f"One-Euro speed coefficient (default {euro.beta})"
+    )
     t.add_argument("--no-smooth", action="store_true", help="no temporal smoothing")
     t.add_argument("--neutral", help="neutral calibration: 'auto' or a source frame number")
     t.add_argument(
         "--calibrate-head", action="store_true", help="also make the neutral frame's head pose the rest"
     )
     t.add_argument(
-        "--refine", choices=("auto", "always", "never"), default="auto", help="landmark refinement"
+        "--refine",
+        choices=("auto", "always", "never"),
+        default=TrackOptions.refine,
+        help="landmark solve: every frame (always, default), where TrackNet is unsure (auto), or TrackNet alone",
+    )
+    t.add_argument(
+        "--photometric-blink", action="store_true", help="also read blinks from the eyes' image contrast"
     )
     t.add_argument("--no-gaze", action="store_true", help="do not estimate eyeLook channels")
     t.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
@@ -177,6 +192,7 @@ def run_track(args: argparse.Namespace) -> int:
         neutral_frame=parse_neutral(args.neutral),
         calibrate_head=args.calibrate_head,
         refine=args.refine,
+        photometric_blink=args.photometric_blink,
         gaze=not args.no_gaze,
         models_dir=args.models,
         threads=args.threads,

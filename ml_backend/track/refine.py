@@ -136,12 +136,15 @@ def _residual_and_jacobian(
         columns.append(dproj[:, :, axis].reshape(-1))
     pose_jac = np.stack(columns, axis=1)  # (2V, 6)
     dw = np.einsum("vij,kvj->vik", dproj, model.deltas @ r.T)[:, :, free].reshape(len(p) * 2, -1)
-    return with_openings(residual, np.concatenate([pose_jac, dw], axis=1))
+    jac = np.concatenate([pose_jac, dw], axis=1)
+    return with_openings(residual, jac) if free.any() else (residual, jac)
 
 
 def with_openings(residual: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Append the gap residuals of :data:`OPENING_PAIRS` (weighted by :data:`OPENING_WEIGHT`) to
-    the ``(2V,)`` position residuals and their ``(2V, P)`` Jacobian (V = 468 landmarks)."""
+    the ``(2V,)`` position residuals and their ``(2V, P)`` Jacobian (V = 468 landmarks).  Only
+    fits with free weights use them: a rigid fit (the lift's pose refit, which training mirrors
+    in torch) stays a plain landmark fit."""
     if len(residual) != 2 * 468:
         return residual, jac
     per_point = residual.reshape(-1, 2)
