@@ -78,3 +78,26 @@ def test_front_end_matches_mediapipe_pipeline(tmp_path, model):
     iris = np.asarray(analysis.iris).reshape(len(files), 10, 2)
     iris_error = np.linalg.norm(iris - truth[:, 468:], axis=2).mean(axis=1) / eye
     assert iris_error.max() <= FRONT_END_PARITY_IOD
+
+
+def test_the_converter_reproduces_the_shipped_attention_mesh(tmp_path):
+    """tools/mediapipe_tflite.py turns the committed .tflite into the shipped ONNX, byte for byte."""
+    import hashlib
+    import json
+    import sys
+
+    import onnx
+
+    tools = Path(__file__).resolve().parents[1] / "tools"
+    sys.path.insert(0, str(tools))
+    try:
+        from mediapipe_tflite import convert_file
+    finally:
+        sys.path.remove(str(tools))
+    manifest = json.loads(
+        (Path(__file__).resolve().parents[1] / "ml_backend/models/manifest.json").read_text()
+    )
+    entry = manifest["models"]["face_landmark_with_attention"]
+    model = convert_file(Path(__file__).resolve().parents[1] / entry["source"]["file"])
+    onnx.save(model, str(tmp_path / "mesh.onnx"))
+    assert hashlib.sha256((tmp_path / "mesh.onnx").read_bytes()).hexdigest() == entry["sha256"]
