@@ -1,6 +1,7 @@
 """Benchmark the video front end; prints tables (medians of one run).
 
-1. Per-model latency on one thread: BlazeFace short/full range and FaceMesh on onnxruntime,
+1. Per-model latency on one thread: BlazeFace short/full range, the attention mesh (the
+   default landmark model) and the base FaceMesh on onnxruntime,
    FaceMesh as tflite2onnx emits it (PRelu kept, converted here when tflite2onnx is
    installed) and the original TFLite model on LiteRT (when ai-edge-litert is installed).
 2. ``analyze`` end to end (decode + track + crop + parse + write) on a 640 x 480 video of the
@@ -94,7 +95,8 @@ def unrewritten_mesh_runner(tmp: Path):
 def latency_table(tmp: Path) -> None:
     photo = astronaut_rgb()
     detector = FaceDetector()
-    mesh = FaceMesh()
+    mesh = FaceMesh(model="base")
+    attention = FaceMesh()
     roi = roi_from_landmarks(mesh.run(photo, roi_from_detection(detector.detect(photo)[0])).landmarks)
     mesh_batch = mesh_input(photo, roi)
     rows = []
@@ -111,8 +113,12 @@ def latency_table(tmp: Path) -> None:
     reference = litert_runner("face_landmark")
     if reference is not None:
         rows.append(("face_landmark (LiteRT, original)", median_ms(reference, mesh_batch)))
+    rows.append(("face_landmark_with_attention (onnxruntime)", median_ms(attention.model.run, mesh_batch)))
     rows.append(
-        ("mesh step incl. crop + decode (tracking)", median_ms(lambda _: mesh.run(photo, roi), mesh_batch))
+        (
+            "attention mesh step incl. crop + decode (tracking)",
+            median_ms(lambda _: attention.run(photo, roi), mesh_batch),
+        )
     )
     iris = IrisModel()
     points = mesh.run(photo, roi).landmarks

@@ -3,7 +3,7 @@
 analyze the sample video -> personalize (feed-forward ModelNet) -> train-personalization
 (short budget) -> track (with the fine-tuned TrackNet) -> Live Link CSV -> ``blend`` (the
 persona .blend with its animation) -> ``retarget`` onto ``sample_rigs/stylized_head.blend`` ->
-a side-by-side preview video (input | reconstruction | retargeted rig).  The reconstruction is
+a side-by-side preview video (input with the tracked landmarks | reconstruction | retargeted rig).  The reconstruction is
 the persona (eq. 1 shape, eq. 2 dynamic albedo, tracked SH light and head rotation) rendered by
 the project's renderer, the rig by Blender Workbench in a child Python (``tools/render_rig_frames.py``).
 Every step says what it used; with no trained nets in ``ml_backend/models`` the demo still
@@ -315,17 +315,24 @@ def run_demo(
     progress(0.8, "rendering the preview")
 
     start = time.monotonic()
+    from .preview import annotated_input
+    from .template import load as load_template
+
     positions = np.arange(0, motion.num_frames, max(1, preview_step))
     frames = motion.frames[positions]
+    ids = load_template().landmarks468
     columns = [
-        read_frames(SAMPLE_VIDEO, frames),
+        [
+            annotated_input(panel, analysis, persona, motion, int(p), ids)
+            for panel, p in zip(read_frames(SAMPLE_VIDEO, frames), positions, strict=True)
+        ],
         render_reconstruction(persona, motion, positions, 224),
         render_rig(rig_path, frames, motion.fps, out / "rig_frames"),
     ]
     preview = write_preview(
         out / "preview.mp4",
         columns,
-        ["input", "reconstruction", "retargeted rig"],
+        ["input + tracked landmarks", "reconstruction", "retargeted rig"],
         motion.fps / max(1, preview_step),
     )
     _timed(times, "preview_s", start)

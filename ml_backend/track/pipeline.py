@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,11 +51,26 @@ CHANNEL_PRIOR_SCALE = {
     "eyeSquintRight": 10.0,
     "eyeWideLeft": 4.0,
     "eyeWideRight": 4.0,
+    "jawOpen": 0.5,
+    "lipsPart": 4.0,
+    "mouthLowerDownLeft": 4.0,
+    "mouthLowerDownRight": 4.0,
+    "mouthUpperUpLeft": 4.0,
+    "mouthUpperUpRight": 4.0,
 }
-"""Per-channel factors on ``TrackOptions.prior_strength``.  Blink and squint both close the
-lids, and the landmarks cannot tell them apart; ARKit reads a closed eye as eyeBlink.  With one
-prior for all, real blinks (labelled by eye, ``bench real``) reached eyeBlink >= 0.7 on 1 % of
-blink frames; with these factors on 56 %, while open eyes stayed <= 0.2 on every open frame."""
+"""Per-channel factors on ``TrackOptions.prior_strength``, for openings the landmarks cannot
+attribute.  Blink and squint both close the lids; ARKit reads a closed eye as eyeBlink (one
+prior for all: 1 % of labelled real blink frames reached 0.7, with these factors 43-49 %, open
+eyes <= 0.2 on every open frame).  The lips part with the jaw, lipsPart, mouthLowerDown and
+mouthUpperUp alike; a talking face opens its jaw (jawOpen vs the lip gap on three real speech
+clips: r 0.74 / 0.74 / 0.84 with one prior, 0.85 / 0.87 / 0.91 with these; ``bench real``)."""
+FAST_CHANNELS = ("eyeBlinkLeft", "eyeBlinkRight")
+FAST_BETA_SCALE = 4.0
+"""The lid channels' One-Euro speed coefficient, relative to the others'.  A blink lasts 2-3
+frames at 25 fps; with one filter for all channels 43 % of labelled real blink frames reached
+0.7 (56 % unsmoothed)."""
+NEUTRAL_PASS_FRAMES = 64
+"""At most this many evenly spread frames are solved to find the relaxed ones."""
 RELAXED_SHARE = 0.1
 """Share of the refined frames (the least expressive ones, at least one) whose landmark residual
 becomes the neutral offset (``TrackOptions.absorb_neutral``)."""
@@ -166,6 +181,49 @@ def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.
         )
         return gaze.gaze_from_iris(centers, crop_landmarks)
     return gaze.gaze_angles(np.asarray(analysis.crops[position]), crop_landmarks)
+
+
+def _smooth_weights(
+    weights: np.ndarray, times: np.ndarray, settings: smoothing.OneEuroSettings, names: tuple[str, ...]
+) -> np.ndarray:
+    """One-Euro over the ``(T, K)`` weights; the lid channels (:data:`FAST_CHANNELS`) with
+    ``FAST_BETA_SCALE`` times the speed coefficient, so a 2-3 frame blink keeps its height."""
+    out = smoothing.one_euro(weights, times, settings)
+    fast = [i for i, name in enumerate(names) if name in FAST_CHANNELS]
+    if fast:
+        quick = replace(settings, beta=settings.beta * FAST_BETA_SCALE)
+        out[:, fast] = smoothing.one_euro(weights[:, fast], times, quick)
+    return out
+
+
+def _absorb_neutral(
+    model: fitting.FitModel,
+    targets: np.ndarray,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray],
+    prior: np.ndarray,
+    strength: np.ndarray,
+    wanted: np.ndarray,
+    options: TrackOptions,
+    names: tuple[str, ...],
+    progress: ProgressCallback,
+    cancel: threading.Event | None,
+) -> tuple[fitting.FitModel, tuple[np.ndarray, np.ndarray, np.ndarray], str]:
+    """``TrackOptions.absorb_neutral``: solve at most :data:`NEUTRAL_PASS_FRAMES` evenly spread
+    frames, take the relaxed ones' landmark residual into the model's neutral; returns the new
+    model, the starting estimate with those frames' fits in it, and a note for the report."""
+    candidates = np.flatnonzero(wanted)
+    sample = candidates[:: max(1, len(candidates) // NEUTRAL_PASS_FRAMES)]
+    chosen = np.zeros_like(wanted)
+    chosen[sample] = True
+    fits = _refine_frames(model, targets, start, prior, strength, chosen, options, progress, cancel)
+    relaxed = _relaxed_positions(fits[0], chosen, targets)
+    offset = fitting.neutral_residual(model, targets[relaxed], fits[1][relaxed], fits[2][relaxed])
+    model = fitting.FitModel(model.neutral + offset, model.deltas, model.fitted).with_closed_lids(names)
+    note = (
+        f"landmark neutral taken from {len(relaxed)} relaxed frames "
+        f"(mean offset {1000 * float(np.linalg.norm(offset, axis=1).mean()):.2f} mm)"
+    )
+    return model, fits[:3], note
 
 
 def _relaxed_positions(weights: np.ndarray, wanted: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -298,36 +356,24 @@ def track_with_report(
     strength = options.prior_strength * np.array([CHANNEL_PRIOR_SCALE.get(n, 1.0) for n in names])
     wanted = options.refine == "always" or (options.refine == "auto") & (nme_tracknet > options.refine_nme)
     wanted = np.broadcast_to(wanted, (t,))
-    fits = _refine_frames(
-        model,
-        targets,
-        (weights, euler, translation),
-        prior,
-        strength,
-        wanted,
-        options,
-        sub_progress(progress, 0.3, 0.6),
-        cancel,
-    )
+    start = (weights, euler, translation)
     if options.absorb_neutral and wanted.any():
-        relaxed = _relaxed_positions(fits[0], wanted, targets)
-        offset = fitting.neutral_residual(model, targets[relaxed], fits[1][relaxed], fits[2][relaxed])
-        model = fitting.FitModel(model.neutral + offset, model.deltas, model.fitted).with_closed_lids(names)
-        notes.append(
-            f"landmark neutral taken from {len(relaxed)} relaxed frames "
-            f"(mean offset {1000 * float(np.linalg.norm(offset, axis=1).mean()):.2f} mm)"
-        )
-        fits = _refine_frames(
+        model, start, note = _absorb_neutral(
             model,
             targets,
-            fits[:3],
+            start,
             prior,
             strength,
             wanted,
             options,
-            sub_progress(progress, 0.6, 0.85),
+            names,
+            sub_progress(progress, 0.3, 0.45),
             cancel,
         )
+        notes.append(note)
+    fits = _refine_frames(
+        model, targets, start, prior, strength, wanted, options, sub_progress(progress, 0.45, 0.85), cancel
+    )
     weights, euler, translation, nme_final = fits
     nme_final = np.where(wanted, nme_final, nme_tracknet)
     refined = wanted.copy()
@@ -360,7 +406,7 @@ def track_with_report(
     euler = np.unwrap(euler, axis=0)
     if options.smooth and t > 1:
         settings = options.smoothing
-        weights = np.clip(smoothing.one_euro(weights, times, settings), 0.0, 1.0)
+        weights = np.clip(_smooth_weights(weights, times, settings, names), 0.0, 1.0)
         euler = smoothing.one_euro(euler, times, settings)
         translation = smoothing.one_euro(translation, times, settings)
         if eye_angles is not None:
