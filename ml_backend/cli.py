@@ -52,8 +52,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``facepersona`` console script; returns the exit code."""
+    from .blender_bridge import BLENDER_VERBS
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    verb_at = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)
+    if verb_at is not None and argv[verb_at] in BLENDER_VERBS:
+        # Everything after a Blender verb is that verb's, options first included (argparse's
+        # REMAINDER would refuse an option right after the verb, `--help` too).
+        args = parser.parse_args(argv[: verb_at + 1])
+        args.arguments = argv[verb_at + 1 :]
+    else:
+        args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",

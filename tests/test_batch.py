@@ -136,3 +136,16 @@ def test_batch_help_lists_verbs() -> None:
         timeout=300,
     )
     assert result.returncode == 0 and "blend" in result.stdout and "retarget" in result.stdout
+
+
+def test_cli_passes_options_first_to_the_blender_verbs(tmp_path, capfd) -> None:
+    """`facepersona blend --persona P --out O` and `retarget ... --help` as docs/extension.md writes them."""
+    import ml_backend.cli as cli
+
+    for verb in ("blend", "retarget"):
+        assert cli.main([verb, "--help"]) == 0
+        assert f"usage: facepersona {verb}" in capfd.readouterr().out
+    persona_format.save(small_persona(), tmp_path / "p.fpersona")
+    out = tmp_path / "cli.blend"
+    assert cli.main(["blend", "--persona", str(tmp_path / "p.fpersona"), "--out", str(out)]) == 0
+    assert out.is_file()
