@@ -149,3 +149,24 @@ def test_bench_expressions_on_fresh_cycles_renders(tmp_path):
     assert truth.r["jawOpen"] > 0.8
     assert truth.expression_mm < truth.zero_motion_mm
     assert rows[("final", "front end")].r["jawOpen"] > 0.5
+
+
+def test_frames_without_a_face_hold_the_last_tracked_values(tmp_path):
+    from video_synth import astronaut_rgb, jitter_matrix, render_frame, write_video
+
+    from ml_backend.track import track_with_report
+    from ml_backend.video import analyze
+
+    rng = np.random.default_rng(5)
+    photo = astronaut_rgb()
+    frames = [render_frame(photo, jitter_matrix(rng, 5.0)) for _ in range(10)]
+    for t in (4, 5):
+        frames[t] = np.full_like(frames[t], 90)
+    analyze(write_video(tmp_path / "lost.mp4", frames), tmp_path / "work", select=3)
+    motion, report = track_with_report(tmp_path / "work")
+    assert report.skipped == [4, 5]
+    assert any("hold the last tracked" in note for note in report.notes)
+    assert motion.frames.tolist() == list(range(10))
+    for held in (4, 5):
+        np.testing.assert_array_equal(motion.weights[held], motion.weights[3])
+        np.testing.assert_array_equal(motion.rotation[held], motion.rotation[3])

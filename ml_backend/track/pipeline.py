@@ -1,6 +1,7 @@
 """``track``: TrackNet over a whole analysis, landmark refinement, gaze, smoothing, calibration -> Motion.
 
-Steps per tracked frame (frames without a face are skipped and reported):
+Steps per tracked frame (frames without a face hold the last tracked frame's values, and the
+report lists them):
 
 1. TrackNet (onnxruntime) on the analysis crop: weights, crop-camera pose, SH lighting.
    Without TrackNet ONNX files every frame starts from the neutral frontal face.
@@ -460,9 +461,32 @@ def track_with_report(
         frames=frames,
         eye_rotation=eye_rotation,
     )
+    if skipped:
+        motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
+        notes.append(f"{len(skipped)} frames without a face hold the last tracked pose and weights")
     progress(1.0, f"{t} frames tracked")
     report = TrackReport(frames, nme_tracknet, nme_final, nme_source, refined, skipped, notes)
     return motion, report
+
+
+def hold_missing_frames(motion: Motion, all_frames: np.ndarray) -> Motion:
+    """``motion`` over every frame of ``all_frames (N,)`` (sorted source indices): a frame it
+    lacks (no face) takes the last tracked frame's values, or the first one's before any."""
+    tracked = np.asarray(motion.frames, np.int64)
+    source = np.clip(np.searchsorted(tracked, all_frames, side="right") - 1, 0, len(tracked) - 1)
+
+    def pick(values: np.ndarray | None) -> np.ndarray | None:
+        return None if values is None else np.asarray(values)[source]
+
+    return replace(
+        motion,
+        weights=pick(motion.weights),
+        rotation=pick(motion.rotation),
+        translation=pick(motion.translation),
+        sh=pick(motion.sh),
+        frames=np.asarray(all_frames, np.int64),
+        eye_rotation=pick(motion.eye_rotation),
+    )
 
 
 def track(
