@@ -80,9 +80,9 @@ def test_solve_reads_a_blink_and_an_open_jaw(template_model):
     template, model = template_model
     names = template.names
     euler, translation = np.radians([4.0, 0.0, 12.0]), np.array([0.0, 0.0, 1.2])
-    from ml_backend.track.pipeline import CHANNEL_PRIOR_SCALE
+    from ml_backend.track.solve import prior_strengths
 
-    strength = fitting.WEIGHT_PRIOR * np.array([CHANNEL_PRIOR_SCALE.get(n, 1.0) for n in names])
+    strength = prior_strengths(names, fitting.WEIGHT_PRIOR)
     for channel, value in (("eyeBlinkLeft", 0.9), ("jawOpen", 0.6)):
         weights = np.zeros(len(names))
         weights[names.index(channel)] = value

@@ -36,7 +36,7 @@ from ..persona import load as load_persona
 from ..progress import ProgressCallback, check_cancel, null_progress, sub_progress
 from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, has_nets, prepare_images
 from ..template import load as load_template
-from . import calibration, gaze, pose, smoothing
+from . import calibration, gaze, pose, smoothing, solve
 from . import refine as fitting
 
 LOG = logging.getLogger(__name__)
@@ -45,38 +45,10 @@ DEFAULT_FPS = 30.0
 """Frame rate given to motions tracked from image folders (which have none)."""
 REFINE_MODES = ("auto", "always", "never")
 WEIGHT_PRIORS = ("tracknet", "neutral")
-CHANNEL_PRIOR_SCALE = {
-    "eyeBlinkLeft": 0.1,
-    "eyeBlinkRight": 0.1,
-    "eyeSquintLeft": 10.0,
-    "eyeSquintRight": 10.0,
-    "eyeWideLeft": 4.0,
-    "eyeWideRight": 4.0,
-    "jawOpen": 0.5,
-    "lipsPart": 4.0,
-    "mouthLowerDownLeft": 4.0,
-    "mouthLowerDownRight": 4.0,
-    "mouthUpperUpLeft": 4.0,
-    "mouthUpperUpRight": 4.0,
-}
-"""Per-channel factors on ``TrackOptions.prior_strength``, for openings the landmarks cannot
-attribute.  Blink and squint both close the lids; ARKit reads a closed eye as eyeBlink (one
-prior for all: 1 % of labelled real blink frames reached 0.7, with these factors 43-49 %, open
-eyes <= 0.2 on every open frame).  The lips part with the jaw, lipsPart, mouthLowerDown and
-mouthUpperUp alike; a talking face opens its jaw (jawOpen vs the lip gap on three real speech
-clips: r 0.74 / 0.74 / 0.84 with one prior, 0.85 / 0.87 / 0.91 with these; ``bench real``)."""
-FAST_CHANNELS = ("eyeBlinkLeft", "eyeBlinkRight")
-FAST_BETA_SCALE = 4.0
-"""The lid channels' One-Euro speed coefficient, relative to the others'.  A blink lasts 2-3
-frames at 25 fps; with one filter for all channels 43 % of labelled real blink frames reached
-0.7 (56 % unsmoothed)."""
-NEUTRAL_PASS_FRAMES = 64
-"""At most this many evenly spread frames are solved to find the relaxed ones."""
-RELAXED_SHARE = 0.1
-"""Share of the refined frames (the least expressive ones, at least one) whose landmark residual
-becomes the neutral offset (``TrackOptions.absorb_neutral``)."""
 NEUTRAL_SH = np.concatenate([[0.8] + [0.0] * 8] * 3).astype(np.float32)
 """Ambient-only light (the renderer's AMBIENT_INIT) used when there is no TrackNet."""
+TRACKNET_BATCH = 32
+"""Crops per TrackNet run."""
 INITIAL_TRANSLATION_M = (0.0, 0.0, 1.2)
 """Crop-camera translation of a face framed by the front end (``camera.DEFAULT_DISTANCE_M``)."""
 
@@ -184,105 +156,76 @@ def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.
     return gaze.gaze_angles(np.asarray(analysis.crops[position]), crop_landmarks)
 
 
-def _smooth_weights(
-    weights: np.ndarray, times: np.ndarray, settings: smoothing.OneEuroSettings, names: tuple[str, ...]
-) -> np.ndarray:
-    """One-Euro over the ``(T, K)`` weights; the lid channels (:data:`FAST_CHANNELS`) with
-    ``FAST_BETA_SCALE`` times the speed coefficient, so a 2-3 frame blink keeps its height."""
-    out = smoothing.one_euro(weights, times, settings)
-    fast = [i for i, name in enumerate(names) if name in FAST_CHANNELS]
-    if fast:
-        quick = replace(settings, beta=settings.beta * FAST_BETA_SCALE)
-        out[:, fast] = smoothing.one_euro(weights[:, fast], times, quick)
-    return out
-
-
-def _absorb_neutral(
-    model: fitting.FitModel,
-    targets: np.ndarray,
-    start: tuple[np.ndarray, np.ndarray, np.ndarray],
-    prior: np.ndarray,
-    strength: np.ndarray,
-    wanted: np.ndarray,
-    options: TrackOptions,
+def _tracknet_estimate(
+    analysis: Any,
+    positions: np.ndarray,
     names: tuple[str, ...],
-    progress: ProgressCallback,
-    cancel: threading.Event | None,
-) -> tuple[fitting.FitModel, tuple[np.ndarray, np.ndarray, np.ndarray], str]:
-    """``TrackOptions.absorb_neutral``: solve at most :data:`NEUTRAL_PASS_FRAMES` evenly spread
-    frames, take the relaxed ones' landmark residual into the model's neutral; returns the new
-    model, the starting estimate with those frames' fits in it, and a note for the report."""
-    candidates = np.flatnonzero(wanted)
-    sample = candidates[:: max(1, len(candidates) // NEUTRAL_PASS_FRAMES)]
-    chosen = np.zeros_like(wanted)
-    chosen[sample] = True
-    fits = _refine_frames(model, targets, start, prior, strength, chosen, options, progress, cancel)
-    relaxed = _relaxed_positions(fits[0], chosen, targets)
-    offset = fitting.neutral_residual(model, targets[relaxed], fits[1][relaxed], fits[2][relaxed])
-    model = fitting.FitModel(model.neutral + offset, model.deltas, model.fitted).with_closed_lids(names)
-    note = (
-        f"landmark neutral taken from {len(relaxed)} relaxed frames "
-        f"(mean offset {1000 * float(np.linalg.norm(offset, axis=1).mean()):.2f} mm)"
-    )
-    return model, fits[:3], note
-
-
-def _relaxed_positions(weights: np.ndarray, wanted: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Positions of the :data:`RELAXED_SHARE` most relaxed refined frames: the least total
-    weight among those whose inner-lip gap in ``targets (T, 468, 2)`` is at most the median (a
-    mouth the first pass misread as closed is not taken for the neutral)."""
-    gap = np.linalg.norm(targets[:, 13] - targets[:, 14], axis=1)
-    candidates = np.flatnonzero(wanted & (gap <= np.median(gap[wanted])))
-    count = max(1, round(RELAXED_SHARE * len(candidates)))
-    order = np.argsort(weights[candidates].sum(axis=1), kind="stable")
-    return candidates[order[:count]]
-
-
-def _refine_frames(
-    model: fitting.FitModel,
-    targets: np.ndarray,
-    start: tuple[np.ndarray, np.ndarray, np.ndarray],
-    prior: np.ndarray,
-    strength: np.ndarray,
-    wanted: np.ndarray,
     options: TrackOptions,
+    notes: list[str],
     progress: ProgressCallback,
     cancel: threading.Event | None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The landmark solve on the ``wanted (T,)`` frames: ``(weights (T, K), euler (T, 3),
-    translation (T, 3), nme (T,))``, each frame started from ``start`` or from the previous
-    frame's fit where that fits its landmarks better, and pulled toward ``prior (T, K)`` with
-    ``strength (K,)``."""
-    weights, euler, translation = (np.array(a, np.float64, copy=True) for a in start)
-    nme = np.full(len(targets), np.nan)
-    previous: fitting.Fit | None = None
-    for i in range(len(targets)):
-        if i % 8 == 0:
-            check_cancel(cancel)
-            progress(i / len(targets), f"refining {i}/{len(targets)}")
-        if not wanted[i]:
-            previous = None
-            continue
-        init = (weights[i], euler[i], translation[i])
-        if previous is not None:
-            mine = fitting.nme(fitting.project_landmarks(model, *init), targets[i])
-            theirs = fitting.nme(
-                fitting.project_landmarks(model, previous.weights, previous.euler, previous.translation),
-                targets[i],
+    """TrackNet on the analysis crops at ``positions (T,)``: ``weights (T, K)``, ``euler (T, 3)``
+    rad, ``translation (T, 3)`` m and ``sh (T, 27)``; the neutral frontal face without nets."""
+    t = len(positions)
+    weights = np.zeros((t, len(names)))
+    euler = np.zeros((t, 3))
+    translation = np.tile(np.asarray(INITIAL_TRANSLATION_M), (t, 1))
+    sh = np.tile(NEUTRAL_SH, (t, 1)).astype(np.float64)
+    if options.tracknet and has_nets(options.models_dir):
+        nets = FaceNets(options.models_dir, options.threads)
+        if tuple(nets.info.blendshape_names) != tuple(names):
+            raise InputError(
+                "TrackNet's channels differ from the persona's blendshapes; use a persona made with the "
+                f"same nets ({options.models_dir})"
             )
-            if theirs < mine:
-                init = (previous.weights, previous.euler, previous.translation)
-        fit = fitting.fit_frame(
-            model,
-            targets[i],
-            *init,
-            weight_prior=prior[i],
-            iterations=options.refine_iterations,
-            prior_strength=strength,
-        )
-        weights[i], euler[i], translation[i], nme[i] = fit.weights, fit.euler, fit.translation, fit.nme
-        previous = fit
-    return weights, euler, translation, nme
+        notes.append(f"TrackNet: {nets.info.describe()}")
+        for start in range(0, t, TRACKNET_BATCH):
+            check_cancel(cancel)
+            chunk = positions[start : start + TRACKNET_BATCH]
+            out = nets.track(prepare_images(np.asarray(analysis.crops[chunk]), nets.info.image_px))
+            end = start + len(chunk)
+            weights[start:end], euler[start:end] = out.weights, out.euler_rad
+            translation[start:end], sh[start:end] = out.translation_m, out.sh
+            progress(0.3 * end / t, f"TrackNet {end}/{t}")
+    elif options.tracknet:
+        notes.append(f"no TrackNet ONNX in {options.models_dir}: tracking by landmark fitting alone")
+        if options.refine == "never":
+            notes.append("refine='never' without TrackNet gives a static neutral face")
+    return weights, euler, translation, sh
+
+
+def _add_photometric_blinks(
+    analysis: Any, positions: np.ndarray, targets: np.ndarray, weights: np.ndarray, names: tuple[str, ...]
+) -> None:
+    """Raise the eyeBlink columns of ``weights (T, K)`` to the blinks read from the eyes' image
+    contrast (:func:`.gaze.blink_from_contrast`), in place."""
+    crops = [np.asarray(analysis.crops[p]) for p in positions]
+    contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
+    sharpness = np.array([gaze.sharpness_outside_eyes(c, targets[j]) for j, c in enumerate(crops)])
+    blinks = gaze.blink_from_contrast(contrast, sharpness)
+    for eye, name in enumerate(("eyeBlinkLeft", "eyeBlinkRight")):
+        if name in names:
+            column = names.index(name)
+            weights[:, column] = np.maximum(weights[:, column], blinks[:, eye])
+
+
+def _source_nme(
+    model: fitting.FitModel,
+    weights: np.ndarray,
+    rotation: np.ndarray,
+    location: np.ndarray,
+    source_landmarks: np.ndarray,
+    source_size: tuple[int, int],
+) -> np.ndarray:
+    """``(T,)`` NME of the tracked model projected into the source frames against the front end's
+    ``source_landmarks (T, 468, 2)`` px."""
+    out = np.empty(len(weights))
+    for i in range(len(weights)):
+        points = model.neutral + np.einsum("k,kvc->vc", weights[i], model.deltas)
+        projected = pose.project_source(points, rotation[i], location[i], source_size)
+        out[i] = fitting.nme(projected, np.asarray(source_landmarks[i], np.float64))
+    return out
 
 
 def track_with_report(
@@ -302,46 +245,21 @@ def track_with_report(
     persona = _persona_for(workdir, persona)
     landmark_vertices = _check_topology(persona)
     names = persona.blendshape_names
-    k = len(names)
     positions = np.flatnonzero(analysis.found)
     if positions.size == 0:
         raise NoFaceError("no analyzed frame has a face; re-run analyze on a video where the face is visible")
     frames = analysis.frame_indices[positions].astype(np.int64)
     skipped = [int(f) for f in analysis.frame_indices[~analysis.found]]
     notes: list[str] = []
-    if skipped:
-        notes.append(f"{len(skipped)} frames without a face were skipped")
     fps = analysis.fps if analysis.fps > 0 else DEFAULT_FPS
     if analysis.fps <= 0:
         notes.append(f"the input has no frame rate (image folder): using {DEFAULT_FPS} fps")
     t = len(positions)
 
-    # 1. TrackNet.
-    weights = np.zeros((t, k))
-    euler = np.zeros((t, 3))
-    translation = np.tile(np.asarray(INITIAL_TRANSLATION_M), (t, 1))
-    sh = np.tile(NEUTRAL_SH, (t, 1)).astype(np.float64)
-    if options.tracknet and has_nets(options.models_dir):
-        nets = FaceNets(options.models_dir, options.threads)
-        if tuple(nets.info.blendshape_names) != tuple(names):
-            raise InputError(
-                "TrackNet's channels differ from the persona's blendshapes; use a persona made with the "
-                f"same nets ({options.models_dir})"
-            )
-        notes.append(f"TrackNet: {nets.info.describe()}")
-        step = 32
-        for start in range(0, t, step):
-            check_cancel(cancel)
-            chunk = positions[start : start + step]
-            out = nets.track(prepare_images(np.asarray(analysis.crops[chunk]), nets.info.image_px))
-            end = start + len(chunk)
-            weights[start:end], euler[start:end] = out.weights, out.euler_rad
-            translation[start:end], sh[start:end] = out.translation_m, out.sh
-            progress(0.3 * end / t, f"TrackNet {end}/{t}")
-    elif options.tracknet:
-        notes.append(f"no TrackNet ONNX in {options.models_dir}: tracking by landmark fitting alone")
-        if options.refine == "never":
-            notes.append("refine='never' without TrackNet gives a static neutral face")
+    # 1. TrackNet: the starting pose and the light.
+    weights, euler, translation, sh = _tracknet_estimate(
+        analysis, positions, names, options, notes, progress, cancel
+    )
 
     # 2. Confidence and refinement.
     model = fitting.FitModel.from_persona(persona.neutral, persona.blendshapes, landmark_vertices, names)
@@ -354,26 +272,34 @@ def track_with_report(
         ]
     )
     prior = weights.copy() if options.weight_prior == "tracknet" else np.zeros_like(weights)
-    strength = options.prior_strength * np.array([CHANNEL_PRIOR_SCALE.get(n, 1.0) for n in names])
+    strength = solve.prior_strengths(names, options.prior_strength)
     wanted = options.refine == "always" or (options.refine == "auto") & (nme_tracknet > options.refine_nme)
     wanted = np.broadcast_to(wanted, (t,))
     start = (weights, euler, translation)
     if options.absorb_neutral and wanted.any():
-        model, start, note = _absorb_neutral(
+        model, start, note = solve.absorb_neutral(
             model,
             targets,
             start,
             prior,
             strength,
             wanted,
-            options,
+            options.refine_iterations,
             names,
             sub_progress(progress, 0.3, 0.45),
             cancel,
         )
         notes.append(note)
-    fits = _refine_frames(
-        model, targets, start, prior, strength, wanted, options, sub_progress(progress, 0.45, 0.85), cancel
+    fits = solve.refine_frames(
+        model,
+        targets,
+        start,
+        prior,
+        strength,
+        wanted,
+        options.refine_iterations,
+        sub_progress(progress, 0.45, 0.85),
+        cancel,
     )
     weights, euler, translation, nme_final = fits
     nme_final = np.where(wanted, nme_final, nme_tracknet)
@@ -386,20 +312,7 @@ def track_with_report(
         angles = np.stack([_frame_gaze(analysis, p, targets[j]) for j, p in enumerate(positions)])
         eye_angles = gaze.fill_gaps(angles)
     if options.photometric_blink and t >= 3:
-        contrast = np.stack(
-            [gaze.eye_contrast(np.asarray(analysis.crops[p]), targets[j]) for j, p in enumerate(positions)]
-        )
-        sharpness = np.array(
-            [
-                gaze.sharpness_outside_eyes(np.asarray(analysis.crops[p]), targets[j])
-                for j, p in enumerate(positions)
-            ]
-        )
-        blinks = gaze.blink_from_contrast(contrast, sharpness)
-        for eye, name in enumerate(("eyeBlinkLeft", "eyeBlinkRight")):
-            if name in names:
-                column = names.index(name)
-                weights[:, column] = np.maximum(weights[:, column], blinks[:, eye])
+        _add_photometric_blinks(analysis, positions, targets, weights, names)
 
     # 4. Smoothing in the crop camera (the crop follows FaceMesh frame by frame, so fast head
     # motion lives in the crop matrices and is not lagged), then the pose to the source camera.
@@ -407,7 +320,7 @@ def track_with_report(
     euler = np.unwrap(euler, axis=0)
     if options.smooth and t > 1:
         settings = options.smoothing
-        weights = np.clip(_smooth_weights(weights, times, settings, names), 0.0, 1.0)
+        weights = np.clip(smoothing.smooth_weights(weights, times, settings, names), 0.0, 1.0)
         euler = smoothing.one_euro(euler, times, settings)
         translation = smoothing.one_euro(translation, times, settings)
         if eye_angles is not None:
@@ -423,12 +336,9 @@ def track_with_report(
     rotation = np.unwrap(rotation, axis=0)
 
     # Tracking accuracy: the smoothed (not yet calibrated) model projected into the source frames.
-    source_landmarks = np.asarray(analysis.landmarks[positions], np.float64)
-    nme_source = np.empty(t)
-    for i in range(t):
-        points = model.neutral + np.einsum("k,kvc->vc", weights[i], model.deltas)
-        projected = pose.project_source(points, rotation[i], location[i], source_size)
-        nme_source[i] = fitting.nme(projected, source_landmarks[i])
+    nme_source = _source_nme(
+        model, weights, rotation, location, np.asarray(analysis.landmarks[positions]), source_size
+    )
 
     if options.neutral_frame is not None:
         n = calibration.neutral_position(weights, frames, options.neutral_frame)

@@ -9,7 +9,7 @@ estimate.  Time comes from the frames' timestamps, so dropped frames do not spee
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -74,3 +74,23 @@ def jitter(values: np.ndarray) -> float:
     if x.shape[0] < 3:
         return 0.0
     return float(np.abs(np.diff(x, n=2, axis=0)).mean())
+
+
+FAST_CHANNELS = ("eyeBlinkLeft", "eyeBlinkRight")
+FAST_BETA_SCALE = 4.0
+"""The lid channels' One-Euro speed coefficient, relative to the others'.  A blink lasts 2-3
+frames at 25 fps; with one filter for all channels 43 % of labelled real blink frames reached
+0.7 (56 % unsmoothed)."""
+
+
+def smooth_weights(
+    weights: np.ndarray, times: np.ndarray, settings: OneEuroSettings, names: tuple[str, ...]
+) -> np.ndarray:
+    """One-Euro over the ``(T, K)`` weights; the lid channels (:data:`FAST_CHANNELS`) with
+    ``FAST_BETA_SCALE`` times the speed coefficient, so a 2-3 frame blink keeps its height."""
+    out = one_euro(weights, times, settings)
+    fast = [i for i, name in enumerate(names) if name in FAST_CHANNELS]
+    if fast:
+        quick = replace(settings, beta=settings.beta * FAST_BETA_SCALE)
+        out[:, fast] = one_euro(weights[:, fast], times, quick)
+    return out
