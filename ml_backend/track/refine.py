@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics
+from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics, projection_jacobian
 from ..motion import euler_xyz_to_matrix
 
 UNFITTED_PREFIXES = ("eyeLook", "tongueOut")
@@ -122,31 +122,23 @@ def _residual_and_jacobian(
     Jacobian ``(rows, 6 + F)`` in (rotation, translation, free weights)."""
     kmat = intrinsics(CROP_SIZE)
     f, c = kmat[0, 0], kmat[:2, 2]
-    k, v = model.deltas.shape[:2]
-    x = model.neutral + (w @ model.deltas.reshape(k, -1)).reshape(v, 3) if k else model.neutral
+    x = model.neutral + np.einsum("k,kvc->vc", w, model.deltas)
     r = BLENDER_TO_CAMERA @ euler_xyz_to_matrix(e)
     p = x @ r.T + t
-    z = p[:, 2]
-    residual = (p[:, :2] / z[:, None] * f + c - target).reshape(-1)
-    # d pixel / d camera point: [[f/z, 0, -f x/z^2], [0, f/z, -f y/z^2]] per landmark.
-    a, bx, by = f / z, -f * p[:, 0] / (z * z), -f * p[:, 1] / (z * z)
-
-    def through_projection(d_cam: np.ndarray) -> np.ndarray:
-        """Pixel derivatives (..., V, 2) of camera-frame point derivatives (..., V, 3)."""
-        return np.stack([a * d_cam[..., 0] + bx * d_cam[..., 2], a * d_cam[..., 1] + by * d_cam[..., 2]], -1)
-
+    z = p[:, 2:3]
+    residual = (p[:, :2] / z * f + c - target).reshape(-1)
+    dproj = projection_jacobian(p, kmat)  # (V, 2, 3)
     columns = []
     for axis in range(3):
         step = np.zeros(3)
         step[axis] = ROTATION_STEP
         dr = (BLENDER_TO_CAMERA @ euler_xyz_to_matrix(e + step) - r) / ROTATION_STEP
-        columns.append(through_projection(x @ dr.T).reshape(-1))
+        columns.append(np.einsum("vij,vj->vi", dproj, x @ dr.T).reshape(-1))
     for axis in range(3):
-        columns.append(through_projection(np.broadcast_to(np.eye(3)[axis], (v, 3))).reshape(-1))
+        columns.append(dproj[:, :, axis].reshape(-1))
     pose_jac = np.stack(columns, axis=1)  # (2V, 6)
-    free_deltas = model.deltas[free]  # (F, V, 3)
-    dw = through_projection((free_deltas.reshape(-1, 3) @ r.T).reshape(free_deltas.shape))  # (F, V, 2)
-    jac = np.concatenate([pose_jac, dw.reshape(len(free_deltas), 2 * v).T], axis=1)
+    dw = np.einsum("vij,kvj->vik", dproj, model.deltas[free] @ r.T).reshape(len(p) * 2, -1)
+    jac = np.concatenate([pose_jac, dw], axis=1)
     return with_openings(residual, jac) if free.any() else (residual, jac)
 
 
@@ -155,8 +147,6 @@ def with_openings(residual: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np
     the ``(2V,)`` position residuals and their ``(2V, P)`` Jacobian (V = 468 landmarks).  Only
     fits with free weights use them: a rigid fit (the lift's pose refit, which training mirrors
     in torch) stays a plain landmark fit."""
-    if len(residual) != 2 * 468:
-        return residual, jac
     per_point = residual.reshape(-1, 2)
     rows = jac.reshape(-1, 2, jac.shape[1])
     upper, lower = OPENING_PAIRS[:, 0], OPENING_PAIRS[:, 1]
