@@ -271,39 +271,26 @@ def track_with_report(
             for i in range(t)
         ]
     )
-    prior = weights.copy() if options.weight_prior == "tracknet" else np.zeros_like(weights)
-    strength = solve.prior_strengths(names, options.prior_strength)
-    wanted = options.refine == "always" or (options.refine == "auto") & (nme_tracknet > options.refine_nme)
-    wanted = np.broadcast_to(wanted, (t,))
+    setup = solve.SolveSetup(
+        targets=targets,
+        prior=weights.copy() if options.weight_prior == "tracknet" else np.zeros_like(weights),
+        strength=solve.prior_strengths(names, options.prior_strength),
+        iterations=options.refine_iterations,
+    )
+    if options.refine == "always":
+        wanted = np.ones(t, bool)
+    else:
+        wanted = (options.refine == "auto") & (nme_tracknet > options.refine_nme)
     start = (weights, euler, translation)
     if options.absorb_neutral and wanted.any():
         model, start, note = solve.absorb_neutral(
-            model,
-            targets,
-            start,
-            prior,
-            strength,
-            wanted,
-            options.refine_iterations,
-            names,
-            sub_progress(progress, 0.3, 0.45),
-            cancel,
+            model, setup, start, wanted, names, sub_progress(progress, 0.3, 0.45), cancel
         )
         notes.append(note)
-    fits = solve.refine_frames(
-        model,
-        targets,
-        start,
-        prior,
-        strength,
-        wanted,
-        options.refine_iterations,
-        sub_progress(progress, 0.45, 0.85),
-        cancel,
-    )
+    fits = solve.refine_frames(model, setup, start, wanted, sub_progress(progress, 0.45, 0.85), cancel)
     weights, euler, translation, nme_final = fits
     nme_final = np.where(wanted, nme_final, nme_tracknet)
-    refined = wanted.copy()
+    refined = wanted
     progress(0.85, "gaze and head pose")
 
     # 3. Gaze.

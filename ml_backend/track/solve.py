@@ -9,6 +9,7 @@ video's most relaxed frames first.  What each choice measures: ``docs/tracking.m
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -42,6 +43,17 @@ RELAXED_SHARE = 0.1
 becomes the neutral offset (``TrackOptions.absorb_neutral``)."""
 
 
+@dataclass(frozen=True)
+class SolveSetup:
+    """What every frame's solve shares: the crop landmarks ``targets (T, 468, 2)`` px, the
+    prior means ``prior (T, K)``, the per-channel prior ``strength (K,)`` and the iteration cap."""
+
+    targets: np.ndarray
+    prior: np.ndarray
+    strength: np.ndarray
+    iterations: int
+
+
 def prior_strengths(names: tuple[str, ...], strength: float) -> np.ndarray:
     """``(K,)`` prior strengths: ``strength`` times each channel's :data:`CHANNEL_PRIOR_SCALE`."""
     return strength * np.array([CHANNEL_PRIOR_SCALE.get(n, 1.0) for n in names])
@@ -49,26 +61,24 @@ def prior_strengths(names: tuple[str, ...], strength: float) -> np.ndarray:
 
 def absorb_neutral(
     model: fitting.FitModel,
-    targets: np.ndarray,
+    setup: SolveSetup,
     start: tuple[np.ndarray, np.ndarray, np.ndarray],
-    prior: np.ndarray,
-    strength: np.ndarray,
     wanted: np.ndarray,
-    iterations: int,
     names: tuple[str, ...],
     progress: ProgressCallback,
     cancel: threading.Event | None,
 ) -> tuple[fitting.FitModel, tuple[np.ndarray, np.ndarray, np.ndarray], str]:
     """The neutral from the video (``TrackOptions.absorb_neutral``): solve at most
-    :data:`NEUTRAL_PASS_FRAMES` evenly spread frames, take the relaxed ones' landmark residual into the model's neutral; returns the new
-    model, the starting estimate with those frames' fits in it, and a note for the report."""
+    :data:`NEUTRAL_PASS_FRAMES` evenly spread frames, take the relaxed ones' landmark residual
+    into the model's neutral; returns the new model, the starting estimate with those frames'
+    fits in it, and a note for the report."""
     candidates = np.flatnonzero(wanted)
     sample = candidates[:: max(1, len(candidates) // NEUTRAL_PASS_FRAMES)]
     chosen = np.zeros_like(wanted)
     chosen[sample] = True
-    fits = refine_frames(model, targets, start, prior, strength, chosen, iterations, progress, cancel)
-    relaxed = relaxed_positions(fits[0], chosen, targets)
-    offset = fitting.neutral_residual(model, targets[relaxed], fits[1][relaxed], fits[2][relaxed])
+    fits = refine_frames(model, setup, start, chosen, progress, cancel)
+    relaxed = relaxed_positions(fits[0], chosen, setup.targets)
+    offset = fitting.neutral_residual(model, setup.targets[relaxed], fits[1][relaxed], fits[2][relaxed])
     model = fitting.FitModel(model.neutral + offset, model.deltas, model.fitted).with_closed_lids(names)
     note = (
         f"landmark neutral taken from {len(relaxed)} relaxed frames "
@@ -90,19 +100,16 @@ def relaxed_positions(weights: np.ndarray, wanted: np.ndarray, targets: np.ndarr
 
 def refine_frames(
     model: fitting.FitModel,
-    targets: np.ndarray,
+    setup: SolveSetup,
     start: tuple[np.ndarray, np.ndarray, np.ndarray],
-    prior: np.ndarray,
-    strength: np.ndarray,
     wanted: np.ndarray,
-    iterations: int,
     progress: ProgressCallback,
     cancel: threading.Event | None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The landmark solve on the ``wanted (T,)`` frames: ``(weights (T, K), euler (T, 3),
     translation (T, 3), nme (T,))``, each frame started from ``start`` or from the previous
-    frame's fit where that fits its landmarks better, and pulled toward ``prior (T, K)`` with
-    ``strength (K,)``."""
+    frame's fit where that fits its landmarks better, and pulled toward ``setup.prior``."""
+    targets = setup.targets
     weights, euler, translation = (np.array(a, np.float64, copy=True) for a in start)
     nme = np.full(len(targets), np.nan)
     previous: fitting.Fit | None = None
@@ -126,9 +133,9 @@ def refine_frames(
             model,
             targets[i],
             *init,
-            weight_prior=prior[i],
-            iterations=iterations,
-            prior_strength=strength,
+            weight_prior=setup.prior[i],
+            iterations=setup.iterations,
+            prior_strength=setup.strength,
         )
         weights[i], euler[i], translation[i], nme[i] = fit.weights, fit.euler, fit.translation, fit.nme
         previous = fit
