@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from .runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
+
 ASTRONAUT_FRAMES = 24
 ASTRONAUT_SIZE = (640, 480)
 ASTRONAUT_FACE = (225.0, 135.0)
@@ -219,8 +221,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     expressions.add_argument("--identities", type=int, default=None, help="only the first N identities")
     expressions.add_argument(
         "--mesh-model",
-        choices=("attention", "base"),
-        default="attention",
+        choices=sorted(MESH_MODELS),
+        default=DEFAULT_MESH_MODEL,
         help="the front end's landmark model",
     )
     expressions.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")

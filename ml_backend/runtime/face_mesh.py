@@ -24,11 +24,8 @@ import numpy as np
 from ..video.crops import invert_crop, transform_points
 from . import attention_mesh
 from .face_detector import Detection
-from .face_models import DEFAULT_THREADS, OnnxModel
+from .face_models import DEFAULT_MESH_MODEL, DEFAULT_THREADS, MESH_MODELS, OnnxModel
 
-MESH_MODELS = {"attention": "face_landmark_with_attention", "base": "face_landmark"}
-"""Landmark models by kind: the attention mesh (default) and the base FaceMesh."""
-DEFAULT_MESH_MODEL = "attention"
 MESH_INPUT = 192
 """Side of the FaceMesh input tensor in pixels."""
 NUM_MESH_LANDMARKS = 468
@@ -109,11 +106,7 @@ class FaceMesh:
         if self.kind == "base":
             return decode_mesh(outputs[0], outputs[1], roi)
         mesh, iris = attention_mesh.refine_mesh(outputs)
-        result = decode_mesh(mesh, outputs[-1], roi)
-        back = invert_crop(roi.matrix(MESH_INPUT))
-        return MeshResult(
-            result.landmarks, result.presence, transform_points(iris.reshape(-1, 2), back).reshape(2, -1, 2)
-        )
+        return decode_mesh(mesh, outputs[-1], roi, iris)
 
 
 def mesh_input(image_u8: np.ndarray, roi: Roi) -> np.ndarray:
@@ -131,10 +124,19 @@ def mesh_input(image_u8: np.ndarray, roi: Roi) -> np.ndarray:
     return np.ascontiguousarray((patch.astype(np.float32) * (1.0 / 255.0)).transpose(2, 0, 1)[None])
 
 
-def decode_mesh(raw_landmarks: np.ndarray, raw_presence: np.ndarray, roi: Roi) -> MeshResult:
-    """Raw outputs (1404 values in 192-px input space, one presence logit) -> source px and score."""
+def decode_mesh(
+    raw_landmarks: np.ndarray, raw_presence: np.ndarray, roi: Roi, iris_input_px: np.ndarray | None = None
+) -> MeshResult:
+    """Raw outputs (1404 values in 192-px input space, one presence logit; the irises (2, 5, 2)
+    in input px when the model gives them) -> source px and score."""
+    back = invert_crop(roi.matrix(MESH_INPUT))
     local = np.asarray(raw_landmarks).reshape(NUM_MESH_LANDMARKS, 3).astype(np.float64)
-    xy = transform_points(local[:, :2], invert_crop(roi.matrix(MESH_INPUT)))
+    xy = transform_points(local[:, :2], back)
     z = local[:, 2:3] * (roi.size / MESH_INPUT)
     presence = float(1.0 / (1.0 + np.exp(-float(np.asarray(raw_presence).reshape(-1)[0]))))
-    return MeshResult(np.hstack([xy, z]), presence)
+    iris = (
+        None
+        if iris_input_px is None
+        else transform_points(iris_input_px.reshape(-1, 2), back).reshape(2, -1, 2)
+    )
+    return MeshResult(np.hstack([xy, z]), presence, iris)

@@ -23,6 +23,9 @@ MANIFEST_FORMAT = "facepersona.face_models"
 MANIFEST_VERSION = 1
 DEFAULT_THREADS = 1
 """intra-op threads per session: on 2 shared cores one thread was faster than two (1.8 vs 2.8 ms)."""
+MESH_MODELS = {"attention": "face_landmark_with_attention", "base": "face_landmark"}
+"""Landmark models by kind: MediaPipe's attention mesh (default) and the base FaceMesh."""
+DEFAULT_MESH_MODEL = "attention"
 REBUILD_HINT = "rebuild the models with `python tools/convert_face_models.py`"
 
 

@@ -24,12 +24,13 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError, InputError
+from ..runtime.face_models import DEFAULT_MESH_MODEL
 from ..template import load as load_template
 from .pipeline import TrackOptions, track
 
@@ -142,7 +143,7 @@ def track_identity(folder: Path, work: Path, mesh_model: str) -> dict[str, dict[
     for source, workdir in sources.items():
         persona = personalize(workdir)
         deltas = (persona.blendshapes - persona.neutral[None]).astype(np.float32)
-        tracked = {row: track(workdir, persona, replace(options)).weights for row, options in ROWS.items()}
+        tracked = {row: track(workdir, persona, options).weights for row, options in ROWS.items()}
         out[source] = {"deltas": deltas, "names": np.asarray(persona.blendshape_names), **tracked}
     return out
 
@@ -207,7 +208,7 @@ def sample_correlations(options: TrackOptions | None = None) -> dict[str, float]
 
 
 def run(
-    root: Path, mesh_model: str = "attention", identities: int | None = None
+    root: Path, mesh_model: str = DEFAULT_MESH_MODEL, identities: int | None = None
 ) -> tuple[list[RowResult], dict]:
     """Every row on the set at ``root`` (the first ``identities`` of it); returns the rows and
     a summary dict (also the JSON ``--json`` writes)."""

@@ -35,6 +35,8 @@ CONVERGED_REL = 1e-5
 """Stop when the cost improves by less than this fraction."""
 EYE_CORNERS = (33, 263)
 """Outer eye corners: the NME normaliser (inter-ocular distance)."""
+INNER_LIPS = (13, 14)
+"""The inner lips' middle points (upper, lower): the mouth's opening."""
 OPENING_PAIRS = np.array(
     [
         # subject's left eye: upper lid margin / lower lid margin

@@ -91,7 +91,8 @@ def relaxed_positions(weights: np.ndarray, wanted: np.ndarray, targets: np.ndarr
     """Positions of the :data:`RELAXED_SHARE` most relaxed refined frames: the least total
     weight among those whose inner-lip gap in ``targets (T, 468, 2)`` is at most the median (a
     mouth the first pass misread as closed is not taken for the neutral)."""
-    gap = np.linalg.norm(targets[:, 13] - targets[:, 14], axis=1)
+    upper, lower = fitting.INNER_LIPS
+    gap = np.linalg.norm(targets[:, upper] - targets[:, lower], axis=1)
     candidates = np.flatnonzero(wanted & (gap <= np.median(gap[wanted])))
     count = max(1, round(RELAXED_SHARE * len(candidates)))
     order = np.argsort(weights[candidates].sum(axis=1), kind="stable")

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..progress import JsonLinesProgress, TerminalBar
+from ..runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
 from .selection import DEFAULT_SELECT
 
 
@@ -43,8 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--mesh-model",
-        choices=("attention", "base"),
-        default="attention",
+        choices=sorted(MESH_MODELS),
+        default=DEFAULT_MESH_MODEL,
         help="landmark model: MediaPipe's attention mesh (refined lips, lids, irises; default) or the base mesh",
     )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads per model (default 1)")
