@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from .pipeline import TrackOptions, track
+from .refine import EYE_CORNERS, INNER_LIPS
 
 LABELS_FORMAT = "facepersona.real_clip_labels"
 LABELS_VERSION = 1
@@ -29,8 +30,6 @@ BLINK_ON = 0.7
 """A labelled blink counts as tracked when both eyeBlink channels reach this."""
 BLINK_OFF = 0.2
 """An open-eye frame counts as tracked when both eyeBlink channels stay at or below this."""
-INNER_LIPS = (13, 14)
-EYE_CORNERS = (33, 263)
 
 
 @dataclass(frozen=True)
@@ -77,21 +76,18 @@ def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) ->
     rows = {int(f): i for i, f in enumerate(motion.frames)}
     found = np.flatnonzero(analysis.found)
     opening = lip_opening(np.asarray(analysis.landmarks)[found])
-    jaw = motion.weights[:, motion.names.index("jawOpen")]
-    blink = np.minimum(
-        motion.weights[:, motion.names.index("eyeBlinkLeft")],
-        motion.weights[:, motion.names.index("eyeBlinkRight")],
-    )
-    worst_open = np.maximum(
-        motion.weights[:, motion.names.index("eyeBlinkLeft")],
-        motion.weights[:, motion.names.index("eyeBlinkRight")],
-    )
+    # Frames without a face are held in the motion; speech is scored on the tracked ones.
+    jaw_all = motion.weights[:, motion.names.index("jawOpen")]
+    jaw = jaw_all[[rows[int(f)] for f in analysis.frame_indices[found]]]
+    lids = motion.weights[:, [motion.names.index("eyeBlinkLeft"), motion.names.index("eyeBlinkRight")]]
+    blink, worst_open = lids.min(axis=1), lids.max(axis=1)
 
     def at(frames: list[int], values: np.ndarray) -> np.ndarray:
         return np.array([values[rows[f]] for f in frames if f in rows])
 
     blinks, opens = at(labels.get("blink", []), blink), at(labels.get("open", []), worst_open)
-    mouth_open, mouth_closed = at(labels.get("mouth_open", []), jaw), at(labels.get("mouth_closed", []), jaw)
+    mouth_open = at(labels.get("mouth_open", []), jaw_all)
+    mouth_closed = at(labels.get("mouth_closed", []), jaw_all)
     return ClipResult(
         clip=name,
         frames=len(jaw),
