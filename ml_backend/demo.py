@@ -84,30 +84,6 @@ def render_reconstruction(persona: Any, motion: Any, indices: np.ndarray, size: 
     return panels
 
 
-def read_frames(video: Path, indices: np.ndarray) -> list[np.ndarray]:
-    """Source frames ``indices`` of ``video`` as RGB panels (letterboxed squares)."""
-    import cv2
-
-    wanted = set(int(i) for i in indices)
-    capture = cv2.VideoCapture(str(video))
-    frames: dict[int, np.ndarray] = {}
-    index = 0
-    while len(frames) < len(wanted):
-        ok, bgr = capture.read()
-        if not ok:
-            break
-        if index in wanted:
-            h, w = bgr.shape[:2]
-            side = max(h, w)
-            square = np.zeros((side, side, 3), np.uint8)
-            square[(side - h) // 2 : (side - h) // 2 + h, (side - w) // 2 : (side - w) // 2 + w] = bgr
-            frames[index] = cv2.cvtColor(cv2.resize(square, (PANEL_PX, PANEL_PX)), cv2.COLOR_BGR2RGB)
-        index += 1
-    capture.release()
-    blank = np.zeros((PANEL_PX, PANEL_PX, 3), np.uint8)
-    return [frames.get(int(i), blank) for i in indices]
-
-
 def render_rig(blend: Path, frames: np.ndarray, fps: float, out_dir: Path) -> list[np.ndarray]:
     """Retargeted rig frames via Blender Workbench in a child Python (RGB panels)."""
     import cv2
@@ -315,16 +291,18 @@ def run_demo(
     progress(0.8, "rendering the preview")
 
     start = time.monotonic()
-    from .preview import annotated_input
+    from .preview import annotated_input, source_panels
     from .template import load as load_template
 
     positions = np.arange(0, motion.num_frames, max(1, preview_step))
     frames = motion.frames[positions]
     ids = load_template().landmarks468
+    panels = source_panels(analysis, frames, PANEL_PX)
+    blank = np.zeros((PANEL_PX, PANEL_PX, 3), np.uint8)
     columns = [
         [
-            annotated_input(panel, analysis, persona, motion, int(p), ids)
-            for panel, p in zip(read_frames(SAMPLE_VIDEO, frames), positions, strict=True)
+            annotated_input(panels.get(int(f), blank), analysis, persona, motion, int(p), ids)
+            for f, p in zip(frames, positions, strict=True)
         ],
         render_reconstruction(persona, motion, positions, 224),
         render_rig(rig_path, frames, motion.fps, out / "rig_frames"),

@@ -39,30 +39,35 @@ def _motion_for(workdir: Path, persona: Any, motion_path: Path | None) -> Any:
 def source_panels(analysis: Any, frames: np.ndarray, panel_px: int) -> dict[int, np.ndarray]:
     """Source frames ``frames`` of the analyzed input as RGB ``(panel_px, panel_px, 3)``
     letterboxed squares (any input ``analyze`` reads: video, image folder, image)."""
-    import cv2
-
     from .video.frames import parse_frame_spec
     from .video.sources import open_source
 
     wanted = {int(f) for f in frames}
     source = open_source(Path(analysis.manifest["key"]["input"]["path"]))
-    panels: dict[int, np.ndarray] = {}
-    for index, rgb in source.frames(parse_frame_spec(sorted(wanted))):
-        if rgb is None or index not in wanted:
-            continue
-        h, w = rgb.shape[:2]
-        side = max(h, w)
-        square = np.zeros((side, side, 3), np.uint8)
-        square[(side - h) // 2 : (side - h) // 2 + h, (side - w) // 2 : (side - w) // 2 + w] = rgb
-        panels[index] = cv2.resize(square, (panel_px, panel_px), interpolation=cv2.INTER_AREA)
-    return panels
+    return {
+        index: letterbox_panel(rgb, panel_px)
+        for index, rgb in source.frames(parse_frame_spec(sorted(wanted)))
+        if rgb is not None and index in wanted
+    }
+
+
+def letterbox_panel(image: np.ndarray, panel_px: int) -> np.ndarray:
+    """``image (H, W, 3)`` centered in a black square (offsets ``(side - H) // 2``, ``(side - W)
+    // 2``), resized to ``(panel_px, panel_px, 3)``."""
+    import cv2
+
+    h, w = image.shape[:2]
+    side = max(h, w)
+    square = np.zeros((side, side, 3), image.dtype)
+    square[(side - h) // 2 : (side - h) // 2 + h, (side - w) // 2 : (side - w) // 2 + w] = image
+    return cv2.resize(square, (panel_px, panel_px))
 
 
 def annotated_input(
     panel: np.ndarray, analysis: Any, persona: Any, motion: Any, row: int, landmark_ids: np.ndarray
 ) -> np.ndarray:
-    """``panel`` (the letterboxed source frame of motion frame ``row``) with the persona's 468
-    landmarks drawn where the motion's head pose projects them."""
+    """``panel`` (the source frame of motion frame ``row``, as :func:`letterbox_panel` makes it)
+    with the persona's 468 landmarks drawn where the motion's head pose projects them."""
     import cv2
 
     from .track.pose import project_source
@@ -71,7 +76,7 @@ def annotated_input(
     side = max(width, height)
     points = persona.evaluate(motion.weights[row])[landmark_ids]
     pixels = project_source(points, motion.rotation[row], motion.translation[row], analysis.source_size)
-    pixels = (pixels + np.array([side - width, side - height]) / 2.0) * (panel.shape[0] / side)
+    pixels = (pixels + np.array([side - width, side - height]) // 2) * (panel.shape[0] / side)
     out = np.ascontiguousarray(panel).copy()
     for x, y in np.rint(pixels).astype(int):
         cv2.circle(out, (int(x), int(y)), 1, LANDMARK_COLOR, -1, cv2.LINE_AA)
@@ -97,6 +102,7 @@ def write_tracking_preview(
     from .demo import PANEL_PX, render_reconstruction, write_preview
     from .persona import load as load_persona
     from .personalize import PERSONA_NAME, personalize
+    from .template import load as load_template
     from .video import load_analysis
 
     workdir, out = Path(workdir), Path(out)
@@ -106,8 +112,6 @@ def write_tracking_preview(
     persona_path = workdir / PERSONA_NAME
     persona = load_persona(persona_path) if persona_path.exists() else personalize(workdir)
     motion = _motion_for(workdir, persona, motion_path)
-    from .template import load as load_template
-
     rows = np.arange(0, motion.num_frames, step)
     renders = render_reconstruction(persona, motion, rows, PANEL_PX)
     panels = source_panels(analysis, motion.frames[rows], PANEL_PX)
