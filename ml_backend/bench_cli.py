@@ -242,6 +242,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     real.add_argument("--work", type=Path, default=Path("out/real_work"), help="analysis cache folder")
     real.set_defaults(func=_run_real)
+    texture = which.add_parser(
+        "texture",
+        help="photometric error at held-out frames: the net's albedo vs the texture baked from frames",
+        description="On the Cycles expression set (made from frames 0-5, measured at 6-9) and on analyzed real "
+        "clips (ml_backend/texture/texture_bench.py); also the skin tone against the truth on the set.",
+    )
+    texture.add_argument(
+        "--set", type=Path, default=Path("out/expressions"), help="the expression set folder"
+    )
+    texture.add_argument("--identities", type=int, default=None, help="only the first N identities")
+    texture.add_argument(
+        "--real-work",
+        type=Path,
+        default=Path("out/real_work"),
+        help="analyzed real clips (bench real's cache)",
+    )
+    texture.set_defaults(func=_run_texture)
 
 
 def _run_expressions(args: argparse.Namespace) -> int:
@@ -269,6 +286,20 @@ def _run_real(args: argparse.Namespace) -> int:
     results = real_clip_bench.run(args.clips, args.labels, args.work)
     print(f"{len(results)} real clips; {machine()}")
     print(real_clip_bench.format_table(results))
+    return 0
+
+
+def _run_texture(args: argparse.Namespace) -> int:
+    from .texture import texture_bench
+
+    print(f"texture from frames; {machine()}")
+    if args.set.exists():
+        print(texture_bench.format_table(texture_bench.run_set(args.set, args.identities), "Cycles identity"))
+    else:
+        print(f"{args.set}: no expression set (python tools/make_expression_set.py {args.set})")
+    if args.real_work.exists():
+        print()
+        print(texture_bench.format_table(texture_bench.run_real(args.real_work), "real clip"))
     return 0
 
 

@@ -75,19 +75,34 @@ def parse_frames(text: str | None) -> list[int] | None:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``personalize``, ``track`` and ``export-motion``."""
     from .runtime.nets import MODELS_DIR
+    from .texture.persona_texture import DEFAULT_TEXTURE_SIZE, TEXTURE_SIZES, TEXTURE_SOURCES
     from .track import OneEuroSettings, TrackOptions
 
     p = subparsers.add_parser(
         "personalize",
         help="ModelNet over selected frames -> a persona (feed-forward)",
         description="Run ModelNet (onnxruntime) on the analysis's selected frames (or --frames) and write a "
-        "persona: personalized neutral, 56 blendshapes, static and dynamic albedo.",
+        "persona: personalized neutral, 56 blendshapes, static and dynamic albedo.  The static albedo is "
+        "the person's own skin, baked from the same frames (--texture model: the net's albedo).",
     )
     p.add_argument("workdir", type=Path, help="analysis work directory (facepersona analyze)")
     p.add_argument("--frames", help="source frame numbers to use, e.g. 3,10,25 (default: the selection)")
     p.add_argument("--out", type=Path, help="persona file to write (default: WORKDIR/persona.persona)")
     p.add_argument("--models", type=Path, default=MODELS_DIR, help="folder with the ModelNet ONNX files")
     p.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    p.add_argument(
+        "--texture",
+        choices=TEXTURE_SOURCES,
+        default="frames",
+        help="static albedo: baked from the frames (default) or the net's own",
+    )
+    p.add_argument(
+        "--texture-size",
+        type=int,
+        choices=TEXTURE_SIZES,
+        default=DEFAULT_TEXTURE_SIZE,
+        help="texels (default 512)",
+    )
     p.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
     p.set_defaults(func=run_personalize)
 
@@ -157,17 +172,38 @@ def run_personalize(args: argparse.Namespace) -> int:
 
     progress = progress_for(args, "personalize")
     result = personalize(
-        args.workdir, parse_frames(args.frames), progress, models_dir=args.models, threads=args.threads
+        args.workdir,
+        parse_frames(args.frames),
+        progress,
+        models_dir=args.models,
+        threads=args.threads,
+        texture=args.texture,
+        texture_size=args.texture_size,
     )
     out = args.out or args.workdir / PERSONA_NAME
     persona_format.save(result, out)
     frames = list(result.metadata["frames_used"])
     emit_result(
         args,
-        {"persona": str(out), "frames_used": frames, "model": result.metadata["model"]},
-        f"persona from {len(frames)} frames ({result.metadata['model']}) -> {out}",
+        {
+            "persona": str(out),
+            "frames_used": frames,
+            "model": result.metadata["model"],
+            "texture": result.metadata.get("texture", {"source": "model"}),
+        },
+        f"persona from {len(frames)} frames ({result.metadata['model']}; {texture_summary(result)}) -> {out}",
     )
     return 0
+
+
+def texture_summary(persona: object) -> str:
+    """One line on the persona's static albedo: baked (its size and skin coverage) or the net's."""
+    texture = persona.metadata.get("texture")
+    if not texture:
+        return "albedo from the net"
+    left = texture.get("frames_left_out") or []
+    note = f", frames {left} left out" if left else ""
+    return f"texture {texture['size']}px from {len(texture['frames'])} frames, {texture['skin_coverage']:.0%} of the skin seen{note}"
 
 
 def parse_neutral(text: str | None) -> int | str | None:

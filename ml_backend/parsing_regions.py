@@ -167,6 +167,11 @@ def _single_loop(name: str) -> np.ndarray:
     return chains[0].indices
 
 
+def face_oval() -> np.ndarray:
+    """The 468-landmark indices of MediaPipe's face oval, in loop order (the face's silhouette)."""
+    return _single_loop("FACEMESH_FACE_OVAL")
+
+
 def _two_chain_polygon(name: str) -> np.ndarray:
     """Polygon of a feature listed as two chains (eye: two lids; brow: upper and lower edge)."""
     chains = order_edges(_topology()[name])

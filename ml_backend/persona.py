@@ -34,7 +34,10 @@ from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_mem
 from .regions import NUM_REGIONS
 
 PERSONA_FORMAT = "facepersona.persona"
-PERSONA_VERSION = 1
+PERSONA_VERSION = 2
+"""Version 2: the static albedo may be finer than the dynamic maps (a texture baked from frames)."""
+READABLE_VERSIONS = (1, 2)
+"""Version 1 files (every albedo map the same size) read unchanged."""
 UNITS = "meters"
 MANIFEST_NAME = "manifest.json"
 MAX_MANIFEST_BYTES = 1 << 22
@@ -137,9 +140,10 @@ class Persona:
         faces: ``(F, 3)`` int32 vertex indices in [0, V).
         uv: ``(V, 2)`` float32 per-vertex UVs, Blender convention, within [0, 1].
         albedo: ``(H, W, 3)`` float32 static albedo ``R_0 + Delta_0`` in [0, 1].
-        albedo_dynamic: :class:`DynamicAlbedo` ``(K, H, W, 3)`` signed corrections ``Delta_i``
-            (a dense ndarray is accepted and wrapped).
-        masks: ``(K, h, w)`` float32 UV attention masks ``A_i`` in [0, 1]; H and W must be
+        albedo_dynamic: :class:`DynamicAlbedo` ``(K, Hd, Wd, 3)`` signed corrections ``Delta_i``
+            (a dense ndarray is accepted and wrapped); H and W are integer multiples of Hd and
+            Wd (a static albedo baked from frames is finer than the net's maps).
+        masks: ``(K, h, w)`` float32 UV attention masks ``A_i`` in [0, 1]; Hd and Wd must be
             integer multiples of h and w (masks are upsampled by pixel repetition).
         vertex_part: optional ``(V,)`` uint8 :class:`~ml_backend.regions.Region` ids.
         face_part: optional ``(F,)`` uint8 Region ids.
@@ -211,18 +215,20 @@ class Persona:
         dynamic = self.albedo_dynamic
         if not isinstance(dynamic, DynamicAlbedo):
             dynamic = DynamicAlbedo.from_dense(np.asarray(dynamic))
-        if dynamic.shape != (count, height, width, 3):
+        dyn_h, dyn_w = dynamic.shape[1:3]
+        if dynamic.shape[0] != count or height % dyn_h or width % dyn_w:
             raise InputError(
-                f"albedo_dynamic has shape {dynamic.shape}, expected (K={count}, H={height}, W={width}, 3)"
+                f"albedo_dynamic has shape {dynamic.shape}, expected (K={count}, h, w, 3) with h, w dividing "
+                f"the albedo size {height}x{width}; resample the maps"
             )
 
         masks = _frozen(self.masks, np.float32, "masks")
         _check_shape(masks, (count, None, None), "masks", f"(K={count}, h, w)")
         mask_h, mask_w = masks.shape[1:]
-        if mask_h < 1 or mask_w < 1 or height % mask_h or width % mask_w:
+        if mask_h < 1 or mask_w < 1 or dyn_h % mask_h or dyn_w % mask_w:
             raise InputError(
-                f"mask size {mask_h}x{mask_w} must divide the albedo size {height}x{width}; "
-                "resample the masks to the albedo resolution or an integer fraction of it"
+                f"mask size {mask_h}x{mask_w} must divide the dynamic albedo size {dyn_h}x{dyn_w}; "
+                "resample the masks to that resolution or an integer fraction of it"
             )
         _check_finite(masks, "masks")
         _check_range(masks, 0.0, 1.0, "masks", "attention masks are in [0, 1]")
@@ -262,20 +268,24 @@ class Persona:
         deltas.flags.writeable = False
         return deltas
 
-    def mask_at_albedo_size(self, index: int) -> np.ndarray:
-        """Mask ``A_index`` upsampled to ``(H, W)`` float32 by pixel repetition."""
-        height, width = self.albedo.shape[:2]
+    def mask_at_dynamic_size(self, index: int) -> np.ndarray:
+        """Mask ``A_index`` upsampled to the dynamic maps' ``(Hd, Wd)`` float32 by pixel repetition."""
+        height, width = self.albedo_dynamic.shape[1:3]
         mask = self.masks[index]
         return np.repeat(np.repeat(mask, height // mask.shape[0], axis=0), width // mask.shape[1], axis=1)
 
     @functools.cached_property
     def masks_full(self) -> np.ndarray:
-        """``(K, H, W)`` float32 masks upsampled to the albedo resolution by pixel repetition."""
-        height, width = self.albedo.shape[:2]
+        """``(K, Hd, Wd)`` float32 masks upsampled to the dynamic maps' resolution by pixel repetition."""
+        height, width = self.albedo_dynamic.shape[1:3]
         rows, cols = height // self.masks.shape[1], width // self.masks.shape[2]
         full = np.repeat(np.repeat(self.masks, rows, axis=1), cols, axis=2)
         full.flags.writeable = False
         return full
+
+    def masked_dynamic(self) -> dict[int, np.ndarray]:
+        """``A_i * Delta_i`` ``(Hd, Wd, 3)`` float32 per stored dynamic map (eq. 2's summands)."""
+        return {i: self.mask_at_dynamic_size(i)[..., None] * m for i, m in self.albedo_dynamic.items()}
 
     def _weights(self, weights: np.ndarray) -> np.ndarray:
         w = np.asarray(weights, dtype=np.float32)
@@ -304,10 +314,16 @@ class Persona:
         w = self._weights(weights)
         if w.ndim != 1:
             raise InputError(f"albedo_at takes one weight vector (K,), got shape {w.shape}")
-        out = np.array(self.albedo, dtype=np.float32, copy=True)
+        height, width = self.albedo.shape[:2]
+        change = np.zeros(self.albedo_dynamic.shape[1:], np.float32)
         for index, correction in self.albedo_dynamic.items():
             if w[index] != 0.0:
-                out += w[index] * self.mask_at_albedo_size(index)[..., None] * correction
+                change += w[index] * self.mask_at_dynamic_size(index)[..., None] * correction
+        if change.shape[:2] != (height, width):
+            import cv2
+
+            change = cv2.resize(change, (width, height), interpolation=cv2.INTER_LINEAR)
+        out = np.asarray(self.albedo, np.float32) + change
         return np.clip(out, 0.0, 1.0) if clip else out
 
 
@@ -335,9 +351,9 @@ def save(
         isinstance(prune_tolerance, int | float) and math.isfinite(prune_tolerance) and prune_tolerance >= 0
     ):
         raise InputError(f"prune_tolerance must be a finite number >= 0, got {prune_tolerance!r}")
-    dynamic = persona.albedo_dynamic.pruned(persona.mask_at_albedo_size, float(prune_tolerance))
+    dynamic = persona.albedo_dynamic.pruned(persona.mask_at_dynamic_size, float(prune_tolerance))
     stored = list(dynamic.stored_indices)
-    height, width = persona.albedo.shape[:2]
+    height, width = persona.albedo_dynamic.shape[1:3]
     packed = np.zeros((len(stored), height, width, 3), dtype=dynamic_dtype)
     for slot, index in enumerate(stored):
         packed[slot] = dynamic.map(index)
@@ -374,6 +390,7 @@ def save(
             "pruned_as_zero": list(dynamic.zero_indices),
             "storage_dtype": dynamic_dtype,
             "prune_tolerance": float(prune_tolerance),
+            "size": [int(height), int(width)],
         },
         "metadata": metadata,
     }
@@ -426,10 +443,10 @@ def _check_header(manifest: Mapping[str, Any], label: str) -> None:
             f"{label}: format is {fmt!r}, expected {PERSONA_FORMAT!r}; this is not a persona file"
         )
     version = manifest.get("version")
-    if version != PERSONA_VERSION or isinstance(version, bool):
+    if version not in READABLE_VERSIONS or isinstance(version, bool):
         raise FormatError(
             f"{label}: persona format version {version!r} is not supported (this FacePersona reads "
-            f"version {PERSONA_VERSION}); update FacePersona or re-export the persona"
+            f"versions {', '.join(map(str, READABLE_VERSIONS))}); update FacePersona or re-export the persona"
         )
 
 
@@ -504,12 +521,19 @@ def load(path: str | os.PathLike[str]) -> Persona:
         packed = arrays.pop("albedo_dynamic")
         indices = arrays.pop("albedo_dynamic_indices")
         albedo = arrays["albedo"]
-        if albedo.ndim != 3 or packed.shape[1:] != albedo.shape:
+        size = manifest["albedo_dynamic"].get("size", list(albedo.shape[:2]))  # v1: the albedo's size
+        if (
+            albedo.ndim != 3
+            or not (
+                isinstance(size, list) and len(size) == 2 and all(isinstance(n, int) and n > 0 for n in size)
+            )
+            or packed.shape[1:] != (size[0], size[1], 3)
+        ):
             raise FormatError(
-                f"{label}: albedo_dynamic maps do not match the albedo size; the file is damaged"
+                f"{label}: albedo_dynamic maps do not match their recorded size; the file is damaged"
             )
         maps = {int(i): packed[slot].astype(np.float32) for slot, i in enumerate(indices)}
-        dynamic = DynamicAlbedo(len(names), albedo.shape[0], albedo.shape[1], maps)
+        dynamic = DynamicAlbedo(len(names), size[0], size[1], maps)
         metadata = manifest.get("metadata", {})
         if not isinstance(metadata, dict):
             raise FormatError(f"{label}: manifest 'metadata' is not a JSON object; the file is damaged")

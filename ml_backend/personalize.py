@@ -28,7 +28,7 @@ from .landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
 from .lift_calibration import RECALIBRATE_HINT, LiftCalibration
 from .lift_calibration import load as load_calibration
 from .persona import Persona
-from .progress import ProgressCallback, null_progress
+from .progress import ProgressCallback, null_progress, sub_progress
 from .runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
 from .template import Template
 from .template import load as load_template
@@ -41,6 +41,8 @@ MIN_FRAMES = 1
 """ModelNet averages features, so one frame already works; more frames give a better model."""
 MASK_DIVIDE_FLOOR = 1e-3
 """The decoder outputs A_i Delta_i^R; the persona stores Delta_i, recovered where A_i > this."""
+TEXTURE_PROGRESS_START = 0.6
+"""Share of ``personalize``'s progress bar before the texture bake starts."""
 PERSONA_NAME = "persona.persona"
 """Default persona file name inside a work directory."""
 
@@ -172,6 +174,8 @@ def personalize(
     models_dir: str | Path = MODELS_DIR,
     threads: int = DEFAULT_THREADS,
     lift_calibration: LiftCalibration | None = None,
+    texture: str = "frames",
+    texture_size: int = 512,
 ) -> Persona:
     """ModelNet over the chosen frames of an analysis -> a personalized :class:`Persona`.
 
@@ -184,7 +188,37 @@ def personalize(
         threads: onnxruntime intra-op threads.
         lift_calibration: the FaceMesh calibration of the landmark lift (None: the shipped
             ``ml_backend/assets/facemesh_lift.npz``), used when the nets have the lift.
+        texture: "frames" (default): the static albedo is baked from the chosen frames
+            (``ml_backend.texture``, ``texture_size`` texels square); "model": the net's albedo.
     """
+    from .texture.persona_texture import TEXTURE_SIZES, TEXTURE_SOURCES
+
+    if texture not in TEXTURE_SOURCES:
+        raise InputError(f"texture must be one of {TEXTURE_SOURCES}, got {texture!r}")
+    if texture_size not in TEXTURE_SIZES:
+        raise InputError(f"texture size must be one of {TEXTURE_SIZES}, got {texture_size}")
+    progress = progress or null_progress
+    model_share = TEXTURE_PROGRESS_START if texture == "frames" else 1.0
+    persona = _personalize_model(
+        workdir, frames, sub_progress(progress, 0.0, model_share), models_dir, threads, lift_calibration
+    )
+    if texture == "frames":
+        from .texture.persona_texture import with_texture_from_frames
+
+        bake_progress = sub_progress(progress, model_share, 1.0)
+        persona = with_texture_from_frames(workdir, persona, size=texture_size, progress=bake_progress)
+    return persona
+
+
+def _personalize_model(
+    workdir: str | Path,
+    frames: Sequence[int] | None,
+    progress: ProgressCallback | None,
+    models_dir: str | Path,
+    threads: int,
+    lift_calibration: LiftCalibration | None,
+) -> Persona:
+    """:func:`personalize` up to the net's albedo (the shape, blendshapes and maps of ModelNet)."""
     from .video import load_analysis
 
     progress = progress or null_progress

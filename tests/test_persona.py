@@ -60,6 +60,29 @@ def test_evaluate_is_delta_blend_of_absolute_shapes():
     np.testing.assert_allclose(batch[0], expected, atol=1e-7)
 
 
+def test_a_static_albedo_finer_than_the_dynamic_maps_round_trips(tmp_path):
+    """A baked static albedo (16 x 16) over 8 x 8 dynamic maps: eq. 2 upsamples the change
+    bilinearly, and save/load keeps both sizes."""
+    import cv2
+
+    small = make_persona(size=8, mask_size=4)
+    rng = np.random.default_rng(3)
+    fine = P.Persona(**{**_fields_of(small), "albedo": rng.uniform(0.2, 0.8, (16, 16, 3)).astype(np.float32)})
+    weights = np.array([0.7, 0.0, 0.3, 0.0], np.float32)
+    change = small.albedo_at(weights, clip=False) - small.albedo
+    expected = fine.albedo + cv2.resize(change, (16, 16), interpolation=cv2.INTER_LINEAR)
+    np.testing.assert_allclose(fine.albedo_at(weights, clip=False), expected, atol=1e-6)
+    loaded = P.load(P.save(fine, tmp_path / "fine.persona", dynamic_dtype="float32", prune_tolerance=0))
+    assert loaded.albedo.shape == (16, 16, 3) and loaded.albedo_dynamic.shape == (4, 8, 8, 3)
+    np.testing.assert_allclose(loaded.albedo_at(weights, clip=False), expected, atol=1e-6)
+
+
+def _fields_of(persona: P.Persona) -> dict:
+    names = ("template_id", "blendshape_names", "neutral", "blendshapes", "faces", "uv", "albedo")
+    rest = ("albedo_dynamic", "masks", "vertex_part", "face_part", "metadata")
+    return {n: getattr(persona, n) for n in names + rest}
+
+
 def test_albedo_at_follows_eq2_with_upsampled_masks():
     persona = make_persona(size=8, mask_size=4)
     weights = np.array([0.7, 0.0, 0.3, 0.5], np.float32)
@@ -139,7 +162,7 @@ def test_arrays_are_read_only():
         ({"albedo": np.full((8, 8, 3), 1.2, np.float32)}, "[0, 1]"),
         ({"masks": np.zeros((4, 3, 3), np.float32)}, "divide"),
         ({"masks": np.full((4, 4, 4), -0.5, np.float32)}, "masks"),
-        ({"albedo_dynamic": np.zeros((4, 4, 4, 3), np.float32)}, "albedo_dynamic"),
+        ({"albedo_dynamic": np.zeros((4, 3, 3, 3), np.float32)}, "albedo_dynamic"),
         ({"albedo_dynamic": np.full((4, 8, 8, 3), 3.0, np.float32)}, "rescale"),
         ({"vertex_part": np.full(12, 9, np.uint8)}, "Region"),
         ({"neutral": np.full((12, 3), 150.0, np.float32)}, "meters"),
@@ -211,7 +234,7 @@ def _npy_bytes(array: np.ndarray, allow_pickle: bool = False) -> bytes:
 @pytest.mark.parametrize(
     ("edit", "replace", "fragment"),
     [
-        (lambda m: m.update(version=2), None, "version 2 is not supported"),
+        (lambda m: m.update(version=3), None, "version 3 is not supported"),
         (lambda m: m.update(format="something.else"), None, "not a persona file"),
         (lambda m: m.pop("blendshape_names"), None, "blendshape_names"),
         (lambda m: m["albedo_dynamic"].update(stored=[0, 9]), None, "indices"),

@@ -75,7 +75,7 @@ def biased_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_personalize_applies_eq1_and_eq2_to_the_decoder_maps(workdir: Path, biased_models: Path) -> None:
     template = load_template()
-    persona = personalize(workdir, models_dir=biased_models)
+    persona = personalize(workdir, models_dir=biased_models, texture="model")
     shift = np.asarray(IDENTITY_SHIFT_M, np.float32)
     np.testing.assert_allclose(persona.neutral, template.neutral + shift, atol=1e-6)
     jaw = template.index("jawOpen")
@@ -99,6 +99,21 @@ def test_personalize_any_frames_and_without_nets(workdir: Path, biased_models: P
     template = load_template()
     np.testing.assert_array_equal(prior.neutral, template.neutral)
     assert prior.metadata["model"].startswith("template prior")
+
+
+def test_personalize_textures_the_persona_from_its_frames(workdir: Path, biased_models: Path) -> None:
+    """By default the static albedo is baked from the frames the persona is made from (finer than
+    the net's maps), and the report says how much of the skin they showed."""
+    persona = personalize(workdir, models_dir=biased_models)
+    texture = persona.metadata["texture"]
+    assert texture["source"] == "frames" and texture["frames"] == persona.metadata["frames_used"]
+    assert persona.albedo.shape == (512, 512, 3)
+    assert persona.albedo_dynamic.shape[1:3] == load_template().masks.shape[1:]
+    assert 0.2 < texture["skin_coverage"] <= 1.0
+    small = personalize(workdir, models_dir=biased_models, texture_size=256)
+    assert small.albedo.shape == (256, 256, 3)
+    with pytest.raises(InputError, match="texture"):
+        personalize(workdir, models_dir=biased_models, texture="paint")
 
 
 def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_path: Path) -> None:

@@ -10,7 +10,8 @@ reads like a set of photos (the detector runs on every frame).
 
 Writes ``OUT/<seed>/frames/frame_*.png`` and ``OUT/<seed>/truth.npz`` (``weights (T, K)``,
 ``rotation (T, 3)`` Blender 'XYZ' radians, ``vertices (T, V, 3)`` m unposed, ``neutral (V, 3)``,
-``landmarks468 (T, 468, 2)`` source px: the true landmark vertices projected, ``names``), plus ``OUT/expression_set.json`` (format, version, seeds, engine).  Identities
+``landmarks468 (T, 468, 2)`` source px: the true landmark vertices projected, ``names``,
+``albedo (512, 512, 3)`` the rendered texture), plus ``OUT/expression_set.json`` (format, version, seeds, engine).  Identities
 already rendered are kept, so an interrupted run resumes.
 
 Usage: ``python tools/make_expression_set.py OUT [--identities 24] [--engine cycles]``
@@ -107,6 +108,7 @@ def render_identity(index: int, seed: int, engine: str, out: Path) -> None:
         neutral=identity.neutral.astype(np.float32),
         landmarks468=landmarks.astype(np.float32),
         names=np.asarray(template.names),
+        albedo=albedo.astype(np.float32),
     )
 
 

@@ -50,10 +50,9 @@ PERSONA_PROP = "facepersona_template_id"
 
 
 def masked_dynamic_maps(persona: object) -> dict[str, np.ndarray]:
-    """Shape-key name -> ``A_i * Delta_i`` (H, W, 3) for every stored (non-pruned) dynamic map."""
-    masks = persona.masks_full
+    """Shape-key name -> ``A_i * Delta_i`` (Hd, Wd, 3) for every stored (non-pruned) dynamic map."""
     names = persona.blendshape_names
-    return {names[i]: masks[i][..., None] * correction for i, correction in persona.albedo_dynamic.items()}
+    return {names[i]: masked for i, masked in persona.masked_dynamic().items()}
 
 
 def build_persona_object(

@@ -141,7 +141,7 @@ def track_identity(folder: Path, work: Path, mesh_model: str) -> dict[str, dict[
     }
     out: dict[str, dict[str, np.ndarray]] = {}
     for source, workdir in sources.items():
-        persona = personalize(workdir)
+        persona = personalize(workdir, texture="model")
         deltas = (persona.blendshapes - persona.neutral[None]).astype(np.float32)
         tracked = {row: track(workdir, persona, options).weights for row, options in ROWS.items()}
         out[source] = {"deltas": deltas, "names": np.asarray(persona.blendshape_names), **tracked}
@@ -198,7 +198,7 @@ def sample_correlations(options: TrackOptions | None = None) -> dict[str, float]
     truth = json.loads(SAMPLE_VIDEO.with_suffix(".json").read_text())
     with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp:
         analyze(SAMPLE_VIDEO, Path(tmp) / "work")
-        persona = personalize(Path(tmp) / "work")
+        persona = personalize(Path(tmp) / "work", texture="model")
         motion = track(Path(tmp) / "work", persona, options or TrackOptions())
     frames = np.asarray(motion.frames)
     return {

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -234,8 +235,10 @@ def track_with_report(
     options: TrackOptions | None = None,
     progress: ProgressCallback | None = None,
     cancel: threading.Event | None = None,
+    frames: Sequence[int] | None = None,
 ) -> tuple[Motion, TrackReport]:
-    """:func:`track` plus its :class:`TrackReport`."""
+    """:func:`track` plus its :class:`TrackReport`; ``frames``: only these source frames (their
+    faceless ones are skipped, not held)."""
     from ..video import load_analysis
 
     options = options or TrackOptions()
@@ -245,11 +248,15 @@ def track_with_report(
     persona = _persona_for(workdir, persona)
     landmark_vertices = _check_topology(persona)
     names = persona.blendshape_names
-    positions = np.flatnonzero(analysis.found)
+    subset = frames is not None
+    wanted_frames = np.ones(len(analysis.found), bool)
+    if subset:
+        wanted_frames = np.isin(analysis.frame_indices, np.asarray(list(frames), np.int64))
+    positions = np.flatnonzero(analysis.found & wanted_frames)
     if positions.size == 0:
         raise NoFaceError("no analyzed frame has a face; re-run analyze on a video where the face is visible")
     frames = analysis.frame_indices[positions].astype(np.int64)
-    skipped = [int(f) for f in analysis.frame_indices[~analysis.found]]
+    skipped = [int(f) for f in analysis.frame_indices[~analysis.found & wanted_frames]]
     notes: list[str] = []
     fps = analysis.fps if analysis.fps > 0 else DEFAULT_FPS
     if analysis.fps <= 0:
@@ -358,7 +365,7 @@ def track_with_report(
         frames=frames,
         eye_rotation=eye_rotation,
     )
-    if skipped:
+    if skipped and not subset:
         motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
         notes.append(f"{len(skipped)} frames without a face hold the last tracked pose and weights")
     progress(1.0, f"{t} frames tracked")
@@ -392,6 +399,7 @@ def track(
     options: TrackOptions | None = None,
     progress: ProgressCallback | None = None,
     cancel: threading.Event | None = None,
+    frames: Sequence[int] | None = None,
 ) -> Motion:
     """Track every analyzed frame of ``workdir`` with ``persona`` -> :class:`~ml_backend.motion.Motion`.
 
@@ -401,5 +409,6 @@ def track(
             template prior).
         options: :class:`TrackOptions` (smoothing, calibration, refinement, gaze, models).
         progress: ``(fraction, message)`` callback; cancel: set to stop (raises CancelledError).
+        frames: track only these source frames (None: every analyzed frame).
     """
-    return track_with_report(workdir, persona, options, progress, cancel)[0]
+    return track_with_report(workdir, persona, options, progress, cancel, frames)[0]

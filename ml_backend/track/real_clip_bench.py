@@ -72,7 +72,7 @@ def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) ->
     from ..video import load_analysis
 
     analysis = load_analysis(workdir)
-    motion = track(workdir, personalize(workdir), options)
+    motion = track(workdir, personalize(workdir, texture="model"), options)
     rows = {int(f): i for i, f in enumerate(motion.frames)}
     found = np.flatnonzero(analysis.found)
     opening = lip_opening(np.asarray(analysis.landmarks)[found])

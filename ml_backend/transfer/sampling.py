@@ -80,11 +80,8 @@ class SourceSurface:
     @classmethod
     def from_persona(cls, persona: object) -> SourceSurface:
         """From an ``ml_backend.persona.Persona``: its neutral, UVs, static albedo and masked dynamic maps."""
-        masks = persona.masks_full
         names = persona.blendshape_names
-        dynamic = {
-            names[i]: masks[i][..., None] * correction for i, correction in persona.albedo_dynamic.items()
-        }
+        dynamic = {names[i]: masked for i, masked in persona.masked_dynamic().items()}
         return cls(persona.neutral, persona.faces, persona.uv, persona.albedo, dynamic)
 
 

@@ -1,0 +1,103 @@
+"""The persona rendered into a source frame, and its photometric error there (numpy + cv2).
+
+:func:`render_view` draws the persona at a view's pose and expression with its albedo (eq. 2 at
+the view's weights) under the SH light that best explains the frame (a colour least-squares fit
+over the visible face skin, so a texture is not blamed for the light).  :func:`photometric_error`
+is the paper's Table 1 photo error: the mean RGB distance (L2 per pixel, [0, 1] units) between
+render and frame over the pixels where face skin is visible and inside the front end's face
+oval (so a texture is not rewarded for painting the background where the fit overshoots).  The path is image -> surface
+(a z-buffer per pixel), the reverse of :mod:`.bake`'s surface -> image, so a bake is measured
+by a different sampling than the one that made it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..parsing_regions import face_oval
+from ..template.labels import SKIN
+from ..uvmap import sample_uv_map
+from . import lighting
+from .projection import NO_TRIANGLE, View, camera_vertices, project, triangle_ids
+
+MIN_SKIN_PIXELS = 200
+"""Fewer visible skin pixels than this: the frame is not measured."""
+
+
+@dataclass(frozen=True)
+class RenderedView:
+    """``image (H, W, 3)`` the persona over the frame (frame pixels where no face is drawn),
+    ``skin (H, W)`` bool visible face-skin pixels, ``error`` the mean L2 over them (NaN when
+    fewer than :data:`MIN_SKIN_PIXELS`)."""
+
+    image: np.ndarray
+    skin: np.ndarray
+    error: float
+
+
+def _pixel_surface(
+    pixels: np.ndarray, faces: np.ndarray, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Covered pixels: flat indices ``(P,)``, their triangle ``(P,)``, barycentrics ``(P, 3)``
+    (affine in the image, clipped to the triangle)."""
+    width = ids.shape[1]
+    flat = np.flatnonzero(ids.ravel() != NO_TRIANGLE)
+    tri = ids.ravel()[flat].astype(np.int64)
+    centre = np.stack([flat % width + 0.5, flat // width + 0.5], axis=1)
+    a, b, c = (pixels[np.asarray(faces, np.int64)[tri, k]] for k in range(3))
+    v0, v1, v2 = b - a, c - a, centre - a
+    det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+    w1 = (v2[:, 0] * v1[:, 1] - v2[:, 1] * v1[:, 0]) / det
+    w2 = (v0[:, 0] * v2[:, 1] - v0[:, 1] * v2[:, 0]) / det
+    bary = np.clip(np.stack([1.0 - w1 - w2, w1, w2], axis=1), 0.0, 1.0)
+    return flat, tri, bary / bary.sum(axis=1, keepdims=True)
+
+
+def inside_face_oval(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``shape`` bool mask of the pixels inside the front end's face oval (``landmarks (468, 2)`` px)."""
+    import cv2
+
+    mask = np.zeros(shape, np.uint8)
+    cv2.fillPoly(mask, [np.rint(np.asarray(landmarks)[face_oval()] - 0.5).astype(np.int32)], 1)
+    return mask.astype(bool)
+
+
+def render_view(persona: object, view: View, albedo: np.ndarray | None = None) -> RenderedView:
+    """The persona drawn into ``view`` with ``albedo (H, W, 3)`` (None: ``persona.albedo_at`` the
+    view's weights), lit by the frame's best SH light (module docstring)."""
+    faces = np.asarray(persona.faces, np.int64)
+    cam = camera_vertices(persona.evaluate(view.weights), view.rotation, view.translation)
+    pixels = project(cam, view.size)
+    ids = triangle_ids(pixels, cam[:, 2], faces, view.size)
+    flat, tri, bary = _pixel_surface(pixels, faces, ids)
+    texture = persona.albedo_at(view.weights) if albedo is None else albedo
+    uv = np.einsum("pk,pkc->pc", bary, np.asarray(persona.uv, np.float64)[faces[tri]])
+    reflectance = sample_uv_map(texture, uv).astype(np.float64)
+    normal = np.einsum("pk,pkc->pc", bary, lighting.vertex_normals(cam, faces)[faces[tri]])
+    basis = lighting.sh_basis(normal / (np.linalg.norm(normal, axis=1, keepdims=True) + lighting.NORMAL_EPS))
+    frame = np.asarray(view.image, np.float64).reshape(-1, 3)
+    observed = frame[flat]
+    part = getattr(persona, "face_part", None)
+    skin = np.ones(len(flat), bool) if part is None else np.asarray(part)[tri] == SKIN
+    if view.landmarks is not None:
+        skin &= inside_face_oval(view.landmarks, ids.shape).ravel()[flat]
+    out = frame.copy()
+    skin_map = np.zeros(len(frame), bool)
+    skin_map[flat[skin]] = True
+    if skin.sum() < MIN_SKIN_PIXELS:
+        return RenderedView(
+            out.reshape(view.image.shape).astype(np.float32), skin_map.reshape(ids.shape), float("nan")
+        )
+    gamma = lighting.fit_light(observed[skin], reflectance[skin], basis[skin], np.ones(int(skin.sum())))
+    rendered = np.clip(reflectance * lighting.shading(basis, gamma), 0.0, 1.0)
+    out[flat] = rendered
+    error = float(np.linalg.norm(rendered[skin] - observed[skin], axis=1).mean())
+    return RenderedView(out.reshape(view.image.shape).astype(np.float32), skin_map.reshape(ids.shape), error)
+
+
+def photometric_error(persona: object, views: list[View], albedo: np.ndarray | None = None) -> np.ndarray:
+    """``(len(views),)`` :attr:`RenderedView.error` of the persona in each view."""
+    return np.array([render_view(persona, v, albedo).error for v in views])
