@@ -30,8 +30,9 @@ from .lift_calibration import load as load_calibration
 from .persona import Persona
 from .progress import ProgressCallback, null_progress, sub_progress
 from .runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
-from .template import Template
+from .template import SKIN, Template
 from .template import load as load_template
+from .template.labels import MOUTH_INTERIOR
 from .track.refine import refit_rigid
 from .uvmap import sample_uv_map
 
@@ -43,6 +44,8 @@ MASK_DIVIDE_FLOOR = 1e-3
 """The decoder outputs A_i Delta_i^R; the persona stores Delta_i, recovered where A_i > this."""
 TEXTURE_PROGRESS_START = 0.6
 """Share of ``personalize``'s progress bar before the texture bake starts."""
+LIP_GAP_TOLERANCE_M = 0.0002
+"""The neutral's inner lips may part this much more than the template's before they are closed."""
 PERSONA_NAME = "persona.persona"
 """Default persona file name inside a work directory."""
 
@@ -73,6 +76,69 @@ def usable_positions(analysis: Any, frames: Sequence[int] | None) -> np.ndarray:
     return np.unique(positions)
 
 
+def closed_neutral_lips(
+    template: Template, neutral: np.ndarray, blendshapes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``neutral (V, 3)`` with its inner lips closed again where the identity correction parted
+    them (``template.lip_seal``), the same displacement added to every ``blendshapes (K, V, 3)``.
+
+    Frames of a speaking or expressive person show the mouth open; the landmark lift cannot tell
+    that from identity and parts the neutral's lips by 0.5-1 mm (the template's gap is 0.3 mm),
+    so the mouth interior shows on a neutral face.  A neutral mouth is closed.
+    """
+    from .template.lip_seal import seal_lips
+    from .template.skin import MOUTH_INNER_LEFT, MOUTH_INNER_RIGHT, UPPER_INNER_LIP_MID, split_contour
+    from .template.topology import boundary_loops
+
+    ids = template.landmarks468
+    skin_faces = np.asarray(template.faces)[np.asarray(template.face_part) == SKIN]
+    mouth = next(loop for loop in boundary_loops(skin_faces) if ids[UPPER_INNER_LIP_MID] in loop)
+    upper, lower = split_contour(
+        mouth, ids[MOUTH_INNER_RIGHT], ids[MOUTH_INNER_LEFT], ids[UPPER_INNER_LIP_MID]
+    )
+    gap = np.linalg.norm(neutral[upper] - neutral[lower], axis=1)
+    template_gap = np.linalg.norm(template.neutral[upper] - template.neutral[lower], axis=1)
+    if np.all(gap <= template_gap + LIP_GAP_TOLERANCE_M):
+        return neutral, blendshapes
+    change = seal_lips(neutral, skin_faces, upper, lower) - neutral
+    return neutral + change, blendshapes + change[None]
+
+
+def _opening_loops(template: Template) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The skin's inner-lip loop and its two eye loops (ordered as ``template.eye_centers``)."""
+    from .template.skin import UPPER_INNER_LIP_MID
+    from .template.topology import boundary_loops
+
+    skin_faces = np.asarray(template.faces)[np.asarray(template.face_part) == SKIN]
+    loops = boundary_loops(skin_faces)
+    mouth = next(loop for loop in loops if template.landmarks468[UPPER_INNER_LIP_MID] in loop)
+    centres = np.asarray(template.eye_centers)
+    eyes = [min(loops, key=lambda loop: np.linalg.norm(template.neutral[loop].mean(0) - c)) for c in centres]
+    return mouth, eyes
+
+
+def parts_follow_their_openings(
+    template: Template, neutral: np.ndarray, blendshapes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eyeballs and mouth interior moved rigidly with the skin around them: each part takes the
+    mean identity offset (``neutral - template.neutral``) of its opening's rim (the eye's lid loop,
+    the inner lips); the same shift goes into every blendshape.
+
+    The identity corrections are UV maps made for the face skin; sampled at the parts' own UV
+    islands they can push the mouth interior through closed lips (17 mm on an expressive real
+    clip) or an eyeball through its lids.
+    """
+    mouth, eyes = _opening_loops(template)
+    offset = np.asarray(neutral, np.float64) - template.neutral
+    change = np.zeros_like(offset)
+    interior = np.asarray(template.vertex_part) == MOUTH_INTERIOR
+    change[interior] = offset[mouth].mean(axis=0) - offset[interior]
+    for side, rim in enumerate(eyes):
+        ball = np.asarray(template.eye_vertex_side) == side
+        change[ball] = offset[rim].mean(axis=0) - offset[ball]
+    return neutral + change, blendshapes + change[None]
+
+
 def persona_from_output(template: Template, output: ModelOutput | None, metadata: dict[str, Any]) -> Persona:
     """Assemble a :class:`Persona` from ModelNet's UV maps (None: the template prior).
 
@@ -99,6 +165,8 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
         neutral, blendshapes = personalized_blendshapes(
             template.neutral, template.blendshapes, identity, local
         )
+        neutral, blendshapes = closed_neutral_lips(template, neutral, blendshapes)
+        neutral, blendshapes = parts_follow_their_openings(template, neutral, blendshapes)
         albedo = np.clip(output.albedo, 0.0, 1.0)
         masks = template.masks[..., None]
         safe = np.where(masks > MASK_DIVIDE_FLOOR, masks, 1.0)

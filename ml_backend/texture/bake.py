@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..parsing_regions import face_oval
-from ..template.labels import SKIN
+from ..parsing_regions import face_oval, region_polygons
+from ..regions import Region
+from ..template.labels import EYEBALL, MOUTH_INTERIOR, SKIN
 from ..uvmap import rasterize_barycentric
 from . import lighting
 from .projection import View, camera_vertices, project, sample_image, triangle_ids, visible_depth
@@ -55,12 +56,14 @@ CEILING_PERCENTILE = 99.0
 @dataclass(frozen=True)
 class TexelSurface:
     """Texels of a ``size x size`` map that lie on the mesh: flat ``texel (N,)`` indices, their
-    ``face (N,)`` and ``bary (N, 3)``, and ``skin (N,)`` (the face part is face skin)."""
+    ``face (N,)`` and ``bary (N, 3)``, their ``part (N,)`` (``template.labels``: skin, eyeball,
+    mouth interior) and ``skin (N,)`` (the part is face skin)."""
 
     size: int
     texel: np.ndarray
     face: np.ndarray
     bary: np.ndarray
+    part: np.ndarray
     skin: np.ndarray
 
 
@@ -83,8 +86,33 @@ def texel_surface(uv: np.ndarray, faces: np.ndarray, face_part: np.ndarray | Non
     face_of, bary, _ = rasterize_barycentric(uv, faces, size, size)
     texel = np.flatnonzero(face_of >= 0)
     face = face_of[texel]
-    skin = np.ones(len(texel), bool) if face_part is None else np.asarray(face_part)[face] == SKIN
-    return TexelSurface(size, texel, face, bary[texel], skin)
+    part = np.full(len(texel), SKIN, np.uint8) if face_part is None else np.asarray(face_part, np.uint8)[face]
+    return TexelSurface(size, texel, face, bary[texel], part, part == SKIN)
+
+
+def openings_agree(
+    landmarks: np.ndarray, size: tuple[int, int], part: np.ndarray, pixel: tuple
+) -> np.ndarray:
+    """``(N,)`` whether each texel's pixel lies where the front end says its part may show: skin
+    outside the eye and inner-mouth openings (``landmarks (468, 2)`` px), the mouth interior
+    inside the inner lips, eyeballs anywhere (where the persona's eye opening is wider than the
+    person's, the eyeball takes the lid's colour rather than showing a white the person lacks).
+    So neither an iris nor a dark mouth is baked onto skin when the fit is a little off."""
+    import cv2
+
+    width, height = size
+    masks = {}
+    for region in (Region.EYES, Region.MOUTH_INTERIOR):
+        mask = np.zeros((height, width), np.uint8)
+        polygons = [
+            np.rint(np.asarray(landmarks)[p] - 0.5).astype(np.int32) for p in region_polygons()[region]
+        ]
+        cv2.fillPoly(mask, polygons, 1)
+        masks[region] = mask.astype(bool)[pixel]
+    opening = masks[Region.EYES] | masks[Region.MOUTH_INTERIOR]
+    return np.where(
+        part == EYEBALL, True, np.where(part == MOUTH_INTERIOR, masks[Region.MOUTH_INTERIOR], ~opening)
+    )
 
 
 @dataclass(frozen=True)
@@ -126,6 +154,8 @@ def view_samples(vertices: np.ndarray, faces: np.ndarray, view: View, surface: T
     face_px = max(float(np.ptp(pixels[:, 0])), 1.0)
     ramp = np.clip(edge[row, col] / (EDGE_FRACTION * face_px), 0.0, 1.0)
     seen = inside & unoccluded & (facing > MIN_FACING)
+    if view.landmarks is not None:
+        seen &= openings_agree(view.landmarks, view.size, surface.part, (row, col))
     weight = np.where(seen, np.clip(facing, 0, 1) ** FACING_POWER * ramp * view.quality, 0.0)
     return ViewSamples(sample_image(view.image, texel_px), lighting.sh_basis(normal), weight)
 

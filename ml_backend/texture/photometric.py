@@ -65,9 +65,11 @@ def inside_face_oval(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarra
     return mask.astype(bool)
 
 
-def render_view(persona: object, view: View, albedo: np.ndarray | None = None) -> RenderedView:
+def render_view(
+    persona: object, view: View, albedo: np.ndarray | None = None, light: np.ndarray | None = None
+) -> RenderedView:
     """The persona drawn into ``view`` with ``albedo (H, W, 3)`` (None: ``persona.albedo_at`` the
-    view's weights), lit by the frame's best SH light (module docstring)."""
+    view's weights), lit by ``light (27,)`` or (None) the frame's best SH light (module docstring)."""
     faces = np.asarray(persona.faces, np.int64)
     cam = camera_vertices(persona.evaluate(view.weights), view.rotation, view.translation)
     pixels = project(cam, view.size)
@@ -91,7 +93,9 @@ def render_view(persona: object, view: View, albedo: np.ndarray | None = None) -
         return RenderedView(
             out.reshape(view.image.shape).astype(np.float32), skin_map.reshape(ids.shape), float("nan")
         )
-    gamma = lighting.fit_light(observed[skin], reflectance[skin], basis[skin], np.ones(int(skin.sum())))
+    gamma = light
+    if gamma is None:
+        gamma = lighting.fit_light(observed[skin], reflectance[skin], basis[skin], np.ones(int(skin.sum())))
     rendered = np.clip(reflectance * lighting.shading(basis, gamma), 0.0, 1.0)
     out[flat] = rendered
     error = float(np.linalg.norm(rendered[skin] - observed[skin], axis=1).mean())
