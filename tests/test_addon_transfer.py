@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from transfer_synth import synthetic_persona, warped_uv
 
-from facepersona_addon.blender_io import images, mesh, shape_keys
+from facepersona_addon.blender_io import dynamic_albedo, images, mesh, shape_keys
 from ml_backend import persona as persona_format
 from ml_backend import template as template_module
 from ml_backend.transfer.alignment import LANDMARK_NAMES, landmark_vertices
@@ -68,7 +68,7 @@ def snapshot() -> tuple:
 
 
 def bake_base_color(obj: bpy.types.Object, material: bpy.types.Material) -> np.ndarray:
-    """(BAKE, BAKE, 3) Cycles CPU bake (1 sample) of what feeds the BSDF's Base Color, through an emission
+    """(BAKE, BAKE, 3) Cycles CPU bake (1 sample) of eq. 2's sum (what the sRGB decode feeds the Base Color), through an emission
     shader wired in for the bake only (the Principled diffuse pass scales by its specular layer)."""
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
@@ -77,7 +77,7 @@ def bake_base_color(obj: bpy.types.Object, material: bpy.types.Material) -> np.n
     image = bpy.data.images.new("bake", BAKE, BAKE, float_buffer=True)
     image.colorspace_settings.name = images.COLOR_LINEAR
     tree = material.node_tree
-    base = tree.nodes["Principled BSDF"].inputs["Base Color"].links[0].from_socket
+    base = tree.nodes[dynamic_albedo.DECODE_NODE].inputs["Color"].links[0].from_socket  # eq. 2's sum
     output = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
     shader_link = output.inputs["Surface"].links[0]
     shader = shader_link.from_socket

@@ -5,8 +5,11 @@
 
 Each stored dynamic map (already multiplied by its attention mask A_i) is an
 Image Texture node; a chain of Mix (Add) nodes adds ``w_i * map_i`` where the
-Mix factor is driven by shape key ``i``'s value.  Every generated node name
-starts with :data:`NODE_PREFIX` so the rig can be found and rebuilt.
+Mix factor is driven by shape key ``i``'s value.  The maps hold the persona's own
+values, sRGB-encoded reflectance (the frames' and the template's colours), so eq. 2 adds them
+as the persona does; a Gamma node (:data:`SRGB_GAMMA`) then decodes the sum to the linear
+reflectance the BSDF expects.  Every generated node name starts with :data:`NODE_PREFIX` so the
+rig can be found and rebuilt.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ MIX_PREFIX = NODE_PREFIX + "dyn_mix:"
 TEXTURE_PREFIX = NODE_PREFIX + "dyn_tex:"
 STATIC_NODE = NODE_PREFIX + "albedo_static"
 UV_NODE = NODE_PREFIX + "uv"
+DECODE_NODE = NODE_PREFIX + "srgb_to_linear"
+SRGB_GAMMA = 2.2
+"""The sRGB transfer curve as a power law (within 0.004 of IEC 61966-2-1 above 0.05)."""
 COLUMN_SPACING = 220.0
 ROW_SPACING = 260.0
 SKIN_ROUGHNESS = 0.55
@@ -97,7 +103,13 @@ def build_material(
         drivers.drive_from_shape_key(socket(mix.inputs, "Factor_Float"), "default_value", key, shape_name)
         accumulated = socket(mix.outputs, "Result_Color")
 
-    links.new(accumulated, bsdf.inputs["Base Color"])
+    decode = nodes.new("ShaderNodeGamma")
+    decode.name = DECODE_NODE
+    decode.label = "sRGB to linear"
+    decode.inputs["Gamma"].default_value = SRGB_GAMMA
+    decode.location = ((len(dynamic) + 1) * COLUMN_SPACING * 0.5, -ROW_SPACING)
+    links.new(accumulated, decode.inputs["Color"])
+    links.new(decode.outputs["Color"], bsdf.inputs["Base Color"])
     bsdf.location = ((len(dynamic) + 2) * COLUMN_SPACING * 0.5, 0)
     output = next(n for n in nodes if n.bl_idname == "ShaderNodeOutputMaterial")
     output.location = (bsdf.location.x + 2 * COLUMN_SPACING, 0)
