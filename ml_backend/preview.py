@@ -27,13 +27,32 @@ MOTION_NAME = "motion.npz"
 
 
 def _motion_for(workdir: Path, persona: Any, motion_path: Path | None) -> Any:
+    """The motion to show: ``motion_path`` (a motion ``.npz`` or a Live Link ``.csv`` take, its
+    channels matched to the persona's by name), else ``WORKDIR/motion.npz``, else tracked now."""
     from .motion import load as load_motion
     from .track import track
 
     path = motion_path or workdir / MOTION_NAME
+    if path.suffix.lower() == ".csv":
+        from . import livelink
+
+        return on_channels(livelink.read_csv(path), persona.blendshape_names)
     if path.exists():
         return load_motion(path)
+    if motion_path is not None:
+        raise InputError(f"{motion_path}: no such motion; pass a motion .npz or a Live Link .csv take")
     return track(workdir, persona)
+
+
+def on_channels(motion: Any, names: tuple[str, ...]) -> Any:
+    """``motion`` with its weights over ``names`` (matched by name; channels it lacks stay 0)."""
+    import dataclasses
+
+    weights = np.zeros((motion.num_frames, len(names)), np.float32)
+    for i, name in enumerate(motion.names):
+        if name in names:
+            weights[:, names.index(name)] = motion.weights[:, i]
+    return dataclasses.replace(motion, names=tuple(names), weights=weights)
 
 
 def source_panels(analysis: Any, frames: np.ndarray, panel_px: int) -> dict[int, np.ndarray]:
@@ -117,8 +136,11 @@ def write_tracking_preview(
     panels = source_panels(analysis, motion.frames[rows], PANEL_PX)
     blank = np.zeros((PANEL_PX, PANEL_PX, 3), np.uint8)
     ids = load_template().landmarks468
+    placed = bool(np.any(motion.translation))  # a Live Link take has no head position to draw at
     inputs = [
         annotated_input(panels.get(int(motion.frames[r]), blank), analysis, persona, motion, int(r), ids)
+        if placed
+        else panels.get(int(motion.frames[r]), blank)
         for r in rows
     ]
     renders = [caption(p, motion, int(r)) for p, r in zip(renders, rows, strict=True)]
@@ -138,7 +160,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("workdir", type=Path, help="an analysis work directory (facepersona analyze)")
     p.add_argument("--out", type=Path, required=True, help="the .mp4 to write")
     p.add_argument(
-        "--motion", type=Path, default=None, help="a motion file (default: WORKDIR/motion.npz or track now)"
+        "--motion",
+        type=Path,
+        default=None,
+        help="a motion .npz or Live Link .csv take (default: WORKDIR/motion.npz or track now)",
     )
     p.add_argument("--step", type=int, default=1, help="every n-th frame (default 1)")
     p.add_argument("--progress-json", action="store_true", help="end with a JSON line naming the preview")

@@ -168,6 +168,20 @@ def test_preview_writes_input_beside_persona(workdir: Path, tmp_path: Path, caps
     assert cli.main(["preview", str(workdir), "--out", str(out), "--step", "0"]) == 2
 
 
+def test_preview_takes_a_live_link_take(workdir: Path, tmp_path: Path) -> None:
+    """``preview --motion take.csv``: the take's channels are matched to the persona's by name."""
+    import cv2
+
+    from ml_backend import livelink
+    from ml_backend.track import track
+
+    livelink.write_csv(track(workdir), tmp_path / "take.csv")
+    out = tmp_path / "preview.mp4"
+    assert cli.main(["preview", str(workdir), "--out", str(out), "--motion", str(tmp_path / "take.csv")]) == 0
+    assert int(cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+    assert cli.main(["preview", str(workdir), "--out", str(out), "--motion", str(tmp_path / "none.npz")]) == 2
+
+
 def test_inference_modules_do_not_import_torch() -> None:
     import subprocess
     import sys
@@ -175,7 +189,8 @@ def test_inference_modules_do_not_import_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = None; sys.modules['bpy'] = None\n"
         "import ml_backend.personalize, ml_backend.track, ml_backend.runtime.nets, ml_backend.engine_cli\n"
-        "import ml_backend.finetune_cli, ml_backend.demo, ml_backend.bench_cli\n"
+        "import ml_backend.finetune_cli, ml_backend.demo, ml_backend.bench_cli, ml_backend.preview\n"
+        "import ml_backend.texture.persona_texture, ml_backend.texture.photometric, ml_backend.track.response\n"
         "import ml_backend.cli; ml_backend.cli.build_parser()\n"
         "assert 'onnx' not in sys.modules\n"
     )
