@@ -7,7 +7,8 @@ known weights.  Each identity goes through the real front end (``analyze`` on it
 true landmark vertices in their place, so detector error and solver error stay apart.  Rows:
 
 * ``tracknet``: TrackNet alone (no landmark solve, no photometric blink);
-* ``landmarks``: the landmark solve alone (every frame from the neutral frontal face);
+* ``landmarks``: the landmark solve alone (every frame from the neutral frontal face, the
+  detector's response not undone);
 * ``final``: the shipped pipeline (:class:`~ml_backend.track.TrackOptions` defaults, no
   smoothing: the frames are independent).
 
@@ -68,7 +69,9 @@ STRONG_WEIGHT = 0.5
 """A frame is strong when any true weight reaches this."""
 ROWS: dict[str, TrackOptions] = {
     "tracknet": TrackOptions(refine="never", photometric_blink=False, smooth=False),
-    "landmarks": TrackOptions(tracknet=False, refine="always", photometric_blink=False, smooth=False),
+    "landmarks": TrackOptions(
+        tracknet=False, refine="always", photometric_blink=False, smooth=False, response=False
+    ),
     "final": TrackOptions(smooth=False),
 }
 LANDMARK_SOURCES = ("front end", "truth")

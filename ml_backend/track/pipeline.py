@@ -21,6 +21,7 @@ The Motion's channels are the persona's blendshape names; ``frames`` are source 
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 from collections.abc import Sequence
@@ -30,14 +31,14 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, NoFaceError
+from ..errors import FormatError, InputError, NoFaceError
 from ..motion import Motion
 from ..persona import Persona
 from ..persona import load as load_persona
 from ..progress import ProgressCallback, check_cancel, null_progress, sub_progress
 from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, has_nets, prepare_images
 from ..template import load as load_template
-from . import calibration, gaze, pose, smoothing, solve
+from . import calibration, gaze, pose, response, smoothing, solve
 from . import refine as fitting
 
 LOG = logging.getLogger(__name__)
@@ -91,6 +92,9 @@ class TrackOptions:
     """Also read blinks from the eye's image contrast (:func:`.gaze.blink_from_contrast`).  Off
     by default: with the attention mesh's lids it fired on open eyes (blink r 0.69 / 0.97 ->
     0.28 / 0.23 with true landmarks, ``bench expressions``)."""
+    response: bool = True
+    """Re-read the solved weights through the detector's measured response
+    (:mod:`.response`, ``ml_backend/assets/expression_response.npz``)."""
     tracknet: bool = True
     """Start from TrackNet's estimate (False: every frame starts from the neutral frontal face,
     and the landmark solve alone reads the weights)."""
@@ -229,6 +233,25 @@ def _source_nme(
     return out
 
 
+def _apply_response(weights: np.ndarray, names: tuple[str, ...], notes: list[str]) -> np.ndarray:
+    """``weights`` through the shipped :class:`.response.ExpressionResponse` when it fits these
+    channels (else unchanged, and the report says so)."""
+    try:
+        fitted = _shipped_response()
+    except FormatError as error:
+        notes.append(f"expression response skipped: {error}")
+        return weights
+    if fitted.names != tuple(names):
+        notes.append("expression response skipped: fitted for other channels")
+        return weights
+    return fitted.apply(weights, names)
+
+
+@functools.cache
+def _shipped_response() -> response.ExpressionResponse:
+    return response.load()
+
+
 def track_with_report(
     workdir: str | Path,
     persona: Persona | None = None,
@@ -307,6 +330,8 @@ def track_with_report(
         eye_angles = gaze.fill_gaps(angles)
     if options.photometric_blink and t >= 3:
         _add_photometric_blinks(analysis, positions, targets, weights, names)
+    if options.response:
+        weights = _apply_response(weights, names, notes)
 
     # 4. Smoothing in the crop camera (the crop follows FaceMesh frame by frame, so fast head
     # motion lives in the crop matrices and is not lagged), then the pose to the source camera.
