@@ -50,8 +50,8 @@ demo: setup
 # then the full model from it (stage 1 to step TRAIN_STAGE1, stage 2 for TRAIN_STAGE2 steps),
 # exported to TRAIN_MODELS, then the FaceMesh lift calibration for the new TrackNet (written to
 # TRAIN_CALIBRATION; its Workbench renders are kept in out/calib_renders and reused).  ~70 min
-# of training on the 2-core CPU in bf16 (session 4), ~73 min in float32 on an AVX2-only CPU
-# (session 11: warm-up 37 + final 36), + ~15-30 min of calibration renders the first time.
+# of training on a 2-core CPU in bf16, ~73 min in float32 on an AVX2-only one (warm-up 37 +
+# final 36), + ~15-30 min of calibration renders the first time (docs/training.md).
 # make table1 trains the five rows in parallel (~2.5 h).
 TRAIN_WARM := 2900
 TRAIN_STAGE1 := 4050

@@ -1,6 +1,6 @@
 """What a training checkpoint has learned, on held-out synthetic identities (torch, CPU).
 
-Prints three tables for each checkpoint given:
+Prints, for each checkpoint given:
 
 * TrackNet's head pose against the true pose in the crop camera, per parameter (SD of truth
   and prediction, correlation, RMSE, bias).  The true crop-camera pose is the rigid refit of the
@@ -40,7 +40,7 @@ POSE_NAMES = ("pitch rx", "roll ry", "yaw rz", "tx", "ty", "tz")
 
 
 def probe(checkpoint: Path, identities: int) -> str:
-    """The three tables for one checkpoint, as text."""
+    """The tables for one checkpoint, as text."""
     import torch
 
     from ml_backend.nets.config import ABLATION_ROWS

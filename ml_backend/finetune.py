@@ -376,7 +376,7 @@ def finetune(
     # refitted pose) keeps eq. 5's pose error out of the shapes when the targets are exact; here
     # the parsing targets are drawn from FaceMesh's landmarks, and at a pose refitted to those
     # (debiased) landmarks eq. 5 hands all of FaceMesh's remaining parsing error to the shapes.
-    # Measured on the embedded sample with session 11's nets (bench engine, 60 s budget): the
+    # Measured on the embedded sample with the shipped nets (bench engine, 60 s; docs/training.md): the
     # fine-tuned neutral 2.323 mm from the true face at the refitted pose, 2.058 mm at TrackNet's
     # (un-fine-tuned 2.073, template 2.232).
     config = replace(config, loss=replace(config.loss, **EQ5_AT_TRACKNET_POSE))

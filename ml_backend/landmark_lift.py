@@ -1,9 +1,10 @@
 """Multi-view lift of 2D landmark residuals to a per-vertex 3D identity offset (numpy).
 
 Why: trained from zero-initialised heads on frame-averaged image features, ModelNet's identity
-correction Delta_0^S stayed at a shared bias (session 3: the per-identity part was 0.03 mm RMS
-against 1.6 mm true, correlation 0).  The identity signal is in the landmarks: after a rigid
-pose refit the template still misses them by ~1.3 px where the true shape fits to 0.07 px.
+correction Delta_0^S stays at a shared bias (per-identity part 0.03 mm RMS against 1.6 mm
+true, correlation 0; docs/experiments.md, 2026-12-14).  The identity signal is in the
+landmarks: after a rigid pose refit the template still misses them by ~1.3 px where the true
+shape fits to 0.07 px.
 The template's first 468 vertices are the MediaPipe landmarks, so the residuals of N frames seen
 from different head poses triangulate an offset for each of them.  Spread over the UV map, the
 lift is added to D_S's Delta_0^S output (``NetDims.landmark_lift``; ``ml_backend.train.lift`` in

@@ -4,8 +4,9 @@
 #
 # Why: the calibration (bias, gain, ModelNet's mean Delta_0^S) belongs to the nets it was
 # measured with.  Read through the shipped one, a row's FaceMesh lift is corrected with another
-# net's bias and mean (session 11: row B looked 0.026 mm worse than the prior; with its own
-# calibration it is level).  `bench table1` reads ROOT/<row>/facemesh_lift.npz when it exists.
+# net's bias and mean (on the Cycles FaceMesh set row B reads 0.026 mm worse than the prior
+# through the final row's calibration, level with it through its own; docs/training.md,
+# Table 1).  `bench table1` reads ROOT/<row>/facemesh_lift.npz when it exists.
 #
 #   tools/calibrate_table1_rows.sh [ROOT]      (default out/table1)
 #

@@ -85,11 +85,12 @@ class NetDims:
     """SH band-0 coefficient at zero output (the renderer's neutral light, AMBIENT_INIT)."""
     landmark_lift: bool = True
     """Not in the paper: Delta_0^S is D_S's output plus the landmark lift
-    (``ml_backend.landmark_lift``), the identity offset triangulated from the N frames'
-    landmark residuals after a rigid pose refit.  Why: from zero-initialised heads the
-    frame-averaged features taught D_S no identity in 4250 CPU steps (per-identity part 0.03 mm
-    against 1.6 mm); the lift alone takes the held-out neutral error from 2.3 to 0.9 mm
-    (8 frames, exact landmarks; FaceMesh's need ``ml_backend.lift_calibration``), and D_S learns the rest as a residual.  False: the paper's D_S alone."""
+    (``ml_backend.landmark_lift``), the identity offset triangulated from the N frames' landmark
+    residuals after a rigid pose refit, and D_S learns the rest as a residual (FaceMesh's landmarks
+    go through ``ml_backend.lift_calibration`` first).  False: the paper's D_S alone.  Why True:
+    from zero-started heads D_S learns no per-identity shape on a CPU budget, while the lift alone
+    takes the held-out neutral error from 2.3 to 0.9 mm (8 frames, exact landmarks).  Measured:
+    docs/experiments.md, 2026-12-14 (the landmark pose refit; the landmark lift)."""
 
 
 @dataclass(frozen=True)
@@ -116,18 +117,17 @@ class LossWeights:
     """The shape part of L_lm (not in the paper): the same landmark error, measured after each
     frame's rigid pose is refitted to the landmarks (``ml_backend.train.pose_refit``).  When it
     is on, the predicted shapes (identity, blendshapes, expression weights) learn their landmark
-    term from it and the plain L_lm trains the pose only; L_lm's value is unchanged.  Why: after
-    2900 CPU steps TrackNet's pose still left 4.8 px RMS landmark error, of which refitting the
-    pose removed all but 1.3 px; the plain loss handed those 3.5 px of pose error to ModelNet as
-    shape error, and its identity correction stayed uncorrelated with the truth.  Same lambda
-    as L_lm: the same quantity, split.  0 restores the paper's single landmark loss."""
+    term from it and the plain L_lm trains the pose only; L_lm's value is unchanged.  Same lambda
+    as L_lm: the same quantity, split.  0 restores the paper's single landmark loss.  Why on: most
+    of the landmark error at TrackNet's pose is pose (4.7 px RMS, 1.3 px after the refit), which
+    the plain loss hands to the shapes.  Measured: docs/experiments.md, 2026-12-14, the landmark
+    pose refit."""
     pose_refit: float = 0.002
     """:func:`ml_backend.train.losses.pose_refit_l2` (not in the paper): TrackNet's pose toward
     the refitted pose, squared in units of 3 degrees / 5 mm.  0.002 makes a 1-unit error cost
-    what ~1 px of landmark error costs in L_lm ((1 / 128)^2 x 40).  Why: 2900 CPU steps left
-    TrackNet near the mean pitch and depth (errors up to 0.35 rad and 9 cm against the refit,
-    which matched the true pose), so the landmark loss alone is slow to teach them.  0 turns
-    it off."""
+    what ~1 px of landmark error costs in L_lm ((1 / 128)^2 x 40).  0 turns it off.  Why on: the
+    landmark loss alone is slow to teach TrackNet pitch and depth.  Measured: docs/experiments.md,
+    2026-12-14, the landmark pose refit."""
     parsing: float = 0.5
     """eq. 5, lambda_pa on the per-frame RMS one-hot difference (~0.1-0.3 when misaligned);
     half of the photometric weight so it guides geometry without fighting the colors."""
@@ -135,17 +135,11 @@ class LossWeights:
     """eq. 6, lambda_sd on the mean squared edge difference of Delta_0^S in m^2: a 0.1 mm
     roughness between neighbours (1e-8 m^2) costs 0.01, a tenth of the photometric term."""
     smoothness_includes_lift: bool = True
-    """Whether eq. 6 measures the landmark lift too (``NetDims.landmark_lift``; True, what every
-    shipped net trained with), or only what ModelNet's decoder predicts (False).  The lift has
-    no weights, so on the sum eq. 6 can only train the decoder, to smooth the lift.  Measured
-    in session 7 (session 6's nets, 24 held-out identities): D_S's Delta_0^S is the same for
-    every identity (0.02-0.03 mm per identity, against a 2.5-4 mm common offset, mostly a
-    translation), and removing it while keeping the lift made the frame error better (row B
-    1.539 -> 1.505 mm, final 1.491 -> 1.438).  But retraining rows B-final with False (same
-    schedule, 50 x 8 held-out) gave B 1.541 and C 1.525 mm (session 6: 1.546, 1.533) with a
-    worse model error (B 1.139 against 1.096), and made eq. 5 hurt: D 1.617, final 1.574 mm
-    (session 6: 1.549, 1.500).  Without eq. 6 on the sum, nothing holds back the deformation
-    eq. 5 pushes the identity into.  So True stays; False is kept for the record."""
+    """Whether eq. 6 measures the landmark lift too (``NetDims.landmark_lift``; True) or only
+    what ModelNet's decoder predicts (False).  The lift has no weights, so on the sum eq. 6 can
+    only train the decoder, to smooth the lift.  Why True: with False eq. 5 deformed the identity
+    more (final row 1.574 mm against 1.500), and every shipped net trained with True.  Measured:
+    docs/experiments.md, 2026-12-15, what D_S adds to the identity."""
     blendshape_gradient: float = 1.0
     """eq. 7, lambda_bg on the mean squared Frobenius change of deformation gradients
     (dimensionless; a semantic change of a blendshape is O(0.1) per triangle)."""
@@ -159,126 +153,76 @@ class LossWeights:
     dynamic_albedo_to_weights: float = 0.0
     """Scale of the gradient that eq. 2 (the dynamic albedo, mixed by the expression weights)
     sends back to TrackNet's weights; the forward pass is unchanged (not in the paper, which
-    trains both jointly; 1.0 is its full gradient).  Why 0: a dynamic albedo map that is
-    always switched on acts as a second static albedo, so the photometric loss rewards turning
-    every weight up, which trains the map further -- a loop.  Measured in session 4's Table 1
-    runs (held-out probe, 6 identities): with albedo corrections and no eq. 7, the mean
-    predicted weight rose from 0.03 (the truth's 0.034) to 0.09, and then the unconstrained
-    blendshape corrections grew to 13-23 cm (rows C and D; row B, without albedo corrections,
-    stayed at 0.03 and 1 cm).  With 0 the weights learn from the geometry (landmarks, shading,
-    parsing) only, and the albedo maps still learn from the weights they are given."""
+    trains both jointly; 1.0 is its full gradient).  With 0 the weights learn from the geometry
+    (landmarks, shading, parsing) only, and the albedo maps still learn from the weights they are
+    given.  Why 0: a dynamic map that is always on acts as a second static albedo, so the
+    photometric loss rewards turning every weight up (rows C and D without eq. 7: mean weight
+    ~0.09 against the truth's 0.034, blendshape corrections of 13-23 cm).  Measured:
+    docs/experiments.md, 2026-12-15, eq. 2's gradient."""
     parsing_to_weights: float = 0.0
     """Scale of the gradient that eq. 5 (the parsing loss) sends to TrackNet's expression
-    weights; the pose and the shape corrections get all of it, and the forward pass is
-    unchanged (not in the paper; 1.0 is its full gradient).  Why 0: in session 5's Table 1
-    (50 x 8 held-out identities) adding eq. 5 made the 3D frame error 0.108 +- 0.032 mm worse
-    and the expression error 0.0443 -> 0.0473, and a gradient probe of that row found eq. 5's
-    descent direction raising the weights, even of blendshapes that are truly off, while the
-    landmark loss and the L1 lowered them.  The rendered parsing map is then built from a
-    second copy of the frame meshes with the weights' gradient scaled
-    (``JointModel._parsing_vertices``): one more barycentric pass per step."""
+    weights; the pose and the shape corrections get all of theirs, and the forward pass is
+    unchanged (not in the paper; 1.0 is its full gradient).  The rendered parsing map is built
+    from a second copy of the frame meshes with the weights' gradient scaled
+    (``JointModel._parsing_vertices``): one more barycentric pass per step.  Why 0: eq. 5's descent
+    direction raised the weights, even of blendshapes that are truly off (row D 0.108 mm worse than
+    C with it).  Measured: docs/experiments.md, 2026-12-15 (eq. 2's gradient; three gradient
+    routings)."""
     parsing_to_identity: float = 1.0
     """Scale of the gradient that eq. 5 sends to the identity correction Delta_0^S (not in the
-    paper; 1.0 is its full gradient, the default).  The pose, the weights (as
-    ``parsing_to_weights`` says) and the blendshape corrections keep theirs; the forward pass
-    is unchanged.  Why it exists: session 7's probe (session 6's final row, 12 training-seed
-    identities) found eq. 5's descent direction pointing along the common deformation that D_S
-    adds to every identity, the one whose removal makes the frame error better (1.491 ->
-    1.438 mm on 24 held-out identities), while the landmark term pushed against it.  Applied
-    through the same second copy of the frame meshes as ``parsing_to_weights``.  Measured with
-    0 (rows D and final retrained on the shipped schedule, 50 x 8 held-out): the final row
-    reached 1.460 mm (shipped: 1.500), but row D stayed worse than C (+0.079 +- 0.005 mm), so
-    eq. 5's harm in D is elsewhere.  On the Cycles renders (true landmarks) that final row was no
-    better than the shipped one (1.777 against 1.774 mm), so 1.0 stays the default."""
+    paper; 1.0 is its full gradient).  The pose, the weights and the blendshape corrections keep
+    what their own fields say; the forward pass is unchanged; applied through the same second copy
+    of the frame meshes as ``parsing_to_weights``.  Why 1.0: with 0 the final row gained on the
+    synthetic set (1.460 against 1.500 mm) but not on the Cycles renders (1.777 against 1.774), and
+    row D got worse.  Measured: docs/experiments.md, 2026-12-15, what D_S adds to the identity."""
     parsing_to_blendshapes: float = 1.0
     """Scale of the gradient that eq. 5 sends to the blendshape corrections F(A_i Delta_i^S)
-    (not in the paper; 1.0 is its full gradient, the default).  The pose, the identity and the
-    weights keep what their own fields say; the forward pass is unchanged.  Why it exists: in
-    session 7's rows, turning eq. 5's identity gradient off left row D's model error at
-    1.254 mm against C's 1.101 (frame error +0.079 +- 0.005 mm), so eq. 5 harms row D through
-    the only other shape it trains, the blendshape corrections, which row D (no eq. 7) leaves
-    free to bend toward each frame's parsing boundaries.  Applied through the same second copy
-    of the frame meshes as ``parsing_to_weights``.  Measured with 0 (session 8, rows D and final
-    retrained on the shipped schedule, 50 x 8 held-out): D 1.553 mm (+0.020 +- 0.017 against C;
-    session 6's D: 1.549), model error 1.160 (1.109), expression error 0.0469 (0.0437), and the
-    final row 1.538 (1.500).  Eq. 5 on either shape path alone is worse than on both, so 1.0
-    stays the default."""
+    (not in the paper; 1.0 is its full gradient).  The pose, the identity and the weights keep
+    what their own fields say; the forward pass is unchanged; applied through the same second copy
+    of the frame meshes as ``parsing_to_weights``.  Why 1.0: with 0 rows D and final were worse
+    (1.553 and 1.538 mm against 1.549 and 1.500): eq. 5 on either shape path alone is worse than on
+    both.  Measured: docs/experiments.md, 2026-12-15, eq. 5 in row D."""
     parsing_min_facing: float = 0.0
     """Eq. 5 leaves out the pixels whose rendered surface faces the camera less than this
     (cosine of the normal with the direction to the camera; ``RenderOutput.facing``; not in the
-    paper: 0 keeps every pixel, the default).  Why it exists: the rendered parsing map has no
-    visibility gradient, so at occlusion contours (the face outline, the nose, the chin seen
-    from above) eq. 5 moves the grazing surface's vertices instead of the contour; session 8
-    found row D's cost per identity correlating with the frames' head pitch (+0.26,
-    ``bench/probe_row_change.py``).  0.3 leaves out 4-5 % of the face's pixels.  Measured with
-    0.3 (session 8, rows D and final retrained on the shipped schedule, 50 x 8 held-out): D
-    1.566 mm (+0.033 +- 0.015 against C) and final 1.504, no better than every pixel (1.549,
-    1.500); the same identities lead D's change and it still tracks pitch (+0.21), so the
-    contours are not the cause, and 0 stays the default."""
+    paper).  0 keeps every pixel; 0.3 leaves out the grazing 4-5 % of the face's pixels at the
+    occlusion contours, where the parsing map has no visibility gradient.  Why 0: 0.3 was no better
+    (D 1.566 and final 1.504 mm against 1.549 and 1.500).  Measured: docs/experiments.md,
+    2026-12-15, eq. 5 in row D."""
     parsing_at_refit_pose: bool = True
     """Whether eq. 5 renders its parsing map at each frame's refitted pose (the rigid pose that
     best fits the frame's landmarks, ``ml_backend.train.pose_refit``; held fixed unless
-    ``parsing_refit_follows_shape``) instead of TrackNet's (False, the paper's).  Eq. 5 then trains the shapes only (at the
-    scales the ``parsing_to_*`` fields give); TrackNet's pose learns from the landmark terms and
-    the photometric ones.  Why it exists: the same split as ``landmark_refit``.  At TrackNet's
-    pose the frames keep several pixels of pose error (session 6's rows: ~2 px RMS landmark
-    error at TrackNet's pose against ~0.5 px at the refitted one), and eq. 5's shape gradient
-    tries to fix that misalignment with the face's shape; session 8 found row D's cost per
-    identity tracking head pitch, the pose TrackNet learns slowest.  Session 9's probe
-    (``bench/probe_parsing_pose.py``, at the warm-up) found eq. 5's push on the identity three
-    times better aligned with the true identity at the refitted pose (cosine 0.079 against
-    0.027).  Costs one more rasterization per frame and step (``FaceRenderer.parsing_map``).
-    Measured with True (session 9, float32, rows C and D retrained from one warm-up on the
-    shipped schedule, 50 x 8 held-out): D 1.526 mm against C 1.529 (-0.003 +- 0.015; D at
-    TrackNet's pose: 1.562, +0.033 +- 0.023), the first variant of eq. 5 that keeps row D level
-    with C, but the model error rose (1.198 mm against 1.127 and C's 1.093).  The final row with
-    it (session 10, float32, same warm-up and schedule) is worse than without: 1.570 mm against
-    1.497 on the synthetic set, and on the Cycles renders 1.841 against 1.774 (true landmarks)
-    and 2.929 against 2.901 (FaceMesh's); row D with it is no better than without on those
-    renders either (1.847 against 1.834, 2.936 against 2.920).  The cause was the fixed pose,
-    and ``parsing_refit_follows_shape`` removes it; with both (session 11) the Table 1 rows are
-    monotone on every held-out set, so True is the default, and the shipped nets train with it."""
+    ``parsing_refit_follows_shape``) instead of TrackNet's (False, the paper's).  Eq. 5 then
+    trains the shapes only (at the scales the ``parsing_to_*`` fields give); TrackNet's pose learns
+    from the landmark terms and the photometric ones.  Costs one more rasterization per frame and
+    step (``FaceRenderer.parsing_map``).  Why True: at TrackNet's pose eq. 5 teaches the shapes the
+    pose's error (the same split as ``landmark_refit``); with ``parsing_refit_follows_shape`` every
+    Table 1 row is better than the one above on every held-out set.  Measured:
+    docs/experiments.md, 2026-12-17 (three entries); docs/training.md, Table 1."""
     parsing_refit_follows_shape: bool = True
     """With ``parsing_at_refit_pose``: whether eq. 5's refitted pose follows the shapes to first
     order (``ml_backend.train.pose_refit.refit_pose_response``: one Gauss-Newton step in the
-    graph) instead of being held fixed (False).  Why it exists: with the pose held fixed, eq. 5's
-    shape gradient keeps its rigid part, which a pose change would absorb, and session 10 found
-    the shapes of rows D and final at the refitted pose drifted rigidly by about 1 cm (frame
-    shapes' unaligned offset from the truth y -10 to -11 mm, z -8 to -14 mm, against 1-2 mm at
-    TrackNet's pose; ``bench/probe_training.py``), with TrackNet's translation following.  With
-    the pose following, eq. 5 has no gradient along a rigid move of the shapes.  Measured
-    (session 10, float32, row D from the shared warm-up on the shipped schedule, 50 x 8
-    held-out): D 1.497 mm against C 1.529 (-0.032 +- 0.003), model error 1.119, the drift gone
-    (y -1.85 mm); on the Cycles renders D is better than C on both sets (-0.036 +- 0.007 and
-    -0.021 +- 0.006 mm).  The final row with both (session 11, same warm-up and schedule): 1.470
-    mm against 1.497 at TrackNet's pose (-0.027 +- 0.018), so every row of Table 1 is better than
-    the one above (final -0.027 +- 0.003 against D); on the Cycles renders 1.796 against 1.774
-    (+0.022 +- 0.023, true landmarks) and 2.908 against 2.904 (FaceMesh's, each row through its
-    own calibration), and there too every row is better than the one above.  True, the
-    default: the shipped nets are that final row."""
+    graph), so that eq. 5 has no gradient along a rigid move of the shapes, instead of being held
+    fixed (False).  Why True: with the pose held fixed the frame shapes drifted rigidly by about
+    1 cm and the final row got worse (1.570 against 1.497 mm); following, it is 1.470 mm, and the
+    shipped nets trained with it.  Measured: docs/experiments.md, 2026-12-17; docs/training.md,
+    Table 1."""
     albedo_correction_to_geometry: float = 0.0
     """Scale of the gradient the photometric terms send to the geometry (pose, shapes, weights)
     through the spatial gradient of the albedo *corrections* Delta_0^R and Delta_i^R, that is
     the pull to slide the mesh until the image lines up with them (not in the paper; 1.0 is
     its full gradient).  The prior R_0^t keeps that pull in full, and the shading's gradient
-    is untouched.  Why 0: the corrections are fitted to the images through the current
-    geometry, so lining the geometry up with them is circular -- it pulls the mesh toward
-    wherever it already was when the texture was learned -- while R_0^t, shared by every
-    face, says where the lips and brows are on the template.  Measured in session 6's Table 1
-    (50 x 8 held-out identities) with the encoder already protected
-    (``albedo_to_encoder``): row C was 0.030 +- 0.004 mm worse than row B in frame error
-    (model error 1.096 -> 1.119 mm, expression error 0.0441 -> 0.0450) although its
-    photometric error was lower.  The renderer samples the corrections a second time
-    (``FaceRenderer.forward``'s ``albedo_detail_uv``)."""
+    is untouched; the renderer samples the corrections a second time
+    (``FaceRenderer.forward``'s ``albedo_detail_uv``).  Why 0: the corrections are fitted through
+    the current geometry, so their pull is circular (row C 0.030 mm worse than B with it, 0.013 mm
+    better without).  Measured: docs/experiments.md, 2026-12-15, three gradient routings."""
     albedo_to_encoder: float = 0.0
     """Scale of the gradient the albedo decoder D_R sends into ModelNet's shared encoder (not
-    in the paper, which trains both decoders through it; 1.0 is its full gradient).  Why 0:
-    in session 5's Table 1 adding the albedo corrections (row C) made the personalized
-    neutral and blendshapes 0.037 mm worse (1.096 -> 1.133 mm) and the frame error 0.017 +-
-    0.004 mm worse, while the photometric error did not improve: the photometric loss's
-    direct gradient through D_R steered the features the shape decoder reads.  With 0 the
+    in the paper, which trains both decoders through it; 1.0 is its full gradient).  With 0 the
     encoder learns from the shape losses only; D_R reads those features and trains at full
-    strength."""
+    strength.  Why 0: the photometric loss's direct gradient through D_R steered the features the
+    shape decoder reads (adding the albedo corrections made the model error 1.096 -> 1.133 mm).
+    Measured: docs/experiments.md, 2026-12-15 (eq. 2's gradient; three gradient routings)."""
 
 
 EQ5_AT_TRACKNET_POSE = {"parsing_at_refit_pose": False, "parsing_refit_follows_shape": False}
@@ -363,16 +307,12 @@ class CorpusConfig:
     """Side of the rendered source frame the crop is cut from: the crop then scales the face by
     ~0.8 (a mild downsampling, like real video), at half the render cost of 224 px."""
     parsing_target: str = "warped"
-    """How eq. 5's targets are made (:data:`PARSING_TARGETS`).  "warped" (what every net up to
-    session 8 trained with): the source frame's parsing map, resampled into the crop like the
-    image.  "crop_render": the true mesh's parsing map drawn by the training renderer in the crop
-    camera, at the rigid pose refitted to the true landmarks, so eq. 5 is 0 at the true face.
-    Why: session 8's probe (``bench/probe_parsing_at_truth.py``) found the warped target leaves
-    eq. 5 at 0.06-0.08 at the true face and pose, with a gradient of norm 1.5-3.4 there that is
-    mostly per-frame edge noise, ten times its slope along the true identity direction (0.13-
-    0.20 at the template).  Measured with "crop_render" (session 8, rows D and final retrained
-    on the shipped schedule, 50 x 8 held-out): D 1.568 mm (+0.035 +- 0.013 against C) and final
-    1.512, both worse than with "warped" (1.549, 1.500), so "warped" stays the default."""
+    """How eq. 5's targets are made (:data:`PARSING_TARGETS`).  "warped": the source frame's
+    parsing map, resampled into the crop like the image.  "crop_render": the true mesh's parsing
+    map drawn by the training renderer in the crop camera, at the rigid pose refitted to the true
+    landmarks, so eq. 5 is 0 at the true face.  Why "warped": "crop_render" was worse (D 1.568 and
+    final 1.512 mm against 1.549 and 1.500).  Measured: docs/experiments.md, 2026-12-15, eq. 5 in
+    row D."""
 
 
 PARSING_TARGETS = ("warped", "crop_render")
@@ -390,10 +330,10 @@ class OptimConfig:
     stage1_steps: int = 4800
     stage2_steps: int = 1200
     """Paper's stage 2 is ~1/4 of stage 1 (5 h vs 20 h).  A step (2 identities x 4 frames:
-    corpus renders, both nets, differentiable render, eq. 7) measured 1.15 s on two threads with
-    the 2-core CPU quiet (steps 180-280 of the session's 350-step run; 6-30 s while four other
-    jobs shared it), so 4800 + 1200 steps fill the ~2 h budget of ``make train``;
-    ``--time-budget-min`` is the hard stop."""
+    corpus renders, both nets, differentiable render, eq. 7) measured 1.15 s on two threads of a
+    quiet 2-core CPU, so 4800 + 1200 steps fill a ~2 h budget; ``--time-budget-min`` is the hard
+    stop.  ``make train`` and ``make table1`` pass their own schedule (docs/training.md).
+    Measured: docs/experiments.md, 2026-12-14, the first trained weights."""
     identities_per_step: int = 2
     """Identities per step (x N frames).  The paper uses 8; 2 keeps a CPU step under a second."""
     adam_betas: tuple[float, float] = (0.9, 0.999)

@@ -2,9 +2,9 @@
 
 bf16 autocast speeds the convolutions up where the hardware computes in bf16 (CPUs with
 AVX-512 BF16 or AMX, CUDA GPUs from Ampere on) and slows them down where it must be emulated:
-on this project's 2-core AVX2 machine (session 9) a row-A training step took 2.23 s with it
-against 0.40 s without (median of 5).  So ``OptimConfig.bf16_autocast`` is a request that
-training honours only where it is native.
+on a 2-core AVX2 CPU a row-A training step takes 2.23 s with it against 0.40 s without
+(median of 5; ``bench/bench_train_step.py``, docs/experiments.md, 2026-12-17).  So
+``OptimConfig.bf16_autocast`` is a request that training honours only where it is native.
 """
 
 from __future__ import annotations
