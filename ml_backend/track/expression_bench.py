@@ -68,7 +68,7 @@ TARGET_CHANNELS = (
 STRONG_WEIGHT = 0.5
 """A frame is strong when any true weight reaches this."""
 ROWS: dict[str, TrackOptions] = {
-    "tracknet": TrackOptions(refine="never", photometric_blink=False, smooth=False),
+    "tracknet": TrackOptions(refine="never", photometric_blink=False, smooth=False, response=False),
     "landmarks": TrackOptions(
         tracknet=False, refine="always", photometric_blink=False, smooth=False, response=False
     ),
