@@ -87,6 +87,11 @@ def test_a_documented_command_is_accepted(doc: str, command: str) -> None:
     if not argv:
         return  # the program named in prose
     parser = build_parser()
+    if argv[0].startswith("-"):  # `facepersona --help`
+        with pytest.raises(SystemExit) as done:
+            parser.parse_args(argv)
+        assert done.value.code == 0, f"{doc}: `{command}` is refused"
+        return
     verbs = {a.dest: a for a in parser._actions if a.dest == "verb"}
     known = set(verbs["verb"].choices)
     assert argv[0] in known, f"{doc}: `{command}`: no verb {argv[:1]}; verbs: {sorted(known)}"
@@ -101,7 +106,8 @@ def test_a_documented_command_is_accepted(doc: str, command: str) -> None:
         else:
             parser.parse_args(argv)
     except SystemExit as error:
-        pytest.fail(f"{doc}: `{command}` is refused (exit {error.code})")
+        if not (error.code == 0 and "--help" in argv):
+            pytest.fail(f"{doc}: `{command}` is refused (exit {error.code})")
 
 
 def _verbs() -> list[list[str]]:
