@@ -1,7 +1,10 @@
 """docs/persona_real.png: does the persona look like the person?
 
-One row per real clip (an analysis folder, ``facepersona bench real``'s cache) and per Cycles
-identity of the expression set (``tools/make_expression_set.py``).  Columns: a frame the persona
+One row per real clip (an analysis folder, ``facepersona bench real``'s cache, or the demo's
+public-domain astronaut photo, ``out/demo/astronaut_work``) and per Cycles identity of the
+expression set (``tools/make_expression_set.py``).  The committed figure holds the astronaut and
+Cycles rows only: the real clips' footage may not be redistributed (``docs/real_clips.md``), so
+their rows are made locally.  Columns: a frame the persona
 was not made from; the textured persona at that frame's tracked pose and expression, drawn over
 it (its best SH light); a neutral reference (real clips: the most frontal frame it was made
 from; Cycles: the identity's rendered neutral frame, the truth); the persona at neutral, frontal,
@@ -110,7 +113,10 @@ def real_rows(work_root: Path, clips: list[str]) -> list[tuple[str, list[np.ndar
         analysis = load_analysis(workdir)
         made_from = [int(f) for f in analysis.selected]
         others = [int(f) for f in analysis.frame_indices[analysis.found] if int(f) not in made_from]
-        rows.append((name, persona_row(workdir, made_from, others[len(others) // 2], None)))
+        if others:
+            rows.append((name, persona_row(workdir, made_from, others[len(others) // 2], None)))
+        else:  # a single photo: the persona is shown at the frame it was made from
+            rows.append((f"{name} (made from this photo)", persona_row(workdir, made_from, made_from[0], None)))
     return rows
 
 

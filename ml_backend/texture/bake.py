@@ -37,8 +37,9 @@ EDGE_FRACTION = 0.03
 ramp to zero weight (they mix in background); the front end's face oval counts as silhouette too."""
 MIN_SHADING = 0.05
 """Shading floor when dividing out the light (deep shadow carries no albedo)."""
-FULL_WEIGHT = 1.0
-"""Summed sample weight at which a texel is fully the person's (below it, blended to the fill)."""
+FULL_WEIGHT = 0.25
+"""Summed sample weight at which a texel is fully the person's (below it, blended to the fill):
+about one frame seeing it at 60 degrees, or half a frontal view, so a single photo is baked."""
 FEATHER_FRACTION = 1.0 / 64.0
 """Sigma of the seam feather between baked and filled texels, as a fraction of the map size."""
 GUTTER_PX = 8
