@@ -25,9 +25,9 @@ sys.path.insert(0, str(REPO))
 
 from facepersona_addon.animation import motion_io  # noqa: E402
 from facepersona_addon.persona import build  # noqa: E402
-from ml_backend import motion as motion_format  # noqa: E402
-from ml_backend import persona as persona_format  # noqa: E402
 from ml_backend import template as template_module  # noqa: E402
+from ml_backend.formats import motion as motion_format  # noqa: E402
+from ml_backend.formats import persona as persona_format  # noqa: E402
 
 FPS = 30
 MINUTES = 10

@@ -77,7 +77,7 @@ def run_one(mesh_name: str, size: int, batch: int, repeats: int, threads: int) -
     import torch
 
     from ml_backend import template
-    from ml_backend.camera import DEFAULT_DISTANCE_M
+    from ml_backend.model.camera import DEFAULT_DISTANCE_M
     from ml_backend.render.pose import pose_to_camera
     from ml_backend.render.raster import rasterize
     from ml_backend.render.shading import neutral_sh
@@ -134,7 +134,7 @@ def run_facemodel(batch: int, repeats: int, threads: int) -> dict:
     import torch
 
     from ml_backend import template
-    from ml_backend.facemodel import FaceModel
+    from ml_backend.model.facemodel import FaceModel
 
     torch.set_num_threads(threads)
     model = FaceModel.from_template(template.load())

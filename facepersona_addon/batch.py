@@ -66,7 +66,7 @@ def _save(out: Path) -> None:
 
 
 def run_blend(args: argparse.Namespace) -> list[str]:
-    from ml_backend import persona as persona_format
+    from ml_backend.formats import persona as persona_format
 
     from .animation import motion_io
     from .persona import build

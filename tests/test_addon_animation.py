@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from facepersona_addon.blender_io import actions, drivers, mesh, shape_keys
-from ml_backend import livelink
-from ml_backend import motion as motion_format
-from ml_backend.arkit import ARKIT_52
+from ml_backend.formats import livelink
+from ml_backend.formats import motion as motion_format
+from ml_backend.model.arkit import ARKIT_52
 
 pytestmark = pytest.mark.blender
 

@@ -12,8 +12,8 @@ import pytest
 from skimage import data
 
 from facepersona_addon.blender_io import actions, drivers
-from ml_backend import motion as motion_format
 from ml_backend import video
+from ml_backend.formats import motion as motion_format
 
 pytestmark = pytest.mark.blender
 

@@ -8,8 +8,8 @@ import pytest
 
 from facepersona_addon.animation.motion_io import shape_key_names
 from facepersona_addon.blender_io import dynamic_albedo, images, shape_keys
-from ml_backend import persona as persona_format
 from ml_backend import template as template_module
+from ml_backend.formats import persona as persona_format
 
 pytestmark = pytest.mark.blender
 

@@ -13,12 +13,12 @@ import pytest
 from transfer_synth import synthetic_persona, warped_uv
 
 from facepersona_addon.blender_io import dynamic_albedo, images, mesh, shape_keys
-from ml_backend import persona as persona_format
 from ml_backend import template as template_module
+from ml_backend.formats import persona as persona_format
+from ml_backend.model.uvmap import sample_uv_map
 from ml_backend.transfer.alignment import LANDMARK_NAMES, landmark_vertices
 from ml_backend.transfer.raster import overlap_fraction
 from ml_backend.transfer.sampling import outer_boundary_vertices
-from ml_backend.uvmap import sample_uv_map
 
 pytestmark = pytest.mark.blender
 

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from ml_backend import motion as motion_format
-from ml_backend import persona as persona_format
-from ml_backend.arkit import ARKIT_52
-from ml_backend.blender_bridge import run_in_blender
+from ml_backend.cli.blender_bridge import run_in_blender
+from ml_backend.formats import motion as motion_format
+from ml_backend.formats import persona as persona_format
+from ml_backend.model.arkit import ARKIT_52
 
 from conftest import REPO
 

@@ -70,8 +70,8 @@ def test_the_docs_show_commands() -> None:
 
 @pytest.mark.parametrize(("doc", "command"), COMMANDS, ids=[f"{d}: {c}"[:90] for d, c in COMMANDS])
 def test_a_documented_command_is_accepted(doc: str, command: str) -> None:
-    from ml_backend.blender_bridge import BLENDER_VERBS
     from ml_backend.cli import build_parser
+    from ml_backend.cli.blender_bridge import BLENDER_VERBS
 
     argv = facepersona_argv(command)
     tokens = shlex.split(command.removeprefix("$ "))
@@ -127,7 +127,7 @@ def _verbs() -> list[list[str]]:
 
 @pytest.mark.parametrize("verb", _verbs(), ids=" ".join)
 def test_help_works_on_every_verb(verb: list[str]) -> None:
-    from ml_backend.blender_bridge import BLENDER_VERBS
+    from ml_backend.cli.blender_bridge import BLENDER_VERBS
 
     if verb[0] in BLENDER_VERBS:
         pytest.importorskip("bpy")
@@ -141,10 +141,10 @@ def test_help_works_on_every_verb(verb: list[str]) -> None:
 def stand_ins(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A folder with the files docs/extension.md's commands name: a persona, a motion, a Live
     Link take of it and the rigs."""
-    from ml_backend import livelink
-    from ml_backend import motion as motion_format
-    from ml_backend import persona as persona_format
-    from ml_backend.personalize import persona_from_output
+    from ml_backend.formats import livelink
+    from ml_backend.formats import motion as motion_format
+    from ml_backend.formats import persona as persona_format
+    from ml_backend.personalize.feedforward import persona_from_output
     from ml_backend.template import load as load_template
 
     root = tmp_path_factory.mktemp("documented")

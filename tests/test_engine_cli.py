@@ -11,7 +11,7 @@ import pytest
 from video_synth import jittered_video
 
 import ml_backend.cli as cli
-from ml_backend import motion as motion_format
+from ml_backend.formats import motion as motion_format
 
 NO_MODELS = "/nonexistent-facepersona-models"
 VERBS = ("personalize", "track", "export-motion", "train-personalization", "demo", "bench", "preview")
@@ -172,7 +172,7 @@ def test_preview_takes_a_live_link_take(workdir: Path, tmp_path: Path) -> None:
     """``preview --motion take.csv``: the take's channels are matched to the persona's by name."""
     import cv2
 
-    from ml_backend import livelink
+    from ml_backend.formats import livelink
     from ml_backend.track import track
 
     livelink.write_csv(track(workdir), tmp_path / "take.csv")
@@ -188,8 +188,8 @@ def test_inference_modules_do_not_import_torch() -> None:
 
     code = (
         "import sys; sys.modules['torch'] = None; sys.modules['bpy'] = None\n"
-        "import ml_backend.personalize, ml_backend.track, ml_backend.runtime.nets, ml_backend.engine_cli\n"
-        "import ml_backend.finetune_cli, ml_backend.demo, ml_backend.bench_cli, ml_backend.preview\n"
+        "import ml_backend.personalize.feedforward, ml_backend.track, ml_backend.runtime.nets, ml_backend.cli.engine\n"
+        "import ml_backend.cli.finetune, ml_backend.cli.demo, ml_backend.cli.bench, ml_backend.cli.preview\n"
         "import ml_backend.texture.persona_texture, ml_backend.texture.photometric, ml_backend.track.response\n"
         "import ml_backend.cli; ml_backend.cli.build_parser()\n"
         "assert 'onnx' not in sys.modules\n"

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import InputError
-from ml_backend.facemodel_np import (
+from ml_backend.model.facemodel_np import (
     face_albedo,
     face_shape,
     personalized_blendshapes,
     sample_shape_corrections,
 )
+from ml_backend.model.uvmap import sample_uv_map
 from ml_backend.render.meshes import uv_sphere
-from ml_backend.uvmap import sample_uv_map
 
 K = 4
 TEX = 8
@@ -128,8 +128,8 @@ def test_bad_shapes_raise(model) -> None:
 
 def test_torch_matches_numpy_and_is_differentiable(model) -> None:
     torch = pytest.importorskip("torch")
-    from ml_backend.facemodel import FaceModel
-    from ml_backend.facemodel import face_albedo as face_albedo_t
+    from ml_backend.model.facemodel import FaceModel
+    from ml_backend.model.facemodel import face_albedo as face_albedo_t
 
     f64 = torch.float64
     fm = FaceModel(
@@ -168,7 +168,7 @@ def test_torch_matches_numpy_and_is_differentiable(model) -> None:
 def test_numpy_face_model_does_not_import_torch() -> None:
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "import ml_backend.facemodel_np, ml_backend.render, ml_backend.render.meshes\n"
+        "import ml_backend.model.facemodel_np, ml_backend.render, ml_backend.render.meshes\n"
         "print('ok')"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)

@@ -34,9 +34,9 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_onnx_weights_load_exactly(tmp_path: Path) -> None:
     import torch
 
-    from ml_backend.finetune_weights import load_onnx_weights
     from ml_backend.nets.config import TrainingConfig
     from ml_backend.nets.export import export_models
+    from ml_backend.personalize.finetune_weights import load_onnx_weights
     from ml_backend.template import load
     from ml_backend.train.loop import build_nets
 
@@ -99,7 +99,7 @@ def test_train_personalization_cli_json_progress(
     }
     assert loss["start"]["parsing_at_refit_pose"]  # trained with eq. 5 at the refitted pose,
     assert not loss["fine-tuned"]["parsing_at_refit_pose"]  # fine-tuned at TrackNet's (FaceMesh targets)
-    from ml_backend.persona import load as load_persona
+    from ml_backend.formats.persona import load as load_persona
 
     persona = load_persona(final["persona_path"])
     assert persona.metadata["finetuned"]["finetuned_steps"] == 2
@@ -108,7 +108,7 @@ def test_train_personalization_cli_json_progress(
 
 
 def test_cancel_keeps_the_previous_result(workdir: Path, models: Path, tmp_path: Path) -> None:
-    from ml_backend.finetune import FinetuneOptions, finetune
+    from ml_backend.personalize.finetune import FinetuneOptions, finetune
 
     out = tmp_path / "ft"
     out.mkdir()
@@ -124,7 +124,7 @@ def test_cancel_keeps_the_previous_result(workdir: Path, models: Path, tmp_path:
 
 @pytest.mark.slow
 def test_finetuning_helps_on_held_out_frames(workdir: Path, models: Path, tmp_path: Path) -> None:
-    from ml_backend.finetune import FinetuneOptions, finetune
+    from ml_backend.personalize.finetune import FinetuneOptions, finetune
 
     result = finetune(workdir, tmp_path / "ft", options=FinetuneOptions(models_dir=models, max_seconds=180))
     assert result.steps >= 5
@@ -137,7 +137,7 @@ def test_a_version2_models_folder_still_fine_tunes(models: Path, tmp_path: Path)
     """Nets exported before config version 3 read with the landmark refit off (as they trained)."""
     import shutil
 
-    from ml_backend.finetune import FinetuneOptions, _build
+    from ml_backend.personalize.finetune import FinetuneOptions, _build
     from ml_backend.template import load
 
     old = tmp_path / "v2"

@@ -39,7 +39,7 @@ def test_ml_backend_imports_without_bpy() -> None:
     code = blocking("bpy", "bmesh", "mathutils") + textwrap.dedent(
         """
         import importlib, pkgutil, ml_backend
-        names = [m.name for m in pkgutil.walk_packages(ml_backend.__path__, 'ml_backend.')]
+        names = [m.name for m in pkgutil.walk_packages(ml_backend.__path__, 'ml_backend.') if not m.name.endswith('.__main__')]
         for name in names:
             importlib.import_module(name)
         print(len(names))
@@ -57,7 +57,7 @@ def test_inference_modules_do_not_import_torch() -> None:
         import importlib
         import ml_backend.cli
         ml_backend.cli.build_parser()
-        for name in ('ml_backend.errors', 'ml_backend.progress', 'ml_backend.camera', 'ml_backend.arkit'):
+        for name in ('ml_backend.errors', 'ml_backend.progress', 'ml_backend.model.camera', 'ml_backend.model.arkit'):
             importlib.import_module(name)
         """
     )

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ml_backend.camera import CROP_SIZE, DEFAULT_DISTANCE_M, intrinsics, project
 from ml_backend.errors import InputError
-from ml_backend.landmark_lift import (
+from ml_backend.model.camera import CROP_SIZE, DEFAULT_DISTANCE_M, intrinsics, project
+from ml_backend.personalize.landmark_lift import (
     camera_rotations,
     lift_identity,
     lift_offsets,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import FormatError
-from ml_backend.lift_calibration import DEFAULT_PATH, LiftCalibration, load, save
+from ml_backend.personalize.lift_calibration import DEFAULT_PATH, LiftCalibration, load, save
 from ml_backend.template import load as load_template
 
 
@@ -46,7 +46,7 @@ def test_round_trip_and_application(tmp_path: Path) -> None:
 
 
 def test_version1_files_read_as_one_row(tmp_path: Path) -> None:
-    from ml_backend.npzio import write_npy_member
+    from ml_backend.formats.npzio import write_npy_member
 
     bias = np.full((468, 3), 1e-3, np.float32)
     path = tmp_path / "v1.npz"

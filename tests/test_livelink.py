@@ -9,10 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ml_backend import livelink
-from ml_backend.arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
 from ml_backend.errors import FormatError, InputError
-from ml_backend.motion import Motion
+from ml_backend.formats import livelink
+from ml_backend.formats.motion import Motion
+from ml_backend.model.arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
 
 # The header row of a real capture (note "BlendshapeCount", JawRight before JawLeft and
 # MouthRight before MouthLeft), as published byte-for-byte by open importers.

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ml_backend import motion as M
 from ml_backend.errors import FormatError, InputError
+from ml_backend.formats import motion as M
 
 NAMES = ("jawOpen", "eyeBlinkLeft", "eyeBlinkRight")
 

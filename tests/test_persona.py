@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ml_backend import persona as P
-from ml_backend.dynamic_albedo import DynamicAlbedo
 from ml_backend.errors import FormatError, InputError
+from ml_backend.formats import persona as P
+from ml_backend.formats.dynamic_albedo import DynamicAlbedo
 
 NAMES = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp")
 

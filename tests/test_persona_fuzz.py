@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_persona import make_persona
 
-from ml_backend import persona as P
 from ml_backend.errors import FormatError
+from ml_backend.formats import persona as P
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 _WORK = Path(tempfile.mkdtemp(prefix="persona-fuzz-"))

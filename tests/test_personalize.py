@@ -9,9 +9,9 @@ import pytest
 from video_synth import jittered_video
 
 from ml_backend.errors import FormatError, InputError, NoFaceError
-from ml_backend.personalize import personalize
+from ml_backend.model.uvmap import sample_uv_map
+from ml_backend.personalize.feedforward import personalize
 from ml_backend.template import load as load_template
-from ml_backend.uvmap import sample_uv_map
 
 IDENTITY_SHIFT_M = (0.005, 0.0, -0.002)
 JAW_CORRECTION_M = (0.0, 0.0, -0.004)
@@ -135,9 +135,9 @@ def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_
 def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) -> float:
     """RMS px of the analysis's FaceMesh landmarks against ``neutral`` with TrackNet's expressions,
     each frame's rigid pose refitted."""
-    from ml_backend.camera import CROP_SIZE, intrinsics, project
-    from ml_backend.landmark_lift import camera_rotations
-    from ml_backend.personalize import usable_positions
+    from ml_backend.model.camera import CROP_SIZE, intrinsics, project
+    from ml_backend.personalize.feedforward import usable_positions
+    from ml_backend.personalize.landmark_lift import camera_rotations
     from ml_backend.runtime.nets import FaceNets, prepare_images
     from ml_backend.track.refine import refit_rigid
     from ml_backend.video import load_analysis
@@ -158,8 +158,8 @@ def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) 
 
 
 def test_the_landmark_lift_fits_the_persona_to_the_persons_landmarks(workdir: Path, tmp_path: Path) -> None:
-    from ml_backend.lift_calibration import LiftCalibration
-    from ml_backend.lift_calibration import load as load_calibration
+    from ml_backend.personalize.lift_calibration import LiftCalibration
+    from ml_backend.personalize.lift_calibration import load as load_calibration
     from ml_backend.runtime.nets import read_info
 
     template = load_template()

@@ -1,6 +1,6 @@
 """An independent renderer agrees: Blender (Workbench) renders the same mesh, pose and camera.
 
-The Blender camera reproduces ``ml_backend.camera.intrinsics`` exactly: horizontal sensor
+The Blender camera reproduces ``ml_backend.model.camera.intrinsics`` exactly: horizontal sensor
 fit, focal length in mm = focal_px * sensor_width / width, zero shift (principal point at the
 center); it sits at the default camera position (Blender -Y, ``DEFAULT_DISTANCE_M``)
 looking +Y.  The object uses rotation_mode 'XYZ' and the location whose camera-frame
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ml_backend.camera import CROP_FOCAL_PX, CROP_SIZE, DEFAULT_DISTANCE_M, blender_to_camera
+from ml_backend.model.camera import CROP_FOCAL_PX, CROP_SIZE, DEFAULT_DISTANCE_M, blender_to_camera
 from ml_backend.render.meshes import uv_sphere
 
 pytestmark = [

@@ -11,7 +11,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("numba")
 
 from ml_backend.errors import InputError  # noqa: E402
-from ml_backend.regions import NUM_REGIONS, Region  # noqa: E402
+from ml_backend.model.regions import NUM_REGIONS, Region  # noqa: E402
 from ml_backend.render.meshes import grid, uv_sphere  # noqa: E402
 from ml_backend.render.pose import pose_to_camera, translation_from_blender_location  # noqa: E402
 from ml_backend.render.renderer import FaceRenderer  # noqa: E402

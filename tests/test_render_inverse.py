@@ -17,7 +17,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("numba")
 
 from ml_backend import template  # noqa: E402
-from ml_backend.camera import DEFAULT_DISTANCE_M  # noqa: E402
+from ml_backend.model.camera import DEFAULT_DISTANCE_M  # noqa: E402
 from ml_backend.render.pose import pose_to_camera  # noqa: E402
 from ml_backend.render.renderer import FaceRenderer  # noqa: E402
 from ml_backend.render.shading import neutral_sh  # noqa: E402

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ml_backend.arkit import ARKIT_52, pascal_case
 from ml_backend.errors import FormatError, InputError
+from ml_backend.model.arkit import ARKIT_52, pascal_case
 from ml_backend.retarget import (
     Ambiguity,
     Preset,

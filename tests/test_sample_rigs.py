@@ -10,8 +10,8 @@ import pytest
 
 from facepersona_addon.animation.motion_io import shape_key_names
 from facepersona_addon.blender_io import actions, drivers
-from ml_backend import motion as motion_format
-from ml_backend.arkit import ARKIT_52
+from ml_backend.formats import motion as motion_format
+from ml_backend.model.arkit import ARKIT_52
 
 from conftest import REPO
 

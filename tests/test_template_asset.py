@@ -7,11 +7,11 @@ import pytest
 
 from ml_backend.cli import main as cli_main
 from ml_backend.errors import FormatError
-from ml_backend.parsing_regions import region_polygons
-from ml_backend.regions import Region
+from ml_backend.model.parsing_regions import region_polygons
+from ml_backend.model.regions import Region
+from ml_backend.model.uvmap import bilinear_stencil
 from ml_backend.template import SKIN, asset_path, load
 from ml_backend.template.asset import read_asset
-from ml_backend.uvmap import bilinear_stencil
 
 UV_SIZE = 128
 NOSE_TIP = 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ml_backend.arkit import ARKIT_52, mirror_name
+from ml_backend.model.arkit import ARKIT_52, mirror_name
 from ml_backend.template import EYEBALL, MOUTH_INTERIOR, SKIN, load
 from ml_backend.template.topology import boundary_loops, loop_path
 

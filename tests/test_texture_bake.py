@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import InputError
-from ml_backend.personalize import persona_from_output
+from ml_backend.personalize.feedforward import persona_from_output
 from ml_backend.template import load as load_template
 from ml_backend.texture import lighting
 from ml_backend.texture.bake import texel_surface, view_samples, weighted_median
@@ -109,7 +109,7 @@ def marked_bake(tmp_path_factory: pytest.TempPathFactory):
     """An identity with a blue mark on its cheek, rendered by Blender Workbench (child process) in
     6 poses, analyzed, personalized and textured from those frames; plus the mark's UV disk."""
     pytest.importorskip("torch")  # the corpus generator builds the identity
-    from ml_backend.personalize import personalize
+    from ml_backend.personalize.feedforward import personalize
     from ml_backend.video import analyze
 
     sys.path.insert(0, str(REPO / "tools"))
@@ -157,10 +157,9 @@ def test_a_mark_on_the_persons_cheek_shows_in_their_texture(marked_bake) -> None
 def sample_bake(tmp_path_factory: pytest.TempPathFactory):
     """The embedded sample analyzed, its persona made from its selection (net albedo), the
     texture baked from the same frames, and held-out frames."""
-    from ml_backend.demo import SAMPLE_VIDEO
-    from ml_backend.personalize import personalize
+    from ml_backend.personalize.feedforward import personalize
     from ml_backend.texture.persona_texture import bake_views, views_for
-    from ml_backend.video import analyze
+    from ml_backend.video import SAMPLE_VIDEO, analyze
 
     work = tmp_path_factory.mktemp("texture") / "work"
     analysis = analyze(SAMPLE_VIDEO, work)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from video_synth import jittered_video
 
-from ml_backend.camera import CROP_SIZE
 from ml_backend.errors import CancelledError, InputError
+from ml_backend.model.camera import CROP_SIZE
 from ml_backend.template import load as load_template
 from ml_backend.track import (
     OneEuroSettings,

@@ -358,7 +358,7 @@ def test_eq6_smooths_what_modelnet_predicts_not_the_lift(template) -> None:
 
 
 def test_scale_gradient_keeps_the_value_and_scales_the_gradient() -> None:
-    from ml_backend.gradient_routing import scale_gradient
+    from ml_backend.model.gradient_routing import scale_gradient
 
     for scale in (0.0, 0.25, 1.0):
         x = torch.tensor([0.5, -2.0], requires_grad=True)

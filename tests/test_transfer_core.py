@@ -8,6 +8,7 @@ from transfer_synth import synthetic_persona, warped_uv
 
 from ml_backend import template as template_module
 from ml_backend.errors import InputError
+from ml_backend.model.uvmap import sample_uv_map
 from ml_backend.transfer import (
     LANDMARK_NAMES,
     Background,
@@ -23,7 +24,6 @@ from ml_backend.transfer.alignment import landmark_vertices
 from ml_backend.transfer.closest import TriangleMeshQuery, closest_on_triangles
 from ml_backend.transfer.raster import overlap_fraction, rasterize_uv
 from ml_backend.transfer.sampling import outer_boundary_vertices, texel_centers_uv
-from ml_backend.uvmap import sample_uv_map
 
 TEXTURE = 256
 SMILE = ("mouthSmileLeft", "mouthSmileRight")

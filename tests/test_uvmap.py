@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import InputError
-from ml_backend.template import load
-from ml_backend.uvmap import (
+from ml_backend.model.uvmap import (
     bilinear_stencil,
     build_uv_operator,
     sample_uv_map,
     texel_uv,
     vertices_to_uv_map,
 )
+from ml_backend.template import load
 
 UV_SIZE = 128
 
@@ -88,7 +88,7 @@ def test_round_trip_error_bound(tpl, operator):
 
 def test_torch_versions_match_numpy(tpl, operator):
     torch = pytest.importorskip("torch")
-    from ml_backend.uvmap_torch import sample_uv_map_torch, vertices_to_uv_map_torch
+    from ml_backend.model.uvmap_torch import sample_uv_map_torch, vertices_to_uv_map_torch
 
     uv = tpl.uv.astype(np.float64)
     values = smooth_field(uv)

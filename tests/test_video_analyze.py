@@ -15,7 +15,7 @@ from video_synth import HEIGHT, WIDTH, astronaut_rgb, jitter_matrix, jittered_vi
 import ml_backend.cli as cli
 import ml_backend.video.sources as sources
 from ml_backend.errors import CancelledError, FormatError, InputError, NoFaceError
-from ml_backend.regions import Region
+from ml_backend.model.regions import Region
 from ml_backend.video import analyze, load_analysis
 from ml_backend.video.cache import ANALYSIS_VERSION
 from ml_backend.video.crops import invert_crop, transform_points

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ml_backend.camera import CROP_SIZE
 from ml_backend.errors import InputError
+from ml_backend.model.camera import CROP_SIZE
 from ml_backend.video.crops import (
     ANCHOR_EYE_TO_MOUTH,
     FACE_EXTENT_FRACTION,

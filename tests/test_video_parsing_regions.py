@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ml_backend.errors import FormatError
-from ml_backend.parsing_regions import (
+from ml_backend.model.parsing_regions import (
     NOSE_OUTLINE,
     NUM_LANDMARKS,
     PAINT_ORDER,
@@ -18,7 +18,7 @@ from ml_backend.parsing_regions import (
     region_polygons,
     split_loop,
 )
-from ml_backend.regions import Region
+from ml_backend.model.regions import Region
 
 
 def _edge_set(edges) -> set[frozenset[int]]:

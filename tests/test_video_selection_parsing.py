@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ml_backend.parsing_regions import region_polygons
-from ml_backend.regions import Region
+from ml_backend.model.parsing_regions import region_polygons
+from ml_backend.model.regions import Region
 from ml_backend.video.parsing import parsing_map
 from ml_backend.video.selection import MIN_QUALITY, farthest_point_sampling, select_frames
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ml_backend import template as template_module
-from ml_backend.persona import Persona
+from ml_backend.formats.persona import Persona
 
 ALBEDO_SIZE = 256
 WRINKLE_DEPTH = 0.35

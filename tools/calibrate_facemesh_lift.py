@@ -1,6 +1,6 @@
 """Calibrate the landmark lift for FaceMesh's landmarks on Blender renders of synthetic identities.
 
-Why: in training the lift (``ml_backend.landmark_lift``) sees exact landmarks; at run time it
+Why: in training the lift (``ml_backend.personalize.landmark_lift``) sees exact landmarks; at run time it
 sees FaceMesh's, whose error against the true vertices (3-4 % of the eye distance) is larger
 than the identity differences it should recover.  Lifted raw, FaceMesh landmarks made the
 sample's neutral worse (2.2 -> 4.0 mm).  Most of that error is the same for every face (its
@@ -18,7 +18,7 @@ lift of few frames is noisier, so it wants a smaller gain.  ``bias (468, 3)`` is
 leave-one-out neutral error (each identity corrected with the others' bias).  The table printed
 shows that error per frame count and gain; with gain 0 the lift is switched off for FaceMesh.
 
-Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.lift_calibration``).
+Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.personalize.lift_calibration``).
 
 Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]
 [--models DIR] [--engine cycles] [--check CALIBRATION] [--renders DIR]``
@@ -83,7 +83,7 @@ def render_identity(
 def _front_end(seed: int, frames: int, work: Path, engine: str, face) -> tuple[np.ndarray, np.ndarray]:
     """Crops (F, 224, 224, 3) uint8 and crop landmarks (F, 468, 2) of the selected frames of
     ``face`` (:func:`person`'s template, identity and albedo for ``seed``)."""
-    from ml_backend.personalize import usable_positions
+    from ml_backend.personalize.feedforward import usable_positions
     from ml_backend.video import analyze, load_analysis
 
     template, identity, albedo = face
@@ -104,8 +104,8 @@ def subset_lifts(
     """Per count in :data:`FRAME_COUNTS`: raw lifts (S, 468, 3) of random frame subsets and
     ModelNet's own Delta_0^S of the same subsets at the vertices (S, V, 3), m (all frames once
     for the counts the identity has no fewer frames than)."""
-    from ml_backend.personalize import raw_lift_offsets
-    from ml_backend.uvmap import sample_uv_map
+    from ml_backend.model.uvmap import sample_uv_map
+    from ml_backend.personalize.feedforward import raw_lift_offsets
 
     rng = np.random.default_rng(seed + 2)
     out = {}
@@ -128,10 +128,10 @@ def neutral_error_mm(
 ) -> float:
     """Neutral error (mm) of the template + ModelNet's own Delta_0^S ``own (V, 3)`` + the spread
     lift ``offsets (468, 3)``."""
-    from ml_backend.landmark_lift import lift_to_uv
+    from ml_backend.model.uvmap import sample_uv_map
+    from ml_backend.personalize.landmark_lift import lift_to_uv
     from ml_backend.template import SKIN
     from ml_backend.train.table1 import aligned_error_mm
-    from ml_backend.uvmap import sample_uv_map
 
     dense = sample_uv_map(lift_to_uv(offsets, spread).transpose(1, 2, 0), template.uv)
     return aligned_error_mm(template.neutral + own + dense, truth_neutral, template.vertex_part == SKIN)
@@ -212,9 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.identities < (1 if args.check else 3):
         raise SystemExit("--identities must be at least 3 (the gain is chosen leave-one-out)")
-    from ml_backend.landmark_lift import uv_spread_matrix
-    from ml_backend.lift_calibration import LiftCalibration, save
-    from ml_backend.lift_calibration import load as load_calibration
+    from ml_backend.personalize.landmark_lift import uv_spread_matrix
+    from ml_backend.personalize.lift_calibration import LiftCalibration, save
+    from ml_backend.personalize.lift_calibration import load as load_calibration
     from ml_backend.runtime.nets import MODELS_DIR, FaceNets, read_info
     from ml_backend.template import load
 

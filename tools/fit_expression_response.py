@@ -32,7 +32,7 @@ FOLDS = 5
 
 def solved_weights(root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
     """``solved (N, K)``, ``true (N, K)``, ``identity (N,)`` over the set (cached)."""
-    from ml_backend.personalize import personalize
+    from ml_backend.personalize.feedforward import personalize
     from ml_backend.track import TrackOptions, track
     from ml_backend.video import analyze
 

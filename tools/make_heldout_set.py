@@ -47,8 +47,8 @@ EYE_OUTER = (33, 263)
 
 def project_render(vertices: np.ndarray, rotation: np.ndarray, size: int) -> np.ndarray:
     """Pixels (V, 2) of unposed vertices (V, 3) m in a ``render_frames`` frame of ``size`` px."""
-    from ml_backend.camera import blender_to_camera, intrinsics, project
-    from ml_backend.motion import euler_xyz_to_matrix
+    from ml_backend.formats.motion import euler_xyz_to_matrix
+    from ml_backend.model.camera import blender_to_camera, intrinsics, project
 
     posed = vertices @ euler_xyz_to_matrix(rotation).T
     focal = LENS_MM / SENSOR_WIDTH_MM * size

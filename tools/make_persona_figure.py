@@ -83,7 +83,7 @@ def persona_row(
 ) -> list[np.ndarray]:
     """The four panels of one person (``reference``: the neutral panel's image, or None to use the
     most frontal frame it was made from)."""
-    from ml_backend.personalize import personalize
+    from ml_backend.personalize.feedforward import personalize
     from ml_backend.texture.persona_texture import views_for
     from ml_backend.texture.photometric import render_view
 
@@ -116,7 +116,9 @@ def real_rows(work_root: Path, clips: list[str]) -> list[tuple[str, list[np.ndar
         if others:
             rows.append((name, persona_row(workdir, made_from, others[len(others) // 2], None)))
         else:  # a single photo: the persona is shown at the frame it was made from
-            rows.append((f"{name} (made from this photo)", persona_row(workdir, made_from, made_from[0], None)))
+            rows.append(
+                (f"{name} (made from this photo)", persona_row(workdir, made_from, made_from[0], None))
+            )
     return rows
 
 

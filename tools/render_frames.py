@@ -4,7 +4,7 @@ Input: an ``.npz`` with ``faces (F, 3)`` int, ``uv (V, 2)`` (Blender convention)
 ``positions (T, V, 3)`` meters (template/Blender frame), optional ``rotation (T, 3)`` Blender
 'XYZ' Euler radians and ``location (T, 3)`` meters (the object's transform per frame), and
 ``albedo (H, W, 3)`` float in [0, 1] (row 0 at the top, v = 1).  The camera looks at the face
-from -Y (the template's front, ``ml_backend.camera``'s convention).  Used by
+from -Y (the template's front, ``ml_backend.model.camera``'s convention).  Used by
 ``tools/make_sample_video.py`` (the sample's renders) and the demo (the reconstruction panel).
 
 Usage: ``python tools/render_frames.py SEQUENCE.npz OUT_DIR [--size PX] [--lens MM] [--distance M] [--engine cycles]``

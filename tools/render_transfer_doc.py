@@ -32,8 +32,8 @@ from transfer_synth import synthetic_persona  # noqa: E402
 
 import facepersona_addon  # noqa: E402
 from facepersona_addon.blender_io import images, mesh  # noqa: E402
-from ml_backend import persona as persona_format  # noqa: E402
 from ml_backend import template as template_module  # noqa: E402
+from ml_backend.formats import persona as persona_format  # noqa: E402
 from ml_backend.transfer.alignment import landmark_vertices  # noqa: E402
 
 RIG_FILE = REPO / "sample_rigs" / "nouv_head.blend"

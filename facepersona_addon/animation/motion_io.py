@@ -28,8 +28,8 @@ class AppliedMotion:
 
 def load_motion(path: str) -> tuple[object, list[str]]:
     """A Motion from a ``.npz`` motion file or a Live Link Face ``.csv``; returns (motion, warnings)."""
-    from ml_backend import livelink, motion
     from ml_backend.errors import InputError
+    from ml_backend.formats import livelink, motion
 
     file = Path(bpy.path.abspath(path))
     if not file.is_file():
@@ -115,7 +115,7 @@ def head_owner(target: bpy.types.Object, bone: str | None) -> tuple[bpy.types.Ob
 def motion_from_object(obj: bpy.types.Object, fps: float | None = None) -> object:
     """Read ``obj``'s active shape-key action (and object rotation) back into a Motion."""
     from ml_backend.errors import InputError
-    from ml_backend.motion import SH_COEFFS, Motion
+    from ml_backend.formats.motion import SH_COEFFS, Motion
 
     keys = obj.data.shape_keys if obj.type == "MESH" else None
     anim = keys.animation_data if keys is not None else None

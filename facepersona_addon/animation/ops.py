@@ -112,7 +112,7 @@ class FACEPERSONA_OT_export_livelink(bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> list[str]:
-            from ml_backend import livelink
+            from ml_backend.formats import livelink
 
             source = _target(context, self.source_name)
             motion = motion_io.motion_from_object(source)

@@ -29,7 +29,7 @@ def _select_only(context: bpy.types.Context, obj: bpy.types.Object) -> None:
 
 
 def _build_from_file(context: bpy.types.Context, path: Path, name: str) -> bpy.types.Object:
-    from ml_backend import persona as persona_format
+    from ml_backend.formats import persona as persona_format
 
     persona = persona_format.load(path)
     obj = build.build_persona_object(context, persona, name)
@@ -86,8 +86,8 @@ class FACEPERSONA_OT_personalize(BackgroundJobOperator, bpy.types.Operator):
     object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
-        from ml_backend import persona as persona_format
-        from ml_backend.personalize import personalize
+        from ml_backend.formats import persona as persona_format
+        from ml_backend.personalize.feedforward import personalize
 
         workdir = sources.existing_workdir(context)
 
@@ -118,7 +118,7 @@ def backend_python(context: bpy.types.Context) -> str:
             "Preferences > Add-ons > FacePersona > Backend Python to its .venv/bin/python"
         )
     probe = subprocess.run(
-        [chosen, "-c", "import torch, ml_backend.finetune"],
+        [chosen, "-c", "import torch, ml_backend.personalize.finetune"],
         capture_output=True,
         text=True,
         timeout=BACKEND_PROBE_S,
@@ -191,9 +191,9 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
     action_name: bpy.props.StringProperty(name="Action", default="FacePersonaTrack")  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
-        from ml_backend import motion as motion_format
-        from ml_backend import persona as persona_format
         from ml_backend.errors import InputError
+        from ml_backend.formats import motion as motion_format
+        from ml_backend.formats import persona as persona_format
         from ml_backend.track import TrackOptions, track
 
         workdir = sources.existing_workdir(context)
@@ -227,7 +227,7 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         return ThreadJob("track", work)
 
     def finish(self, context: bpy.types.Context, result: Path) -> list[str]:
-        from ml_backend import motion as motion_format
+        from ml_backend.formats import motion as motion_format
 
         target = bpy.data.objects.get(self.target_name)
         if target is None:

@@ -58,7 +58,7 @@ def masked_dynamic_maps(persona: object) -> dict[str, np.ndarray]:
 def build_persona_object(
     context: bpy.types.Context, persona: object, name: str = "Persona"
 ) -> bpy.types.Object:
-    """A new object from an ``ml_backend.persona.Persona``: shape keys, UVs, the eq. 2 material."""
+    """A new object from an ``ml_backend.formats.persona.Persona``: shape keys, UVs, the eq. 2 material."""
     from ..blender_io import dynamic_albedo
 
     obj = build_face_object(

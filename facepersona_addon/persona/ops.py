@@ -51,7 +51,7 @@ class FACEPERSONA_OT_build_persona(bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> None:
-            from ml_backend import persona as persona_format
+            from ml_backend.formats import persona as persona_format
 
             persona = persona_format.load(bpy.path.abspath(self.filepath))
             obj = build.build_persona_object(context, persona, self.object_name)

@@ -65,7 +65,7 @@ def _read_source(
     from ml_backend.errors import InputError
 
     if persona_path:
-        from ml_backend import persona as persona_format
+        from ml_backend.formats import persona as persona_format
         from ml_backend.transfer import SourceSurface
 
         persona = persona_format.load(bpy.path.abspath(persona_path))

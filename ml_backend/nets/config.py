@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..camera import DEFAULT_DISTANCE_M
 from ..errors import FormatError
+from ..model.camera import DEFAULT_DISTANCE_M
 
 CONFIG_VERSION = 13
 """Bumped whenever a field changes meaning; stored in checkpoints and model JSON.
@@ -85,9 +85,9 @@ class NetDims:
     """SH band-0 coefficient at zero output (the renderer's neutral light, AMBIENT_INIT)."""
     landmark_lift: bool = True
     """Not in the paper: Delta_0^S is D_S's output plus the landmark lift
-    (``ml_backend.landmark_lift``), the identity offset triangulated from the N frames' landmark
+    (``ml_backend.personalize.landmark_lift``), the identity offset triangulated from the N frames' landmark
     residuals after a rigid pose refit, and D_S learns the rest as a residual (FaceMesh's landmarks
-    go through ``ml_backend.lift_calibration`` first).  False: the paper's D_S alone.  Why True:
+    go through ``ml_backend.personalize.lift_calibration`` first).  False: the paper's D_S alone.  Why True:
     from zero-started heads D_S learns no per-identity shape on a CPU budget, while the lift alone
     takes the held-out neutral error from 2.3 to 0.9 mm (8 frames, exact landmarks).  Measured:
     docs/experiments.md, 2026-12-14 (the landmark pose refit; the landmark lift)."""

@@ -8,7 +8,7 @@ Files (``ml_backend/models/``):
 * ``modelnet_decoder.onnx``: ``feature0 .. feature4`` (B, ...) -> ``shape_identity_uv`` (B, 3, U, U)
   Delta_0^S in meters; ``shape_blendshapes_uv`` (B, K, 3, U, U) A_i Delta_i^S in meters (attention
   masks applied); ``albedo_uv`` (B, 3, U, U) static albedo R_0^t + Delta_0^R; ``albedo_dynamic_uv``
-  (B, K, 3, U, U) A_i Delta_i^R.  UV maps have row 0 at the top (v = 1); F (``ml_backend.uvmap``)
+  (B, K, 3, U, U) A_i Delta_i^R.  UV maps have row 0 at the top (v = 1); F (``ml_backend.model.uvmap``)
   brings them to the vertices, then eq. 1 and eq. 2 apply.  Corrections switched off by the
   training's ablation row are exported as zeros.
 * ``tracknet.onnx``: ``images (F, 3, P, P)`` -> ``weights (F, K)``, ``euler_rad (F, 3)`` (Blender

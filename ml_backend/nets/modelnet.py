@@ -21,7 +21,7 @@ import torch.nn.functional as nnf
 from torch import nn
 
 from ..errors import InputError
-from ..gradient_routing import scale_gradient
+from ..model.gradient_routing import scale_gradient
 from .blocks import conv_norm_act
 from .config import NetDims
 

@@ -6,8 +6,8 @@ column vectors (X first, then Y, then Z, about the fixed axes).
 
 Translation: ``t`` is in the OpenCV camera frame (meters).  A template point ``p`` (Blender
 frame) lands in the camera frame at ``BLENDER_TO_CAMERA @ (R @ p) + t``.  An object at
-Blender location ``L`` seen by the default camera (``ml_backend.camera``: at -Y, distance
-``DEFAULT_DISTANCE_M``, looking +Y) has ``t = ml_backend.camera.blender_to_camera(L)``;
+Blender location ``L`` seen by the default camera (``ml_backend.model.camera``: at -Y, distance
+``DEFAULT_DISTANCE_M``, looking +Y) has ``t = ml_backend.model.camera.blender_to_camera(L)``;
 :func:`translation_from_blender_location` is that same conversion in torch.
 """
 
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import torch
 
-from ..camera import BLENDER_TO_CAMERA, DEFAULT_DISTANCE_M
 from ..errors import InputError
+from ..model.camera import BLENDER_TO_CAMERA, DEFAULT_DISTANCE_M
 
 
 def euler_xyz_to_matrix(angles_rad: torch.Tensor) -> torch.Tensor:
@@ -49,7 +49,7 @@ def euler_xyz_to_matrix(angles_rad: torch.Tensor) -> torch.Tensor:
 
 
 def blender_to_camera_matrix(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-    """``ml_backend.camera.BLENDER_TO_CAMERA`` (3, 3) as a tensor."""
+    """``ml_backend.model.camera.BLENDER_TO_CAMERA`` (3, 3) as a tensor."""
     return torch.as_tensor(BLENDER_TO_CAMERA, device=device, dtype=dtype)
 
 
@@ -58,7 +58,7 @@ def translation_from_blender_location(
 ) -> torch.Tensor:
     """Camera-frame translation (B, 3) m of an object at Blender location (B, 3) m.
 
-    Torch twin of ``ml_backend.camera.blender_to_camera`` (the one frame conversion).
+    Torch twin of ``ml_backend.model.camera.blender_to_camera`` (the one frame conversion).
     """
     b2c = blender_to_camera_matrix(location_m.device, location_m.dtype)
     offset = torch.tensor([0.0, 0.0, distance_m], device=location_m.device, dtype=location_m.dtype)

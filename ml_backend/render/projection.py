@@ -1,6 +1,6 @@
 """Perspective camera Phi (paper section 3.3) for square face crops, in torch.
 
-Pinhole intrinsics come from ``ml_backend.camera.intrinsics``: focal length
+Pinhole intrinsics come from ``ml_backend.model.camera.intrinsics``: focal length
 ``CROP_FOCAL_PX`` at 224 px (scaled with the image size, so a 128 px render is the 224 px
 crop downsampled), principal point at the image center, OpenCV camera frame.
 """
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import torch
 
-from ..camera import CROP_SIZE, intrinsics
 from ..errors import InputError
+from ..model.camera import CROP_SIZE, intrinsics
 
 MIN_DEPTH_M = 1e-6
 """Depths are clamped to at least this before dividing (points behind the camera are not drawn)."""
@@ -19,7 +19,7 @@ MIN_DEPTH_M = 1e-6
 def intrinsics_tensor(
     size_px: int = CROP_SIZE, *, device: torch.device, dtype: torch.dtype, focal_px: float | None = None
 ) -> torch.Tensor:
-    """Intrinsics K (3, 3) of ``ml_backend.camera.intrinsics`` as a tensor."""
+    """Intrinsics K (3, 3) of ``ml_backend.model.camera.intrinsics`` as a tensor."""
     return torch.as_tensor(intrinsics(size_px, focal_px), device=device, dtype=dtype)
 
 

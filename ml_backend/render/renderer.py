@@ -17,10 +17,10 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 
-from ..camera import CROP_SIZE
 from ..errors import InputError
-from ..gradient_routing import scale_gradient
-from ..regions import NUM_REGIONS, Region
+from ..model.camera import CROP_SIZE
+from ..model.gradient_routing import scale_gradient
+from ..model.regions import NUM_REGIONS, Region
 from ..template import Template
 from ..template.labels import SKIN
 from .interpolate import (
@@ -82,7 +82,7 @@ class FaceRenderer(torch.nn.Module):
             None = all triangles.
         parsing_uv: (Ht, Wt) uint8 UV parsing map T of ``Region`` ids, or None.
         landmarks68, landmarks468: vertex indices of the projected landmarks, or None.
-        size_px: square image side; intrinsics from ``ml_backend.camera.intrinsics``.
+        size_px: square image side; intrinsics from ``ml_backend.model.camera.intrinsics``.
         raster_threads: numba threads of the z-buffer (see ``raster.DEFAULT_RASTER_THREADS``).
         device, dtype: of the buffers (and of the inputs ``forward`` expects).
     """

@@ -27,8 +27,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..arkit import ARKIT_52
 from ..errors import InputError
+from ..model.arkit import ARKIT_52
 from .names import NormalizedName, common_prefix, normalize
 from .presets import Preset, load_preset
 

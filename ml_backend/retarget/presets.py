@@ -24,7 +24,7 @@ from types import MappingProxyType
 from typing import Any, BinaryIO
 
 from ..errors import FormatError, InputError
-from ..npzio import atomic_write
+from ..formats.npzio import atomic_write
 
 PRESET_FORMAT = "facepersona.retarget_preset"
 PRESET_VERSION = 1

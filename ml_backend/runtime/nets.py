@@ -56,7 +56,7 @@ class NetsInfo:
     training: dict[str, Any]
     landmark_lift: bool = False
     """``NetDims.landmark_lift``: Delta_0^S is the decoder's output plus the landmark lift of the
-    frames (``ml_backend.landmark_lift``), which the caller adds (see ``personalize``)."""
+    frames (``ml_backend.personalize.landmark_lift``), which the caller adds (see ``personalize``)."""
 
     @property
     def trained(self) -> bool:

@@ -31,9 +31,9 @@ class Template:
     Geometry (meters): ``neutral (V, 3)`` float32 S_0; ``blendshapes (K, V, 3)`` absolute
     positions S_1..S_K; ``deltas (K, V, 3)`` = blendshapes - neutral; ``faces (F, 3)`` int32;
     ``uv (V, 2)`` float32 (Blender convention); ``names (K,)`` (the 52 ARKit names in
-    ``ml_backend.arkit.ARKIT_52`` order, then 4 extras, see docs/template.md).
+    ``ml_backend.model.arkit.ARKIT_52`` order, then 4 extras, see docs/template.md).
     UV maps (128 x 128): ``masks (K, H, W)`` attention masks A_i in [0, 1]; ``albedo (H, W, 3)``
-    mean albedo R_0 in [0, 1]; ``parsing_uv (H, W)`` uint8 ``ml_backend.regions.Region`` ids (T);
+    mean albedo R_0 in [0, 1]; ``parsing_uv (H, W)`` uint8 ``ml_backend.model.regions.Region`` ids (T);
     ``albedo_hires (512, 512, 3)`` float32 display albedo.
     Correspondences: ``landmarks468 (468,)`` = vertex of each MediaPipe landmark (the identity),
     ``landmarks68 (68,)`` vertices of the iBUG-68 points.

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..regions import Region
-from ..uvmap import texel_uv
+from ..model.regions import Region
+from ..model.uvmap import texel_uv
 from .parsing_uv import PART_DISK_MARGIN, parsing_map
 from .parts import (
     CAVITY_UV_CENTER,

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import FormatError
+from ..model.uvmap import build_uv_operator, rasterize_barycentric
 from ..progress import ProgressCallback, null_progress
-from ..uvmap import build_uv_operator, rasterize_barycentric
 from .albedo import mean_albedo
 from .asset import ALBEDO_HIRES_SIZE, NUM_MEDIAPIPE_LANDMARKS, UV_SIZE
 from .geometry import build_geometry

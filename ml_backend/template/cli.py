@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..regions import Region
+from ..model.regions import Region
 from .labels import PART_NAMES
 
 MM_PER_M = 1000.0

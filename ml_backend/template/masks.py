@@ -2,14 +2,14 @@
 
 Per the paper: per-vertex Euclidean distance between S_i and S_0, thresholded (below
 :data:`MASK_THRESHOLD_M` -> 0), normalized by the maximum, turned into UV space (the inverse
-of F, :func:`ml_backend.uvmap.vertices_to_uv_map`) and smoothed by a small Gaussian blur.
+of F, :func:`ml_backend.model.uvmap.vertices_to_uv_map`) and smoothed by a small Gaussian blur.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..uvmap import UVOperator, vertices_to_uv_map
+from ..model.uvmap import UVOperator, vertices_to_uv_map
 from .uv_raster import gaussian_blur
 
 MASK_THRESHOLD_M = 0.0002

@@ -1,6 +1,6 @@
-"""The UV parsing map T (paper eq. 5): ``ml_backend.regions.Region`` ids over the template's UVs.
+"""The UV parsing map T (paper eq. 5): ``ml_backend.model.regions.Region`` ids over the template's UVs.
 
-The skin regions rasterize the very landmark polygons of :mod:`ml_backend.parsing_regions`
+The skin regions rasterize the very landmark polygons of :mod:`ml_backend.model.parsing_regions`
 that the video front end rasterizes over detected landmarks, here at the landmarks' template
 UVs, in the same paint order, so T and the image parsing maps agree.  The eyeball and
 mouth-interior UV disks (see :mod:`.parts`) are labeled EYES and MOUTH_INTERIOR: rendered
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..parsing_regions import region_polygons
-from ..regions import Region
+from ..model.parsing_regions import region_polygons
+from ..model.regions import Region
 from .parts import (
     CAVITY_UV_CENTER,
     CAVITY_UV_RADIUS,

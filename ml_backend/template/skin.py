@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FormatError
-from ..parsing_regions import order_edges
+from ..model.parsing_regions import order_edges
 from .lip_seal import seal_lips
 from .mediapipe_geometry import CanonicalMesh
 from .subdivision import subdivide

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..uvmap import texel_uv
+from ..model.uvmap import texel_uv
 
 GAUSS_TRUNCATE = 3.0
 

@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..parsing_regions import face_oval, region_polygons
-from ..regions import Region
+from ..model.parsing_regions import face_oval, region_polygons
+from ..model.regions import Region
+from ..model.uvmap import rasterize_barycentric
 from ..template.labels import EYEBALL, MOUTH_INTERIOR, SKIN
-from ..uvmap import rasterize_barycentric
 from . import lighting
 from .projection import View, camera_vertices, project, sample_image, triangle_ids, visible_depth
 

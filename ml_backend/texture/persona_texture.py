@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from ..dynamic_albedo import DynamicAlbedo
 from ..errors import InputError
-from ..persona import Persona
+from ..formats.dynamic_albedo import DynamicAlbedo
+from ..formats.persona import Persona
 from ..progress import ProgressCallback, null_progress
 from .bake import BakeResult, TexelSurface, bake_albedo, texel_surface
 from .dynamic import dynamic_maps

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..parsing_regions import face_oval
+from ..model.parsing_regions import face_oval
+from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
-from ..uvmap import sample_uv_map
 from . import lighting
 from .projection import NO_TRIANGLE, View, camera_vertices, project, triangle_ids
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import blender_to_camera
-from ..motion import euler_xyz_to_matrix
+from ..formats.motion import euler_xyz_to_matrix
+from ..model.camera import blender_to_camera
 from ..track.pose import source_focal_px
 
 SUBPIXEL_BITS = 4

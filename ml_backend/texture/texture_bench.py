@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
-from ..uvmap import sample_uv_map
 from .persona_texture import bake_views, views_for
 from .photometric import photometric_error
 
@@ -63,7 +63,7 @@ def score_persona(
     name: str, workdir: Path, made_from: list[int], held: list[int], truth_albedo=None
 ) -> PersonaScore:
     """Make the persona of ``workdir`` from ``made_from``, bake its texture, measure at ``held``."""
-    from ..personalize import personalize
+    from ..personalize.feedforward import personalize
 
     persona = personalize(workdir, frames=made_from, texture="model")
     bake = bake_views(persona, views_for(workdir, persona, made_from))

@@ -129,7 +129,7 @@ def with_true_landmarks(workdir: Path, true_px: np.ndarray, out: Path) -> Path:
 
 def track_identity(folder: Path, work: Path, mesh_model: str) -> dict[str, dict[str, np.ndarray]]:
     """Tracked weights ``(T, K)`` and the persona's deltas per landmark source and row."""
-    from ..personalize import personalize
+    from ..personalize.feedforward import personalize
     from ..video import analyze
 
     truth = np.load(folder / "truth.npz", allow_pickle=False)
@@ -194,9 +194,8 @@ def score_rows(collected: list[dict], truths: list[dict]) -> list[RowResult]:
 
 def sample_correlations(options: TrackOptions | None = None) -> dict[str, float]:
     """Pearson r of each scripted channel of the embedded sample, tracked as the demo tracks it."""
-    from ..demo import SAMPLE_VIDEO
-    from ..personalize import personalize
-    from ..video import analyze
+    from ..personalize.feedforward import personalize
+    from ..video import SAMPLE_VIDEO, analyze
 
     truth = json.loads(SAMPLE_VIDEO.with_suffix(".json").read_text())
     with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp:

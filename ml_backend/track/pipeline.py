@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import FormatError, InputError, NoFaceError
-from ..motion import Motion
-from ..persona import Persona
-from ..persona import load as load_persona
+from ..formats.motion import Motion
+from ..formats.persona import Persona
+from ..formats.persona import load as load_persona
 from ..progress import ProgressCallback, check_cancel, null_progress, sub_progress
 from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, has_nets, prepare_images
 from ..template import load as load_template
@@ -130,12 +130,12 @@ class TrackReport:
 def _persona_for(workdir: Path, persona: Persona | None) -> Persona:
     if persona is not None:
         return persona
-    from ..personalize import PERSONA_NAME, persona_from_output
+    from ..formats.persona import PERSONA_NAME, from_template
 
     path = workdir / PERSONA_NAME
     if path.exists():
         return load_persona(path)
-    return persona_from_output(load_template(), None, {"model": "template prior"})
+    return from_template(load_template(), {"model": "template prior"})
 
 
 def _check_topology(persona: Persona) -> np.ndarray:
@@ -366,7 +366,7 @@ def track_with_report(
         if eye_angles is not None:
             eye_angles = eye_angles - eye_angles[n][None]
         if options.calibrate_head:
-            from ..motion import euler_xyz_to_matrix, matrix_to_euler_xyz
+            from ..formats.motion import euler_xyz_to_matrix, matrix_to_euler_xyz
 
             rest_inv = euler_xyz_to_matrix(rotation[n]).T
             rotation = np.unwrap(
@@ -426,7 +426,7 @@ def track(
     cancel: threading.Event | None = None,
     frames: Sequence[int] | None = None,
 ) -> Motion:
-    """Track every analyzed frame of ``workdir`` with ``persona`` -> :class:`~ml_backend.motion.Motion`.
+    """Track every analyzed frame of ``workdir`` with ``persona`` -> :class:`~ml_backend.formats.motion.Motion`.
 
     Args:
         workdir: an analysis work directory.

@@ -4,14 +4,14 @@ TrackNet and the landmark fit see a crop: the source frame rotated (eye line hor
 scaled and shifted (``ml_backend.video.crops``).  The crop is modelled as a virtual
 camera at the source camera's center whose optical axis is the ray through the crop's center
 (``L``: optical axis to that ray) and is rolled by the crop's in-image rotation theta, so
-``R_src = C^T L Rz(-theta) C R_crop`` (C = ``ml_backend.camera.BLENDER_TO_CAMERA``; Rz about the
-camera's z axis), returned as Blender 'XYZ' Euler angles (``ml_backend.motion``); an off-center
+``R_src = C^T L Rz(-theta) C R_crop`` (C = ``ml_backend.model.camera.BLENDER_TO_CAMERA``; Rz about the
+camera's z axis), returned as Blender 'XYZ' Euler angles (``ml_backend.formats.motion``); an off-center
 face is seen from the side, as it is in the video.  For the
 translation, the source camera is assumed to have a horizontal field of view of
 ``SOURCE_FOV_DEG`` (a typical phone / webcam): the face's depth scales with the crop's zoom,
 its lateral position follows its center in the source image.  Translation is returned as the
 Motion stores it: meters in the template/Blender frame, relative to the default camera
-(``ml_backend.camera.camera_to_blender``).  Mirrored footage has a reflection in its crop
+(``ml_backend.model.camera.camera_to_blender``).  Mirrored footage has a reflection in its crop
 matrices; the rotation is read from the un-mirrored part.
 """
 
@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, camera_to_blender, intrinsics
-from ..motion import euler_xyz_to_matrix, matrix_to_euler_xyz
+from ..formats.motion import euler_xyz_to_matrix, matrix_to_euler_xyz
+from ..model.camera import BLENDER_TO_CAMERA, CROP_SIZE, camera_to_blender, intrinsics
 
 SOURCE_FOV_DEG = 60.0
 """Assumed horizontal field of view of the source camera."""
@@ -96,7 +96,7 @@ def project_source(
     points_m: np.ndarray, euler: np.ndarray, location_m: np.ndarray, source_size: tuple[int, int]
 ) -> np.ndarray:
     """Template-frame points (N, 3) posed by a Motion frame -> source pixels (N, 2)."""
-    from ..camera import blender_to_camera
+    from ..model.camera import blender_to_camera
 
     posed = np.asarray(points_m, np.float64) @ euler_xyz_to_matrix(euler).T + location_m
     cam = blender_to_camera(posed)

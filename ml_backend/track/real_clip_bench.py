@@ -68,7 +68,7 @@ def lip_opening(landmarks_px: np.ndarray) -> np.ndarray:
 
 def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) -> ClipResult:
     """Track the analyzed clip in ``workdir`` and score it against its ``labels`` entry."""
-    from ..personalize import personalize
+    from ..personalize.feedforward import personalize
     from ..video import load_analysis
 
     analysis = load_analysis(workdir)

@@ -1,7 +1,7 @@
 """Fit weights + head pose of a persona to the 468 FaceMesh landmarks (numpy Levenberg-Marquardt).
 
 Where TrackNet is not confident, a few damped Gauss-Newton steps refine its estimate.
-Model (crop camera, ``ml_backend.camera``): the persona's landmark vertices
+Model (crop camera, ``ml_backend.model.camera``): the persona's landmark vertices
 ``X(w) = N + sum_k w_k D_k`` (template frame, meters) are posed as ``P = C R(e) X + t`` (C =
 ``BLENDER_TO_CAMERA``, R Blender 'XYZ' Euler, t camera-frame meters) and projected with the
 crop intrinsics.  Residuals: projected minus FaceMesh crop pixels, plus a weight prior
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics, projection_jacobian
-from ..motion import euler_xyz_to_matrix
+from ..formats.motion import euler_xyz_to_matrix
+from ..model.camera import BLENDER_TO_CAMERA, CROP_SIZE, intrinsics, projection_jacobian
 
 UNFITTED_PREFIXES = ("eyeLook", "tongueOut")
 """Channels invisible to the 468 FaceMesh points (the iris is not among them)."""
@@ -230,7 +230,7 @@ def refit_rigid(
 
     :func:`fit_frame` with no free weights, from the starting poses (F, 3) rad / (F, 3) m;
     returns the refitted (euler, translation).  The ``PoseRefit`` of
-    ``ml_backend.landmark_lift`` at run time.
+    ``ml_backend.personalize.landmark_lift`` at run time.
     """
     no_weights = np.zeros(0)
     eulers, translations = [], []

@@ -18,19 +18,19 @@ import torch
 from torch import nn
 
 from ..errors import InputError
-from ..facemodel import face_albedo, face_shape
-from ..gradient_routing import scale_gradient
-from ..lift_calibration import LiftCalibration
+from ..model.facemodel import face_albedo, face_shape
+from ..model.gradient_routing import scale_gradient
+from ..model.uvmap import bilinear_stencil
 from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
+from ..personalize.lift_calibration import LiftCalibration
 from ..render.pose import pose_to_camera
 from ..render.projection import project
 from ..render.renderer import FaceRenderer, RenderOutput
 from ..template import Template
 from ..template.mesh_ops import rest_frame_inverses
 from ..template.topology import unique_edges
-from ..uvmap import bilinear_stencil
 from . import losses
 from .corpus import Batch
 from .geometry import corner_frames, deformation_gradients
@@ -43,7 +43,7 @@ class FaceModelTensors(nn.Module):
 
     Buffers: neutral (V, 3) m; deltas (K, V, 3) m; masks (K, 1, U, U); edges (E, 2);
     faces (F, 3); rest_inverse (F, 3, 3) of S_0.  F of eq. 1 is a sparse (V, U*U) matrix
-    built from ``ml_backend.uvmap.bilinear_stencil``.  For eq. 7, ``support_faces[k]`` lists the
+    built from ``ml_backend.model.uvmap.bilinear_stencil``.  For eq. 7, ``support_faces[k]`` lists the
     triangles touched by A_k (elsewhere F(A_k Delta_k) = 0, so G is unchanged there) and
     ``support_gradients[k]`` their template gradients G_{S0 -> S_k}.
     """
@@ -169,7 +169,7 @@ def personalize(
 
 
 def frame_shapes(model: Personalized, face: FaceModelTensors, weights: torch.Tensor) -> torch.Tensor:
-    """Eq. 1 per frame (``ml_backend.facemodel.face_shape``) for B identities of N frames.
+    """Eq. 1 per frame (``ml_backend.model.facemodel.face_shape``) for B identities of N frames.
 
     Args:
         model: B personalized models; face: template buffers; weights: (B, N, K) in [0, 1].
@@ -185,7 +185,7 @@ def frame_shapes(model: Personalized, face: FaceModelTensors, weights: torch.Ten
 
 
 def frame_albedo(model: Personalized, face: FaceModelTensors, weights: torch.Tensor) -> torch.Tensor:
-    """Eq. 2 per frame (``ml_backend.facemodel.face_albedo``) -> (B * N, 3, U, U)."""
+    """Eq. 2 per frame (``ml_backend.model.facemodel.face_albedo``) -> (B * N, 3, U, U)."""
     masks = face.masks[:, 0]
     albedo = [
         face_albedo(model.mean_albedo, model.albedo0[b], model.dynamic[b], masks, weights[b])
@@ -240,7 +240,7 @@ class JointModel(nn.Module):
         """(1, 3, U, U): when set, the landmark lift of every batch (fine-tuning one person, whose
         lift comes from all their frames, not the few of a step)."""
         self.lift_calibration: LiftCalibration | None = None
-        """When set, the lift's offsets are corrected with it (``ml_backend.lift_calibration``):
+        """When set, the lift's offsets are corrected with it (``ml_backend.personalize.lift_calibration``):
         for FaceMesh landmarks, as at run time; None for exact landmarks (the corpus's)."""
 
     def reconstruct(

@@ -25,13 +25,13 @@ import numpy as np
 import torch
 
 from ..errors import InputError
+from ..model.regions import NUM_REGIONS
+from ..model.uvmap import bilinear_stencil
 from ..nets.config import DEG, PARSING_TARGETS, CorpusConfig, NetDims
-from ..regions import NUM_REGIONS
 from ..render.pose import pose_to_camera
 from ..render.projection import project
 from ..render.renderer import FaceRenderer
 from ..template import Template
-from ..uvmap import bilinear_stencil
 from ..video.crops import apply_crop, compose, crop_transform, transform_points
 from .pose_refit import refit_pose
 

@@ -12,7 +12,7 @@ File: an ``.npz`` (``np.load(..., allow_pickle=False)``) with
 * ``meta``: a JSON string ``{"format": "facepersona-heldout", "version": 1, "template_id",
   "renderer", "landmark_source", "note"}``;
 * ``crops (I, N, S, S, 3)`` uint8 RGB: N frames of each of I identities, cropped as the front
-  end crops (``ml_backend.camera``'s crop camera, S = its ``CROP_SIZE``);
+  end crops (``ml_backend.model.camera``'s crop camera, S = its ``CROP_SIZE``);
 * ``landmarks468 (I, N, 468, 2)`` float32 crop px: what the lift and L_lm see -- FaceMesh's
   (``landmark_source`` "facemesh") or the projected true vertices ("truth");
 * ``landmarks68 (I, N, 68, 2)`` float32 crop px: the true iBUG-68 points (for NME);

@@ -167,7 +167,7 @@ def evaluate_checkpoint(
     (``tools/calibrate_facemesh_lift.py`` run for these nets), else the shipped one."""
     import torch
 
-    from ..lift_calibration import load as load_calibration
+    from ..personalize.lift_calibration import load as load_calibration
     from ..template import SKIN, load
     from .compose import corrected_blendshapes, personal_neutral
     from .loop import load_joint_model

@@ -4,7 +4,7 @@ For every texel of the target's UV layout (rasterised at texel centers, docs/arc
 convention) the covered surface point is mapped into the persona frame with the fitted
 :class:`~ml_backend.transfer.alignment.Similarity`, projected onto the closest point of the
 persona surface (:mod:`.closest`), and the persona maps are sampled bilinearly at that point's
-UV (the same F as ``ml_backend.uvmap``).
+UV (the same F as ``ml_backend.model.uvmap``).
 
 Blend falloff: a texel takes the persona's colour with weight ``w = w_distance * w_border``,
 where ``w_distance`` falls smoothly from 1 to 0 as the distance to the persona surface grows
@@ -33,8 +33,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ..model.uvmap import bilinear_stencil, texel_uv
 from ..progress import ProgressCallback, check_cancel, null_progress
-from ..uvmap import bilinear_stencil, texel_uv
 from .alignment import PointMap
 from .closest import TriangleMeshQuery
 from .mesh_checks import check_triangles
@@ -79,7 +79,7 @@ class SourceSurface:
 
     @classmethod
     def from_persona(cls, persona: object) -> SourceSurface:
-        """From an ``ml_backend.persona.Persona``: its neutral, UVs, static albedo and masked dynamic maps."""
+        """From an ``ml_backend.formats.persona.Persona``: its neutral, UVs, static albedo and masked dynamic maps."""
         names = persona.blendshape_names
         dynamic = {names[i]: masked for i, masked in persona.masked_dynamic().items()}
         return cls(persona.neutral, persona.faces, persona.uv, persona.albedo, dynamic)

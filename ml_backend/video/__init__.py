@@ -6,9 +6,14 @@ Both are imported on first use so ``import ml_backend.video.crops`` stays light.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
-__all__ = ["Analysis", "analyze", "load_analysis"]
+__all__ = ["SAMPLE_VIDEO", "Analysis", "analyze", "load_analysis"]
+
+SAMPLE_VIDEO = Path(__file__).resolve().parents[1] / "assets" / "sample" / "sample_expressions.mp4"
+"""The embedded sample: a synthetic person performing scripted expressions (its truth beside it,
+``sample_expressions.json``)."""
 
 
 def __getattr__(name: str) -> Any:

@@ -29,8 +29,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from ..camera import CROP_SIZE
 from ..errors import FormatError
+from ..model.camera import CROP_SIZE
 
 ANALYSIS_FORMAT = "facepersona.analysis"
 ANALYSIS_VERSION = 2

@@ -2,7 +2,7 @@
 
 :func:`crop_transform` maps 468 MediaPipe landmarks (or the template's projected vertices with
 the same indices) to a similarity transform, source pixels -> crop pixels, for a square crop of
-``ml_backend.camera.CROP_SIZE``:
+``ml_backend.model.camera.CROP_SIZE``:
 
 * **Rotation**: the eye line (right-eye center -> left-eye center) becomes horizontal, pointing
   to +x.  Eye centers are the midpoints of the eye corners (33/133 right, 362/263 left), which
@@ -25,8 +25,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..camera import CROP_SIZE
 from ..errors import InputError
+from ..model.camera import CROP_SIZE
 
 RIGHT_EYE_CORNERS = (33, 133)
 """Subject's right eye: outer, inner corner (MediaPipe indices)."""

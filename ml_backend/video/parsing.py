@@ -1,6 +1,6 @@
 """Image face-parsing maps from dense landmarks: the shared region polygons, rasterized.
 
-The polygons are :func:`ml_backend.parsing_regions.region_polygons` (the same ones the template
+The polygons are :func:`ml_backend.model.parsing_regions.region_polygons` (the same ones the template
 rasterizes in UV space for T), painted in their documented order over landmarks given in crop
 (or any image) pixels.  A pixel gets a region when its center (half-integer coordinates) lies
 inside the polygon.
@@ -11,10 +11,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..camera import CROP_SIZE
 from ..errors import InputError
-from ..parsing_regions import region_polygons
-from ..regions import Region
+from ..model.camera import CROP_SIZE
+from ..model.parsing_regions import region_polygons
+from ..model.regions import Region
 
 SUBPIXEL_BITS = 4
 """Fixed-point fraction bits passed to cv2.fillPoly (1/16 px vertex precision)."""

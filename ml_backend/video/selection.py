@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import CROP_SIZE
+from ..model.camera import CROP_SIZE
 
 DEFAULT_SELECT = 20
 """Frames chosen for personalization when the user does not say."""

@@ -1,4 +1,4 @@
-"""Build the 56 template blendshapes: ARKit's 52 (``ml_backend.arkit.ARKIT_52`` order) + 4 extras.
+"""Build the 56 template blendshapes: ARKit's 52 (``ml_backend.model.arkit.ARKIT_52`` order) + 4 extras.
 
 Each name maps to a builder that returns the displacement ``(V, 3)`` of every vertex.
 Left/Right pairs: only the Left shape is built; the Right one is its exact mirror image
@@ -12,8 +12,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ...arkit import ARKIT_52, mirror_name
 from ...errors import FormatError
+from ...model.arkit import ARKIT_52, mirror_name
 from ..geometry import TemplateGeometry
 from . import eyes, mouth, upper_face
 from .context import RigContext

@@ -3,7 +3,7 @@
 Names are Apple's Swift spellings (``eyeBlinkLeft``); "Left" is the
 subject's left.  ``ARKIT_52`` is in Apple's documented order.  Live Link Face CSVs
 carry the same 52 channels in PascalCase, in their own column order (real captures
-put ``JawRight`` before ``JawLeft``, for example): ``ml_backend.livelink`` writes that
+put ``JawRight`` before ``JawLeft``, for example): ``ml_backend.formats.livelink`` writes that
 order and reads columns by name.
 """
 

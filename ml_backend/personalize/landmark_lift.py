@@ -8,9 +8,9 @@ shape fits to 0.07 px.
 The template's first 468 vertices are the MediaPipe landmarks, so the residuals of N frames seen
 from different head poses triangulate an offset for each of them.  Spread over the UV map, the
 lift is added to D_S's Delta_0^S output (``NetDims.landmark_lift``; ``ml_backend.train.lift`` in
-training, ``ml_backend.personalize`` at run time), and D_S learns the residual; the losses are
+training, ``ml_backend.personalize.feedforward`` at run time), and D_S learns the residual; the losses are
 unchanged and nothing but the 2D landmarks enters (still self-supervised).  FaceMesh's landmarks
-need a calibration first (``ml_backend.lift_calibration``).
+need a calibration first (``ml_backend.personalize.lift_calibration``).
 
 Model, per frame f and vertex v: camera point ``P = A_f (x_fv + d_v) + t_f`` with
 ``A_f = BLENDER_TO_CAMERA R(e_f)``; pixel ``pi(P)``.  Linearised at d = 0 the residual
@@ -28,10 +28,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .camera import BLENDER_TO_CAMERA, project, projection_jacobian
-from .errors import InputError
-from .motion import euler_xyz_to_matrix
-from .uvmap import uv_to_pixel
+from ..errors import InputError
+from ..formats.motion import euler_xyz_to_matrix
+from ..model.camera import BLENDER_TO_CAMERA, project, projection_jacobian
+from ..model.uvmap import uv_to_pixel
 
 LIFT_RIDGE = 0.1
 """lambda as a fraction of one frame's mean J^T J diagonal: the offset along a direction seen by
@@ -70,7 +70,7 @@ def lift_offsets(
     Args:
         points_m: (F, V, 3) unposed model points per frame (template + expression), Blender
             frame, meters: the shape whose misfit is lifted.
-        euler_rad: (F, 3) head rotation per frame (``ml_backend.motion.euler_xyz_to_matrix``).
+        euler_rad: (F, 3) head rotation per frame (``ml_backend.formats.motion.euler_xyz_to_matrix``).
         translation_m: (F, 3) camera-frame translation, meters.
         target_px: (F, V, 2) target landmark pixels of the same vertices.
         k: (3, 3) pinhole intrinsics of the pixel frame.
@@ -155,7 +155,7 @@ def uv_spread_matrix(
     """(size * size, L) float32 normalised Gaussian weights from L landmark uvs to the texels.
 
     ``matrix @ values (L, C)`` is a smooth (Shepard) interpolation of per-landmark values over
-    the UV map (texel rows top to bottom, ``ml_backend.uvmap`` conventions).  Cached (read-only
+    the UV map (texel rows top to bottom, ``ml_backend.model.uvmap`` conventions).  Cached (read-only
     result): every personalize call and training run asks for the same matrix (~30 MB, ~0.2 s).
     """
     uv = np.ascontiguousarray(landmark_uv, np.float64)

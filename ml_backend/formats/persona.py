@@ -27,11 +27,11 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from . import __version__
+from .. import __version__
+from ..errors import FacePersonaError, FormatError, InputError
+from ..model.regions import NUM_REGIONS
 from .dynamic_albedo import DynamicAlbedo
-from .errors import FacePersonaError, FormatError, InputError
 from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
-from .regions import NUM_REGIONS
 
 PERSONA_FORMAT = "facepersona.persona"
 PERSONA_VERSION = 2
@@ -145,7 +145,7 @@ class Persona:
             Wd (a static albedo baked from frames is finer than the net's maps).
         masks: ``(K, h, w)`` float32 UV attention masks ``A_i`` in [0, 1]; Hd and Wd must be
             integer multiples of h and w (masks are upsampled by pixel repetition).
-        vertex_part: optional ``(V,)`` uint8 :class:`~ml_backend.regions.Region` ids.
+        vertex_part: optional ``(V,)`` uint8 :class:`~ml_backend.model.regions.Region` ids.
         face_part: optional ``(F,)`` uint8 Region ids.
         metadata: free JSON data (source, created, frames used, software version...).
         units: always ``"meters"``.
@@ -239,7 +239,7 @@ class Persona:
                 continue
             part = _integer_array(value, np.uint8, attr)
             _check_shape(part, (length,), attr, f"({what}={length},)")
-            _check_range(part, 0, NUM_REGIONS - 1, attr, "values are ml_backend.regions.Region ids")
+            _check_range(part, 0, NUM_REGIONS - 1, attr, "values are ml_backend.model.regions.Region ids")
             put(attr, part)
 
         put("neutral", neutral)
@@ -325,6 +325,30 @@ class Persona:
             change = cv2.resize(change, (width, height), interpolation=cv2.INTER_LINEAR)
         out = np.asarray(self.albedo, np.float32) + change
         return np.clip(out, 0.0, 1.0) if clip else out
+
+
+PERSONA_NAME = "persona.persona"
+"""Default persona file name inside a work directory."""
+
+
+def from_template(template: Any, metadata: Mapping[str, Any]) -> Persona:
+    """The template prior as a persona: its neutral, blendshapes, albedo and masks, no dynamic
+    albedo (``template``: ``ml_backend.template.Template``)."""
+    albedo = np.array(template.albedo, np.float32)
+    return Persona(
+        template_id=template.template_id,
+        blendshape_names=template.names,
+        neutral=np.array(template.neutral, np.float32),
+        blendshapes=np.array(template.blendshapes, np.float32),
+        faces=template.faces,
+        uv=template.uv,
+        albedo=albedo,
+        albedo_dynamic=np.zeros((template.num_blendshapes, *albedo.shape), np.float32),
+        masks=template.masks,
+        vertex_part=template.vertex_part,
+        face_part=template.face_part,
+        metadata=metadata,
+    )
 
 
 # --------------------------------------------------------------------------- saving

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
+from ..runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
 
 ASTRONAUT_FRAMES = 24
 ASTRONAUT_SIZE = (640, 480)
@@ -67,7 +67,7 @@ def astronaut_clip(path: Path, frames: int = ASTRONAUT_FRAMES, seed: int = 0) ->
 
 
 def _track(workdir: Path, persona: Any, models: Path) -> tuple[float, float, int]:
-    from .track import TrackOptions, track_with_report
+    from ..track import TrackOptions, track_with_report
 
     start = time.monotonic()
     motion, report = track_with_report(workdir, persona, TrackOptions(models_dir=models))
@@ -81,11 +81,11 @@ def _sample_truth() -> tuple[Any, np.ndarray, np.ndarray]:
     the sample's identity is the corpus generator's at the seed in ``sample_expressions.json``."""
     import json
 
-    from .demo import SAMPLE_VIDEO
-    from .nets.config import CorpusConfig
-    from .template import SKIN
-    from .template import load as load_template
-    from .train.corpus import make_identity, uv_sampler
+    from ..nets.config import CorpusConfig
+    from ..template import SKIN
+    from ..template import load as load_template
+    from ..train.corpus import make_identity, uv_sampler
+    from ..video import SAMPLE_VIDEO
 
     truth = json.loads(SAMPLE_VIDEO.with_suffix(".json").read_text())
     template = load_template()
@@ -101,7 +101,7 @@ def sample_neutral_error(persona: Any) -> str:
     missing)."""
     try:
         template, neutral, skin = _sample_truth()
-        from .train.table1 import aligned_error_mm
+        from ..train.table1 import aligned_error_mm
     except ImportError as error:
         return f"not measured ({error}; install the training extras)"
     ours = aligned_error_mm(np.asarray(persona.neutral, np.float64), neutral, skin)
@@ -111,10 +111,10 @@ def sample_neutral_error(persona: Any) -> str:
 
 def run_bench(finetune_seconds: float, models: Path | None, video: Path | None) -> list[tuple[str, str]]:
     """Run every measurement; returns the table rows (name, value)."""
-    from .demo import SAMPLE_VIDEO, SELECT_FRAMES
-    from .personalize import personalize
-    from .runtime.nets import MODELS_DIR, has_nets, read_info
-    from .video import analyze
+    from ..personalize.feedforward import personalize
+    from ..runtime.nets import MODELS_DIR, has_nets, read_info
+    from ..video import SAMPLE_VIDEO, analyze
+    from .demo import SELECT_FRAMES
 
     models = models or MODELS_DIR
     video = video or SAMPLE_VIDEO
@@ -143,8 +143,8 @@ def run_bench(finetune_seconds: float, models: Path | None, video: Path | None) 
             rows.append(("persona neutral vs the sample's true face", sample_neutral_error(persona)))
         track_models = models
         if finetune_seconds > 0:
-            from .finetune import FinetuneOptions, finetune
-            from .persona import load as load_persona
+            from ..formats.persona import load as load_persona
+            from ..personalize.finetune import FinetuneOptions, finetune
 
             result = finetune(
                 root / "work",
@@ -264,7 +264,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run_expressions(args: argparse.Namespace) -> int:
     import json
 
-    from .track import expression_bench
+    from ..track import expression_bench
 
     results, summary = expression_bench.run(args.set, args.mesh_model, args.identities)
     sample = None if args.no_sample else expression_bench.sample_correlations()
@@ -281,7 +281,7 @@ def _run_expressions(args: argparse.Namespace) -> int:
 
 
 def _run_real(args: argparse.Namespace) -> int:
-    from .track import real_clip_bench
+    from ..track import real_clip_bench
 
     results = real_clip_bench.run(args.clips, args.labels, args.work)
     print(f"{len(results)} real clips; {machine()}")
@@ -290,7 +290,7 @@ def _run_real(args: argparse.Namespace) -> int:
 
 
 def _run_texture(args: argparse.Namespace) -> int:
-    from .texture import texture_bench
+    from ..texture import texture_bench
 
     print(f"texture from frames; {machine()}")
     if args.set.exists():

@@ -1,6 +1,6 @@
 """The personalized face model, eq. 1 (shape) and eq. 2 (albedo), in numpy (no torch, no bpy).
 
-Inference twin of :mod:`ml_backend.facemodel`; same equations, channel-last arrays as
+Inference twin of :mod:`ml_backend.model.facemodel`; same equations, channel-last arrays as
 everywhere in the engine (UV maps ``(H, W, C)``, docs/architecture.md).
 
 Shapes: V vertices, K blendshapes (56 in the paper), UV maps H x W.
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .uvmap import sample_uv_map
 
 

@@ -1,8 +1,8 @@
-"""``personalize``: ModelNet on onnxruntime over N frames -> a :class:`~ml_backend.persona.Persona`.
+"""``personalize``: ModelNet on onnxruntime over N frames -> a :class:`~ml_backend.formats.persona.Persona`.
 
 The paper's test phase (section 3.3): the encoder runs on each selected crop, the features
 are averaged over the N frames (any N >= 1), the decoders give the UV corrections, and F
-(``ml_backend.uvmap``) plus eq. 1 / eq. 2 (``ml_backend.facemodel_np``) turn them into a
+(``ml_backend.model.uvmap``) plus eq. 1 / eq. 2 (``ml_backend.model.facemodel_np``) turn them into a
 personalized neutral ``S_0 + F(Delta_0^S)``, K absolute blendshapes ``S_i + F(A_i Delta_i^S)
 + F(Delta_0^S)`` (linear-rig form), a static albedo and K dynamic albedo corrections.
 
@@ -20,21 +20,21 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .camera import CROP_SIZE, intrinsics
-from .errors import FormatError, InputError, NoFaceError
-from .facemodel_np import personalized_blendshapes
+from .. import __version__
+from ..errors import FormatError, InputError, NoFaceError
+from ..formats.persona import Persona, from_template
+from ..model.camera import CROP_SIZE, intrinsics
+from ..model.facemodel_np import personalized_blendshapes
+from ..model.uvmap import sample_uv_map
+from ..progress import ProgressCallback, null_progress, sub_progress
+from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
+from ..template import SKIN, Template
+from ..template import load as load_template
+from ..template.labels import MOUTH_INTERIOR
+from ..track.refine import refit_rigid
 from .landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
 from .lift_calibration import RECALIBRATE_HINT, LiftCalibration
 from .lift_calibration import load as load_calibration
-from .persona import Persona
-from .progress import ProgressCallback, null_progress, sub_progress
-from .runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
-from .template import SKIN, Template
-from .template import load as load_template
-from .template.labels import MOUTH_INTERIOR
-from .track.refine import refit_rigid
-from .uvmap import sample_uv_map
 
 LOG = logging.getLogger(__name__)
 
@@ -46,8 +46,6 @@ TEXTURE_PROGRESS_START = 0.6
 """Share of ``personalize``'s progress bar before the texture bake starts."""
 LIP_GAP_TOLERANCE_M = 0.0002
 """The neutral's inner lips may part this much more than the template's before they are closed."""
-PERSONA_NAME = "persona.persona"
-"""Default persona file name inside a work directory."""
 
 
 def usable_positions(analysis: Any, frames: Sequence[int] | None) -> np.ndarray:
@@ -86,9 +84,9 @@ def closed_neutral_lips(
     that from identity and parts the neutral's lips by 0.5-1 mm (the template's gap is 0.3 mm),
     so the mouth interior shows on a neutral face.  A neutral mouth is closed.
     """
-    from .template.lip_seal import seal_lips
-    from .template.skin import MOUTH_INNER_LEFT, MOUTH_INNER_RIGHT, UPPER_INNER_LIP_MID, split_contour
-    from .template.topology import boundary_loops
+    from ..template.lip_seal import seal_lips
+    from ..template.skin import MOUTH_INNER_LEFT, MOUTH_INNER_RIGHT, UPPER_INNER_LIP_MID, split_contour
+    from ..template.topology import boundary_loops
 
     ids = template.landmarks468
     skin_faces = np.asarray(template.faces)[np.asarray(template.face_part) == SKIN]
@@ -106,8 +104,8 @@ def closed_neutral_lips(
 
 def _opening_loops(template: Template) -> tuple[np.ndarray, list[np.ndarray]]:
     """The skin's inner-lip loop and its two eye loops (ordered as ``template.eye_centers``)."""
-    from .template.skin import UPPER_INNER_LIP_MID
-    from .template.topology import boundary_loops
+    from ..template.skin import UPPER_INNER_LIP_MID
+    from ..template.topology import boundary_loops
 
     skin_faces = np.asarray(template.faces)[np.asarray(template.face_part) == SKIN]
     loops = boundary_loops(skin_faces)
@@ -146,32 +144,24 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
     """
     k = template.num_blendshapes
     if output is None:
-        neutral, blendshapes = np.array(template.neutral), np.array(template.blendshapes)
-        albedo = np.array(template.albedo)
-        dynamic = np.zeros((k, *albedo.shape), np.float32)
-    else:
-        if (
-            output.shape_blendshapes.shape[0] != k
-            or output.shape_identity.shape[:2] != template.masks.shape[1:]
-        ):
-            raise InputError(
-                f"ModelNet outputs {output.shape_blendshapes.shape} do not match the template "
-                f"({k} blendshapes, UV {template.masks.shape[1:]}); use nets exported for this template"
-            )
-        identity = sample_uv_map(output.shape_identity, template.uv)
-        u = output.shape_identity.shape[0]
-        stacked = output.shape_blendshapes.transpose(1, 2, 0, 3).reshape(u, u, k * 3)
-        local = sample_uv_map(stacked, template.uv).reshape(-1, k, 3).transpose(1, 0, 2)
-        neutral, blendshapes = personalized_blendshapes(
-            template.neutral, template.blendshapes, identity, local
+        return from_template(template, metadata)
+    if output.shape_blendshapes.shape[0] != k or output.shape_identity.shape[:2] != template.masks.shape[1:]:
+        raise InputError(
+            f"ModelNet outputs {output.shape_blendshapes.shape} do not match the template "
+            f"({k} blendshapes, UV {template.masks.shape[1:]}); use nets exported for this template"
         )
-        neutral, blendshapes = closed_neutral_lips(template, neutral, blendshapes)
-        neutral, blendshapes = parts_follow_their_openings(template, neutral, blendshapes)
-        albedo = np.clip(output.albedo, 0.0, 1.0)
-        masks = template.masks[..., None]
-        safe = np.where(masks > MASK_DIVIDE_FLOOR, masks, 1.0)
-        dynamic = np.where(masks > MASK_DIVIDE_FLOOR, output.albedo_dynamic / safe, 0.0)
-        dynamic = np.clip(dynamic, -1.0, 1.0).astype(np.float32)
+    identity = sample_uv_map(output.shape_identity, template.uv)
+    u = output.shape_identity.shape[0]
+    stacked = output.shape_blendshapes.transpose(1, 2, 0, 3).reshape(u, u, k * 3)
+    local = sample_uv_map(stacked, template.uv).reshape(-1, k, 3).transpose(1, 0, 2)
+    neutral, blendshapes = personalized_blendshapes(template.neutral, template.blendshapes, identity, local)
+    neutral, blendshapes = closed_neutral_lips(template, neutral, blendshapes)
+    neutral, blendshapes = parts_follow_their_openings(template, neutral, blendshapes)
+    albedo = np.clip(output.albedo, 0.0, 1.0)
+    masks = template.masks[..., None]
+    safe = np.where(masks > MASK_DIVIDE_FLOOR, masks, 1.0)
+    dynamic = np.where(masks > MASK_DIVIDE_FLOOR, output.albedo_dynamic / safe, 0.0)
+    dynamic = np.clip(dynamic, -1.0, 1.0).astype(np.float32)
     return Persona(
         template_id=template.template_id,
         blendshape_names=template.names,
@@ -191,7 +181,7 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
 def raw_lift_offsets(
     template: Template, nets: FaceNets, images: np.ndarray, crop_landmarks: np.ndarray
 ) -> np.ndarray:
-    """The uncalibrated landmark lift (``ml_backend.landmark_lift``) of N frames, (468, 3) meters.
+    """The uncalibrated landmark lift (``ml_backend.personalize.landmark_lift``) of N frames, (468, 3) meters.
 
     TrackNet gives each frame's expression and starting pose; the template with that expression
     is refitted and lifted against the frames' FaceMesh landmarks, as in training
@@ -200,7 +190,7 @@ def raw_lift_offsets(
     Args:
         template: the prior; nets: the models folder's nets.
         images: (N, 3, P, P) net inputs; crop_landmarks: (N, 468, 2) the same crops' FaceMesh
-            landmarks in crop pixels (``ml_backend.camera.CROP_SIZE``).
+            landmarks in crop pixels (``ml_backend.model.camera.CROP_SIZE``).
     """
     if crop_landmarks.shape != (len(images), len(template.landmarks468), 2):
         raise InputError(
@@ -222,7 +212,7 @@ def identity_lift_uv(
     crop_landmarks: np.ndarray,
     calibration: LiftCalibration,
 ) -> np.ndarray:
-    """:func:`raw_lift_offsets` corrected for FaceMesh (``ml_backend.lift_calibration``), as a
+    """:func:`raw_lift_offsets` corrected for FaceMesh (``ml_backend.personalize.lift_calibration``), as a
     (U, U, 3) UV map in meters."""
     if calibration.template_id != template.template_id:
         raise FormatError(
@@ -259,7 +249,7 @@ def personalize(
         texture: "frames" (default): the static albedo is baked from the chosen frames
             (``ml_backend.texture``, ``texture_size`` texels square); "model": the net's albedo.
     """
-    from .texture.persona_texture import TEXTURE_SIZES, TEXTURE_SOURCES
+    from ..texture.persona_texture import TEXTURE_SIZES, TEXTURE_SOURCES
 
     if texture not in TEXTURE_SOURCES:
         raise InputError(f"texture must be one of {TEXTURE_SOURCES}, got {texture!r}")
@@ -271,7 +261,7 @@ def personalize(
         workdir, frames, sub_progress(progress, 0.0, model_share), models_dir, threads, lift_calibration
     )
     if texture == "frames":
-        from .texture.persona_texture import with_texture_from_frames
+        from ..texture.persona_texture import with_texture_from_frames
 
         bake_progress = sub_progress(progress, model_share, 1.0)
         persona = with_texture_from_frames(workdir, persona, size=texture_size, progress=bake_progress)
@@ -287,7 +277,7 @@ def _personalize_model(
     lift_calibration: LiftCalibration | None,
 ) -> Persona:
     """:func:`personalize` up to the net's albedo (the shape, blendshapes and maps of ModelNet)."""
-    from .video import load_analysis
+    from ..video import load_analysis
 
     progress = progress or null_progress
     analysis = load_analysis(workdir)

@@ -1,4 +1,4 @@
-"""Import and export of Live Link Face CSV takes (Epic's iPhone app) as :class:`~ml_backend.motion.Motion`.
+"""Import and export of Live Link Face CSV takes (Epic's iPhone app) as :class:`~ml_backend.formats.motion.Motion`.
 
 Layout of a take, as written by the app (header row of real captures, reproduced by
 several open importers, e.g. the PyLiveLinkFace-based Blender add-ons)::
@@ -35,8 +35,8 @@ from typing import BinaryIO
 
 import numpy as np
 
-from .arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
-from .errors import FacePersonaError, FormatError, InputError
+from ..errors import FacePersonaError, FormatError, InputError
+from ..model.arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
 from .motion import SH_COEFFS, Motion
 from .npzio import atomic_write
 

@@ -1,8 +1,8 @@
-"""Torch versions of F and its inverse (:mod:`ml_backend.uvmap`), differentiable.
+"""Torch versions of F and its inverse (:mod:`ml_backend.model.uvmap`), differentiable.
 
 torch is imported inside each function, so importing this module costs nothing without it.
-Both functions take the index arrays that :func:`ml_backend.uvmap.bilinear_stencil` and
-:func:`ml_backend.uvmap.build_uv_operator` precompute once per mesh.
+Both functions take the index arrays that :func:`ml_backend.model.uvmap.bilinear_stencil` and
+:func:`ml_backend.model.uvmap.build_uv_operator` precompute once per mesh.
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import FormatError
+from ..errors import FormatError
 from .regions import Region
 
 TOPOLOGY_ASSET = "mediapipe_topology.json"

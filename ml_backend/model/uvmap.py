@@ -6,7 +6,7 @@ at uv = ((c + 0.5) / W, 1 - (r + 0.5) / H).
 
 * F, :func:`sample_uv_map`: bilinear interpolation of the four texels around each vertex's
   uv, clamped at the map border.  :func:`bilinear_stencil` returns the (V, 4) texel indices
-  and weights so torch code (:mod:`ml_backend.uvmap_torch`) applies the same F with autograd.
+  and weights so torch code (:mod:`ml_backend.model.uvmap_torch`) applies the same F with autograd.
 * Inverse, :func:`vertices_to_uv_map`: rasterize the UV triangles at texel centers with
   barycentric interpolation of vertex values, then dilate into the gutters (each empty texel
   next to filled ones takes their mean, :data:`DEFAULT_DILATION_PX` rings), so bilinear
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 DEFAULT_DILATION_PX = 3
 BARYCENTRIC_EPSILON = 1e-9

@@ -15,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .errors import MissingDependencyError
+from ..errors import MissingDependencyError
 
 BLENDER_VERBS = {
     "blend": "write a .blend: persona object, shape keys, dynamic-albedo material, animation",
@@ -26,7 +26,7 @@ ADDON_PACKAGE = "facepersona_addon"
 
 def addon_root() -> Path:
     """The folder that holds ``facepersona_addon`` next to this engine (a source checkout)."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     if not (root / ADDON_PACKAGE / "batch.py").is_file():
         raise MissingDependencyError(
             f"{ADDON_PACKAGE} is not next to the engine at {root}; inside Blender run "

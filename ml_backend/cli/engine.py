@@ -14,8 +14,8 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import InputError
-from .progress import JsonLinesProgress, ProgressCallback, TerminalBar
+from ..errors import InputError
+from ..progress import JsonLinesProgress, ProgressCallback, TerminalBar
 
 MOTION_NAME = "motion.npz"
 """Default motion file inside a work directory."""
@@ -74,9 +74,9 @@ def parse_frames(text: str | None) -> list[int] | None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``personalize``, ``track`` and ``export-motion``."""
-    from .runtime.nets import MODELS_DIR
-    from .texture.persona_texture import DEFAULT_TEXTURE_SIZE, TEXTURE_SIZES, TEXTURE_SOURCES
-    from .track import OneEuroSettings, TrackOptions
+    from ..runtime.nets import MODELS_DIR
+    from ..texture.persona_texture import DEFAULT_TEXTURE_SIZE, TEXTURE_SIZES, TEXTURE_SOURCES
+    from ..track import OneEuroSettings, TrackOptions
 
     p = subparsers.add_parser(
         "personalize",
@@ -167,8 +167,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_personalize(args: argparse.Namespace) -> int:
-    from . import persona as persona_format
-    from .personalize import PERSONA_NAME, personalize
+    from ..formats import persona as persona_format
+    from ..formats.persona import PERSONA_NAME
+    from ..personalize.feedforward import personalize
 
     progress = progress_for(args, "personalize")
     result = personalize(
@@ -217,10 +218,10 @@ def parse_neutral(text: str | None) -> int | str | None:
 
 
 def run_track(args: argparse.Namespace) -> int:
-    from . import livelink
-    from . import motion as motion_format
-    from .persona import load as load_persona
-    from .track import OneEuroSettings, TrackOptions, track_with_report
+    from ..formats import livelink
+    from ..formats import motion as motion_format
+    from ..formats.persona import load as load_persona
+    from ..track import OneEuroSettings, TrackOptions, track_with_report
 
     options = TrackOptions(
         smoothing=OneEuroSettings(min_cutoff_hz=args.min_cutoff, beta=args.beta),
@@ -276,9 +277,9 @@ def run_export(args: argparse.Namespace) -> int:
 
 def export_csv(motion_path: Path, csv_path: Path, start_frame: int = 0) -> list[str]:
     """Motion file -> Live Link Face CSV; raises when no channel is an ARKit name."""
-    from . import livelink
-    from .arkit import ARKIT_52
-    from .motion import load as load_motion
+    from ..formats import livelink
+    from ..formats.motion import load as load_motion
+    from ..model.arkit import ARKIT_52
 
     motion = load_motion(motion_path)
     known = {name.lower() for name in ARKIT_52}
@@ -296,9 +297,9 @@ def export_obj(persona_path: Path, obj_path: Path, blendshapes: bool) -> list[st
     import cv2
     import numpy as np
 
-    from .persona import load as load_persona
-    from .template.obj import write_obj
-    from .video.cache import write_json_atomic
+    from ..formats.persona import load as load_persona
+    from ..template.obj import write_obj
+    from ..video.cache import write_json_atomic
 
     persona = load_persona(persona_path)
     write_obj(

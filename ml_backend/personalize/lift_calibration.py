@@ -30,13 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FormatError
-from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
+from ..errors import FormatError
+from ..formats.npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
 
 CALIBRATION_FORMAT = "facepersona.facemesh_lift"
 CALIBRATION_VERSION = 2
 """2: bias and gain per number of frames (``frames``, ``gains``); 1: one ``gain``."""
-DEFAULT_PATH = Path(__file__).resolve().parent / "assets" / "facemesh_lift.npz"
+DEFAULT_PATH = Path(__file__).resolve().parents[1] / "assets" / "facemesh_lift.npz"
 LANDMARKS = 468
 RECALIBRATE_HINT = "re-run `python tools/calibrate_facemesh_lift.py`"
 

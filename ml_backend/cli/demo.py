@@ -25,20 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .progress import ProgressCallback, TerminalBar, sub_progress
+from ..errors import InputError
+from ..progress import ProgressCallback, TerminalBar, sub_progress
+from ..video import SAMPLE_VIDEO
+from .preview import PANEL_PX, render_reconstruction, write_preview
 
 LOG = logging.getLogger(__name__)
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SAMPLE_VIDEO = Path(__file__).resolve().parent / "assets" / "sample" / "sample_expressions.mp4"
+REPO_ROOT = Path(__file__).resolve().parents[2]
 SAMPLE_RIG = REPO_ROOT / "sample_rigs" / "stylized_head.blend"
 RIG_RENDER_TOOL = REPO_ROOT / "tools" / "render_rig_frames.py"
 SELECT_FRAMES = 16
 """Frames chosen for personalization (the issue's fine-tuning target: 16 frames)."""
-PANEL_PX = 320
-BACKGROUND = 0.33
-"""Gray of the reconstruction panel's background."""
 DEFAULT_FINETUNE_S = 150.0
 """Fine-tuning budget inside the demo's 10 minutes."""
 
@@ -50,38 +48,6 @@ def _say(lines: list[str], text: str) -> None:
 
 def _timed(times: dict[str, float], name: str, start: float) -> None:
     times[name] = round(time.monotonic() - start, 2)
-
-
-def render_reconstruction(persona: Any, motion: Any, indices: np.ndarray, size: int) -> list[np.ndarray]:
-    """The persona performing ``motion`` frames ``indices``, rendered by the project's renderer.
-
-    Returns RGB uint8 ``(size, size, 3)`` panels; the head is centered (translation dropped).
-    """
-    import cv2
-    import torch
-
-    from .camera import DEFAULT_DISTANCE_M
-    from .render.pose import pose_to_camera
-    from .render.renderer import FaceRenderer
-
-    renderer = FaceRenderer(persona.faces, persona.uv, size_px=size)
-    panels = []
-    for i in indices:
-        w = motion.weights[i]
-        shape = torch.from_numpy(persona.evaluate(w)[None].astype(np.float32))
-        euler = torch.from_numpy(motion.rotation[i][None].astype(np.float32))
-        t = torch.tensor([[0.0, 0.0, DEFAULT_DISTANCE_M]])
-        albedo = torch.from_numpy(persona.albedo_at(w)).permute(2, 0, 1)[None].float()
-        with torch.no_grad():
-            out = renderer(
-                pose_to_camera(shape, euler, t),
-                albedo,
-                torch.from_numpy(motion.sh[i][None].astype(np.float32)),
-                background=torch.full((1, 3, size, size), BACKGROUND),
-            )
-        image = out.image[0].clamp(0, 1).permute(1, 2, 0).numpy()
-        panels.append(cv2.resize((image * 255 + 0.5).astype(np.uint8), (PANEL_PX, PANEL_PX)))
-    return panels
 
 
 def render_rig(blend: Path, frames: np.ndarray, fps: float, out_dir: Path) -> list[np.ndarray]:
@@ -114,36 +80,6 @@ def render_rig(blend: Path, frames: np.ndarray, fps: float, out_dir: Path) -> li
     return panels
 
 
-def write_preview(path: Path, columns: list[list[np.ndarray]], labels: list[str], fps: float) -> Path:
-    """Side-by-side mp4 of equally long panel lists, each column labelled."""
-    import cv2
-
-    count = len(columns[0])
-    width = PANEL_PX * len(columns)
-    tmp = path.with_name(path.stem + ".tmp.mp4")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, PANEL_PX))
-    if not writer.isOpened():
-        raise InputError("OpenCV cannot write mp4v video here; the preview frames could not be encoded")
-    for t in range(count):
-        row = np.hstack([column[t] for column in columns])
-        bgr = cv2.cvtColor(row, cv2.COLOR_RGB2BGR)
-        for c, label in enumerate(labels):
-            cv2.putText(
-                bgr,
-                label,
-                (c * PANEL_PX + 8, 20),
-                cv2.FONT_HERSHEY_SIMPLEX,
-                0.5,
-                (240, 240, 240),
-                1,
-                cv2.LINE_AA,
-            )
-        writer.write(bgr)
-    writer.release()
-    tmp.replace(path)
-    return path
-
-
 def run_demo(
     out: Path,
     *,
@@ -153,14 +89,14 @@ def run_demo(
     progress: ProgressCallback | None = None,
 ) -> dict[str, Any]:
     """Run the whole demo into ``out``; returns the report (also written to ``out/demo_report.json``)."""
-    from . import livelink
-    from . import motion as motion_format
-    from . import persona as persona_format
+    from ..formats import livelink
+    from ..formats import motion as motion_format
+    from ..formats import persona as persona_format
+    from ..personalize.feedforward import personalize
+    from ..runtime.nets import MODELS_DIR, has_nets, read_info
+    from ..track import TrackOptions, track_with_report
+    from ..video import analyze
     from .blender_bridge import run_in_blender
-    from .personalize import personalize
-    from .runtime.nets import MODELS_DIR, has_nets, read_info
-    from .track import TrackOptions, track_with_report
-    from .video import analyze
 
     progress = progress or TerminalBar("demo")
     models_dir = models_dir or MODELS_DIR
@@ -207,7 +143,7 @@ def run_demo(
     finetune_report: dict[str, Any] | None = None
     if finetune_seconds > 0:
         try:
-            from .finetune import FinetuneOptions, finetune
+            from ..personalize.finetune import FinetuneOptions, finetune
         except ImportError as error:  # pragma: no cover - torch missing
             _say(said, f"fine-tuning skipped: {error} (install the [train] extras)")
         else:
@@ -291,8 +227,8 @@ def run_demo(
     progress(0.8, "rendering the preview")
 
     start = time.monotonic()
+    from ..template import load as load_template
     from .preview import annotated_input, source_panels
-    from .template import load as load_template
 
     positions = np.arange(0, motion.num_frames, max(1, preview_step))
     frames = motion.frames[positions]
@@ -360,10 +296,10 @@ def _astronaut(out: Path, models_dir: Path, motion_path: Path) -> dict[str, str]
     import cv2
     import skimage.data
 
-    from . import persona as persona_format
+    from ..formats import persona as persona_format
+    from ..personalize.feedforward import personalize
+    from ..video import analyze
     from .blender_bridge import run_in_blender
-    from .personalize import personalize
-    from .video import analyze
 
     photo = out / "astronaut.png"
     cv2.imwrite(str(photo), cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR))

@@ -19,10 +19,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from .errors import FormatError
-from .nets.modelnet import ModelNet
-from .nets.tracknet import TrackNet
-from .runtime.nets import TRACK_OUTPUTS, FaceNets
+from ..errors import FormatError
+from ..nets.modelnet import ModelNet
+from ..nets.tracknet import TrackNet
+from ..runtime.nets import TRACK_OUTPUTS, FaceNets
 
 PARITY_ATOL = 1e-3
 """Largest tolerated |torch - onnxruntime| after loading (float32 reassociation is ~1e-5)."""

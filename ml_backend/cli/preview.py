@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 LANDMARK_COLOR = (80, 230, 120)
 """RGB of the drawn landmarks."""
@@ -24,17 +24,21 @@ TEXT_COLOR = (240, 240, 240)
 SHOWN_CHANNELS = 3
 """How many of the frame's strongest channels are written under the render."""
 MOTION_NAME = "motion.npz"
+PANEL_PX = 320
+"""Side of each preview panel, px."""
+BACKGROUND = 0.33
+"""Gray of the reconstruction panel's background."""
 
 
 def _motion_for(workdir: Path, persona: Any, motion_path: Path | None) -> Any:
     """The motion to show: ``motion_path`` (a motion ``.npz`` or a Live Link ``.csv`` take, its
     channels matched to the persona's by name), else ``WORKDIR/motion.npz``, else tracked now."""
-    from .motion import load as load_motion
-    from .track import track
+    from ..formats.motion import load as load_motion
+    from ..track import track
 
     path = motion_path or workdir / MOTION_NAME
     if path.suffix.lower() == ".csv":
-        from . import livelink
+        from ..formats import livelink
 
         return on_channels(livelink.read_csv(path), persona.blendshape_names)
     if path.exists():
@@ -58,8 +62,8 @@ def on_channels(motion: Any, names: tuple[str, ...]) -> Any:
 def source_panels(analysis: Any, frames: np.ndarray, panel_px: int) -> dict[int, np.ndarray]:
     """Source frames ``frames`` of the analyzed input as RGB ``(panel_px, panel_px, 3)``
     letterboxed squares (any input ``analyze`` reads: video, image folder, image)."""
-    from .video.frames import parse_frame_spec
-    from .video.sources import open_source
+    from ..video.frames import parse_frame_spec
+    from ..video.sources import open_source
 
     wanted = {int(f) for f in frames}
     source = open_source(Path(analysis.manifest["key"]["input"]["path"]))
@@ -89,7 +93,7 @@ def annotated_input(
     with the persona's 468 landmarks drawn where the motion's head pose projects them."""
     import cv2
 
-    from .track.pose import project_source
+    from ..track.pose import project_source
 
     width, height = analysis.source_size
     side = max(width, height)
@@ -118,11 +122,11 @@ def write_tracking_preview(
     workdir: str | Path, out: str | Path, motion_path: Path | None = None, step: int = 1
 ) -> Path:
     """Write the preview of ``workdir`` to ``out`` (every ``step``-th tracked frame); returns ``out``."""
-    from .demo import PANEL_PX, render_reconstruction, write_preview
-    from .persona import load as load_persona
-    from .personalize import PERSONA_NAME, personalize
-    from .template import load as load_template
-    from .video import load_analysis
+    from ..formats.persona import PERSONA_NAME
+    from ..formats.persona import load as load_persona
+    from ..personalize.feedforward import personalize
+    from ..template import load as load_template
+    from ..video import load_analysis
 
     workdir, out = Path(workdir), Path(out)
     if step < 1:
@@ -146,6 +150,68 @@ def write_tracking_preview(
     renders = [caption(p, motion, int(r)) for p, r in zip(renders, rows, strict=True)]
     out.parent.mkdir(parents=True, exist_ok=True)
     return write_preview(out, [inputs, renders], ["input + tracked landmarks", "persona"], motion.fps / step)
+
+
+def render_reconstruction(persona: Any, motion: Any, indices: np.ndarray, size: int) -> list[np.ndarray]:
+    """The persona performing ``motion`` frames ``indices``, rendered by the project's renderer.
+
+    Returns RGB uint8 ``(size, size, 3)`` panels; the head is centered (translation dropped).
+    """
+    import cv2
+    import torch
+
+    from ..model.camera import DEFAULT_DISTANCE_M
+    from ..render.pose import pose_to_camera
+    from ..render.renderer import FaceRenderer
+
+    renderer = FaceRenderer(persona.faces, persona.uv, size_px=size)
+    panels = []
+    for i in indices:
+        w = motion.weights[i]
+        shape = torch.from_numpy(persona.evaluate(w)[None].astype(np.float32))
+        euler = torch.from_numpy(motion.rotation[i][None].astype(np.float32))
+        t = torch.tensor([[0.0, 0.0, DEFAULT_DISTANCE_M]])
+        albedo = torch.from_numpy(persona.albedo_at(w)).permute(2, 0, 1)[None].float()
+        with torch.no_grad():
+            out = renderer(
+                pose_to_camera(shape, euler, t),
+                albedo,
+                torch.from_numpy(motion.sh[i][None].astype(np.float32)),
+                background=torch.full((1, 3, size, size), BACKGROUND),
+            )
+        image = out.image[0].clamp(0, 1).permute(1, 2, 0).numpy()
+        panels.append(cv2.resize((image * 255 + 0.5).astype(np.uint8), (PANEL_PX, PANEL_PX)))
+    return panels
+
+
+def write_preview(path: Path, columns: list[list[np.ndarray]], labels: list[str], fps: float) -> Path:
+    """Side-by-side mp4 of equally long panel lists, each column labelled."""
+    import cv2
+
+    count = len(columns[0])
+    width = PANEL_PX * len(columns)
+    tmp = path.with_name(path.stem + ".tmp.mp4")
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, PANEL_PX))
+    if not writer.isOpened():
+        raise InputError("OpenCV cannot write mp4v video here; the preview frames could not be encoded")
+    for t in range(count):
+        row = np.hstack([column[t] for column in columns])
+        bgr = cv2.cvtColor(row, cv2.COLOR_RGB2BGR)
+        for c, label in enumerate(labels):
+            cv2.putText(
+                bgr,
+                label,
+                (c * PANEL_PX + 8, 20),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.5,
+                (240, 240, 240),
+                1,
+                cv2.LINE_AA,
+            )
+        writer.write(bgr)
+    writer.release()
+    tmp.replace(path)
+    return path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -25,7 +25,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from .errors import FacePersonaError, FormatError, InputError
+from ..errors import FacePersonaError, FormatError, InputError
 from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
 
 MOTION_FORMAT = "facepersona.motion"

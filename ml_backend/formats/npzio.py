@@ -24,7 +24,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from .errors import FormatError, InputError
+from ..errors import FormatError, InputError
 
 MAX_MEMBER_BYTES = 1 << 32
 """Largest array member accepted (4 GiB): guards against forged sizes in a damaged file."""

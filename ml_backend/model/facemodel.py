@@ -1,9 +1,9 @@
 """The personalized face model, eq. 1 (shape) and eq. 2 (albedo), batched in torch (training).
 
 torch is imported at the top: only training code imports this module (inference uses
-:mod:`ml_backend.facemodel_np`, which computes the same equations).  UV maps here are
+:mod:`ml_backend.model.facemodel_np`, which computes the same equations).  UV maps here are
 channel-first like network outputs: corrections ``(3, H, W)`` / ``(K, 3, H, W)``, masks
-``(K, H, W)``; weights ``(B, K)``.  Units as in :mod:`ml_backend.facemodel_np`.
+``(K, H, W)``; weights ``(B, K)``.  Units as in :mod:`ml_backend.model.facemodel_np`.
 
 A batch holds frames of one identity (the paper's mini-batch of N images of one person):
 identity quantities have no batch dimension and are sampled from UV space by F once, then
@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .errors import InputError
-from .template import Template
+from ..errors import InputError
+from ..template import Template
 from .uvmap_torch import sample_uv_map_torch
 
 

@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import FormatError, InputError, NoFaceError
-from .nets.config import EQ5_AT_TRACKNET_POSE
-from .progress import ProgressCallback, check_cancel, null_progress
-from .runtime.nets import MODELS_DIR, has_nets
+from ..errors import FormatError, InputError, NoFaceError
+from ..nets.config import EQ5_AT_TRACKNET_POSE
+from ..progress import ProgressCallback, check_cancel, null_progress
+from ..runtime.nets import MODELS_DIR, has_nets
 
 LOG = logging.getLogger(__name__)
 
@@ -117,8 +117,8 @@ def _person_lift(joint: Any, body: _FrozenBody, train: dict[str, Any]) -> Any:
     reported NME stays comparable."""
     import torch
 
+    from ..train.lift import debias_landmarks
     from .lift_calibration import load as load_calibration
-    from .train.lift import debias_landmarks
 
     body.tracknet_bank.index = torch.arange(len(train["images"]))
     with torch.no_grad():
@@ -147,8 +147,8 @@ def _targets(analysis: Any, positions: np.ndarray, image_px: int) -> dict[str, A
     import cv2
     import torch
 
-    from .regions import NUM_REGIONS
-    from .runtime.nets import prepare_images
+    from ..model.regions import NUM_REGIONS
+    from ..runtime.nets import prepare_images
 
     scale = image_px / analysis.crops.shape[1]
     images = prepare_images(np.asarray(analysis.crops[positions]), image_px)
@@ -190,7 +190,7 @@ class _FrozenBody:
         import torch
         from torch import nn
 
-        from .nets.modelnet import IMAGE_CENTER
+        from ..nets.modelnet import IMAGE_CENTER
 
         class Bank(nn.Module):
             def __init__(self, features: torch.Tensor) -> None:
@@ -274,7 +274,7 @@ def evaluate(joint: Any, body: _FrozenBody, held: dict[str, Any], held_index: np
     """
     import torch
 
-    from .train import losses
+    from ..train import losses
 
     body.tracknet_bank.index = torch.as_tensor(held_index)
     with torch.no_grad():
@@ -289,19 +289,19 @@ def evaluate(joint: Any, body: _FrozenBody, held: dict[str, Any], held_index: np
 
 def _build(options: FinetuneOptions, template: Any) -> tuple[Any, Any, Any, str]:
     """Config + nets, filled from the checkpoint, the ONNX files or (said plainly) fresh."""
-    from .nets.config import TrainingConfig
-    from .train.loop import build_nets
+    from ..nets.config import TrainingConfig
+    from ..train.loop import build_nets
 
     if options.checkpoint is not None:
-        from .train.checkpoint import load_checkpoint, read_metadata
+        from ..train.checkpoint import load_checkpoint, read_metadata
 
         config, _ = read_metadata(Path(options.checkpoint))
         modelnet, tracknet = build_nets(config, template)
         load_checkpoint(Path(options.checkpoint), config, modelnet, tracknet, None)
         return config, modelnet, tracknet, f"training checkpoint {options.checkpoint}"
     if has_nets(options.models_dir):
+        from ..runtime.nets import FaceNets
         from .finetune_weights import load_onnx_weights
-        from .runtime.nets import FaceNets
 
         nets = FaceNets(options.models_dir, 1)
         meta = json.loads((Path(options.models_dir) / "facepersona_nets.json").read_text())
@@ -317,7 +317,7 @@ def _build(options: FinetuneOptions, template: Any) -> tuple[Any, Any, Any, str]
 def _base_steps(options: FinetuneOptions) -> int:
     """Training steps of the starting nets (0 for fresh nets or a record without steps)."""
     if options.checkpoint is None and has_nets(options.models_dir):
-        from .runtime.nets import read_info
+        from ..runtime.nets import read_info
 
         steps = read_info(options.models_dir).training.get("steps", 0)
         return int(steps) if isinstance(steps, int | float) else 0
@@ -343,12 +343,12 @@ def finetune(
     """
     import torch
 
-    from .personalize import personalize as run_personalize
-    from .personalize import usable_positions
-    from .train import losses
-    from .train.compose import FaceModelTensors, JointModel
-    from .train.corpus import Batch
-    from .video import load_analysis
+    from ..train import losses
+    from ..train.compose import FaceModelTensors, JointModel
+    from ..train.corpus import Batch
+    from ..video import load_analysis
+    from .feedforward import personalize as run_personalize
+    from .feedforward import usable_positions
 
     options = options or FinetuneOptions()
     progress = progress or null_progress
@@ -367,7 +367,7 @@ def finetune(
             "select more frames (`facepersona analyze --select 16`)"
         )
     train_pos, held_pos = _split(analysis, train_pos, options.holdout_frames)
-    from .template import load as load_template
+    from ..template import load as load_template
 
     template = load_template()
     progress(0.02, "loading the nets")
@@ -503,8 +503,8 @@ def _write(
     cancel: threading.Event | None,
     record: dict[str, Any],
 ) -> FinetuneResult:
-    from . import persona as persona_format
-    from .nets.export import export_models
+    from ..formats import persona as persona_format
+    from ..nets.export import export_models
 
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".finetune-", dir=out_dir))

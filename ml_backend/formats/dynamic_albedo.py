@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable, Mapping
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 DYNAMIC_ABS_LIMIT = 1.0
 """Largest magnitude of a correction: albedo lives in [0, 1], so |Delta| > 1 is never meaningful."""

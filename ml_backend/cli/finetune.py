@@ -11,14 +11,14 @@ import argparse
 import json
 from pathlib import Path
 
-from .engine_cli import cancel_on_signals, parse_frames, progress_for
+from .engine import cancel_on_signals, parse_frames, progress_for
 
 EXIT_CANCELLED = 130
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``train-personalization``."""
-    from .runtime.nets import MODELS_DIR
+    from ..runtime.nets import MODELS_DIR
 
     p = subparsers.add_parser(
         "train-personalization",
@@ -44,8 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .errors import CancelledError
-    from .finetune import FinetuneOptions, finetune
+    from ..errors import CancelledError
+    from ..personalize.finetune import FinetuneOptions, finetune
 
     options = FinetuneOptions(
         max_seconds=args.max_seconds,

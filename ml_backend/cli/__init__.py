@@ -14,20 +14,20 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from . import __version__
-from .errors import FacePersonaError
+from .. import __version__
+from ..errors import FacePersonaError
 
 VERB_MODULES: tuple[str, ...] = (
     "ml_backend.template.cli",
     "ml_backend.video.cli",
-    "ml_backend.blender_bridge",
+    "ml_backend.cli.blender_bridge",
     "ml_backend.train.cli",
     "ml_backend.train.table1",
-    "ml_backend.engine_cli",
-    "ml_backend.finetune_cli",
-    "ml_backend.demo",
-    "ml_backend.preview",
-    "ml_backend.bench_cli",
+    "ml_backend.cli.engine",
+    "ml_backend.cli.finetune",
+    "ml_backend.cli.demo",
+    "ml_backend.cli.preview",
+    "ml_backend.cli.bench",
 )
 """Modules that register verbs, in the order ``--help`` lists them."""
 
