@@ -12,6 +12,7 @@ import pytest
 
 from ml_backend.errors import FormatError, InputError
 from ml_backend.formats import persona as P
+from ml_backend.formats import persona_file
 from ml_backend.formats.dynamic_albedo import DynamicAlbedo
 
 NAMES = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp")
@@ -194,7 +195,7 @@ def test_save_is_atomic_and_keeps_the_old_file(tmp_path: Path, monkeypatch):
     def explode(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(P, "write_npy_member", explode)
+    monkeypatch.setattr(persona_file, "write_npy_member", explode)
     with pytest.raises(OSError, match="disk full"):
         P.save(make_persona(seed=2), target)
     assert target.read_bytes() == before

@@ -252,6 +252,102 @@ def _shipped_response() -> response.ExpressionResponse:
     return response.load()
 
 
+def _tracked_positions(analysis: Any, frames: Sequence[int] | None) -> tuple[np.ndarray, list[int]]:
+    """Analysis positions to track (``frames``: only those source frames; None: every one) with
+    a face, and the wanted source frames without one."""
+    wanted = np.ones(len(analysis.found), bool)
+    if frames is not None:
+        wanted = np.isin(analysis.frame_indices, np.asarray(list(frames), np.int64))
+    positions = np.flatnonzero(analysis.found & wanted)
+    if positions.size == 0:
+        raise NoFaceError("no analyzed frame has a face; re-run analyze on a video where the face is visible")
+    return positions, [int(f) for f in analysis.frame_indices[~analysis.found & wanted]]
+
+
+def _solve_expressions(
+    model: fitting.FitModel,
+    targets: np.ndarray,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray],
+    names: tuple[str, ...],
+    options: TrackOptions,
+    notes: list[str],
+    progress: ProgressCallback,
+    cancel: threading.Event | None,
+) -> tuple[fitting.FitModel, tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+    """Step 2: the landmark solve from TrackNet's ``start`` (weights, euler, translation) against
+    ``targets (T, 468, 2)``.  Returns the model (its neutral taken from the video), the solved
+    ``(weights, euler, translation)``, TrackNet's and the final NME, and which frames were solved."""
+    weights, euler, translation = start
+    t = len(targets)
+    nme_tracknet = np.array(
+        [
+            fitting.nme(fitting.project_landmarks(model, weights[i], euler[i], translation[i]), targets[i])
+            for i in range(t)
+        ]
+    )
+    setup = solve.SolveSetup(
+        targets=targets,
+        prior=weights.copy() if options.weight_prior == "tracknet" else np.zeros_like(weights),
+        strength=solve.prior_strengths(names, options.prior_strength),
+        iterations=options.refine_iterations,
+    )
+    if options.refine == "always":
+        wanted = np.ones(t, bool)
+    else:
+        wanted = (options.refine == "auto") & (nme_tracknet > options.refine_nme)
+    if options.absorb_neutral and wanted.any():
+        model, start, note = solve.absorb_neutral(
+            model, setup, start, wanted, names, sub_progress(progress, 0.3, 0.45), cancel
+        )
+        notes.append(note)
+    weights, euler, translation, nme_final = solve.refine_frames(
+        model, setup, start, wanted, sub_progress(progress, 0.45, 0.85), cancel
+    )
+    nme_final = np.where(wanted, nme_final, nme_tracknet)
+    return model, (weights, euler, translation), np.stack([nme_tracknet, nme_final]), wanted
+
+
+def _source_pose(
+    analysis: Any, positions: np.ndarray, model: fitting.FitModel, euler: np.ndarray, translation: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Crop-camera poses ``(T, 3)`` -> the Motion's source-camera ``rotation`` and ``location``."""
+    anchor = model.neutral.mean(axis=0)  # the face's landmark centroid, carried exactly
+    rotation = np.zeros((len(positions), 3))
+    location = np.zeros((len(positions), 3))
+    for i, p in enumerate(positions):
+        rotation[i], location[i] = pose.to_source(
+            euler[i], translation[i], analysis.crop_matrices[p], analysis.source_size, anchor
+        )
+    return np.unwrap(rotation, axis=0), location
+
+
+def _calibrate_neutral(
+    options: TrackOptions,
+    frames: np.ndarray,
+    weights: np.ndarray,
+    eye_angles: np.ndarray | None,
+    rotation: np.ndarray,
+    notes: list[str],
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """``TrackOptions.neutral_frame``: weights (and gaze, and with ``calibrate_head`` the head
+    rotation) relative to the neutral frame."""
+    if options.neutral_frame is None:
+        return weights, eye_angles, rotation
+    n = calibration.neutral_position(weights, frames, options.neutral_frame)
+    notes.append(f"neutral calibration on frame {int(frames[n])}")
+    weights = calibration.calibrate_weights(weights, weights[n])
+    if eye_angles is not None:
+        eye_angles = eye_angles - eye_angles[n][None]
+    if options.calibrate_head:
+        from ..formats.motion import euler_xyz_to_matrix, matrix_to_euler_xyz
+
+        rest_inv = euler_xyz_to_matrix(rotation[n]).T
+        rotation = np.unwrap(
+            np.stack([matrix_to_euler_xyz(euler_xyz_to_matrix(r) @ rest_inv) for r in rotation]), axis=0
+        )
+    return weights, eye_angles, rotation
+
+
 def track_with_report(
     workdir: str | Path,
     persona: Persona | None = None,
@@ -271,15 +367,9 @@ def track_with_report(
     persona = _persona_for(workdir, persona)
     landmark_vertices = _check_topology(persona)
     names = persona.blendshape_names
+    positions, skipped = _tracked_positions(analysis, frames)
     subset = frames is not None
-    wanted_frames = np.ones(len(analysis.found), bool)
-    if subset:
-        wanted_frames = np.isin(analysis.frame_indices, np.asarray(list(frames), np.int64))
-    positions = np.flatnonzero(analysis.found & wanted_frames)
-    if positions.size == 0:
-        raise NoFaceError("no analyzed frame has a face; re-run analyze on a video where the face is visible")
     frames = analysis.frame_indices[positions].astype(np.int64)
-    skipped = [int(f) for f in analysis.frame_indices[~analysis.found & wanted_frames]]
     notes: list[str] = []
     fps = analysis.fps if analysis.fps > 0 else DEFAULT_FPS
     if analysis.fps <= 0:
@@ -291,39 +381,23 @@ def track_with_report(
         analysis, positions, names, options, notes, progress, cancel
     )
 
-    # 2. Confidence and refinement.
+    # 2. The landmark solve.
     model = fitting.FitModel.from_persona(persona.neutral, persona.blendshapes, landmark_vertices, names)
-    model = model.with_closed_lids(names)
     targets = np.asarray(analysis.crop_landmarks[positions], np.float64)
-    nme_tracknet = np.array(
-        [
-            fitting.nme(fitting.project_landmarks(model, weights[i], euler[i], translation[i]), targets[i])
-            for i in range(t)
-        ]
+    model, solved, nme, refined = _solve_expressions(
+        model.with_closed_lids(names),
+        targets,
+        (weights, euler, translation),
+        names,
+        options,
+        notes,
+        progress,
+        cancel,
     )
-    setup = solve.SolveSetup(
-        targets=targets,
-        prior=weights.copy() if options.weight_prior == "tracknet" else np.zeros_like(weights),
-        strength=solve.prior_strengths(names, options.prior_strength),
-        iterations=options.refine_iterations,
-    )
-    if options.refine == "always":
-        wanted = np.ones(t, bool)
-    else:
-        wanted = (options.refine == "auto") & (nme_tracknet > options.refine_nme)
-    start = (weights, euler, translation)
-    if options.absorb_neutral and wanted.any():
-        model, start, note = solve.absorb_neutral(
-            model, setup, start, wanted, names, sub_progress(progress, 0.3, 0.45), cancel
-        )
-        notes.append(note)
-    fits = solve.refine_frames(model, setup, start, wanted, sub_progress(progress, 0.45, 0.85), cancel)
-    weights, euler, translation, nme_final = fits
-    nme_final = np.where(wanted, nme_final, nme_tracknet)
-    refined = wanted
+    weights, euler, translation = solved
     progress(0.85, "gaze and head pose")
 
-    # 3. Gaze.
+    # 3. Gaze, the photometric blink, the detector's response.
     eye_angles = None
     if options.gaze:
         angles = np.stack([_frame_gaze(analysis, p, targets[j]) for j, p in enumerate(positions)])
@@ -344,34 +418,13 @@ def track_with_report(
         translation = smoothing.one_euro(translation, times, settings)
         if eye_angles is not None:
             eye_angles = smoothing.one_euro(eye_angles.reshape(t, -1), times, settings).reshape(t, 2, 2)
-    source_size = analysis.source_size
-    anchor = model.neutral.mean(axis=0)  # the face's landmark centroid, carried exactly
-    rotation = np.zeros((t, 3))
-    location = np.zeros((t, 3))
-    for i, p in enumerate(positions):
-        rotation[i], location[i] = pose.to_source(
-            euler[i], translation[i], analysis.crop_matrices[p], source_size, anchor
-        )
-    rotation = np.unwrap(rotation, axis=0)
+    rotation, location = _source_pose(analysis, positions, model, euler, translation)
 
     # Tracking accuracy: the smoothed (not yet calibrated) model projected into the source frames.
     nme_source = _source_nme(
-        model, weights, rotation, location, np.asarray(analysis.landmarks[positions]), source_size
+        model, weights, rotation, location, np.asarray(analysis.landmarks[positions]), analysis.source_size
     )
-
-    if options.neutral_frame is not None:
-        n = calibration.neutral_position(weights, frames, options.neutral_frame)
-        notes.append(f"neutral calibration on frame {int(frames[n])}")
-        weights = calibration.calibrate_weights(weights, weights[n])
-        if eye_angles is not None:
-            eye_angles = eye_angles - eye_angles[n][None]
-        if options.calibrate_head:
-            from ..formats.motion import euler_xyz_to_matrix, matrix_to_euler_xyz
-
-            rest_inv = euler_xyz_to_matrix(rotation[n]).T
-            rotation = np.unwrap(
-                np.stack([matrix_to_euler_xyz(euler_xyz_to_matrix(r) @ rest_inv) for r in rotation]), axis=0
-            )
+    weights, eye_angles, rotation = _calibrate_neutral(options, frames, weights, eye_angles, rotation, notes)
 
     eye_rotation = None
     if eye_angles is not None:
@@ -394,7 +447,7 @@ def track_with_report(
         motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
         notes.append(f"{len(skipped)} frames without a face hold the last tracked pose and weights")
     progress(1.0, f"{t} frames tracked")
-    report = TrackReport(frames, nme_tracknet, nme_final, nme_source, refined, skipped, notes)
+    report = TrackReport(frames, nme[0], nme[1], nme_source, refined, skipped, notes)
     return motion, report
 
 
