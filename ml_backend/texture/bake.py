@@ -45,6 +45,10 @@ FEATHER_FRACTION = 1.0 / 64.0
 GUTTER_PX = 8
 """Texels outside every UV triangle filled from their neighbours, so bilinear lookups at chart
 borders see no black."""
+TONE_SPREAD_FRACTION = 1.0 / 24.0
+"""Reach of the seen skin's local tone into unseen skin (Gaussian sigma, fraction of the map)."""
+TONE_SUPPORT = 0.25
+"""Spread support (share of seen texels under the Gaussian) at which the carried tone is full."""
 LIGHT_PASSES = 2
 """Light fits: against the template's albedo, then against the first bake."""
 ALBEDO_CEILING = 0.98
@@ -218,6 +222,28 @@ def tinted_fill(template: np.ndarray, baked: np.ndarray, weight: np.ndarray, ski
     return np.clip(template * ratio, 0.0, 1.0)
 
 
+def carried_tone(
+    fill: np.ndarray, baked: np.ndarray, weight: np.ndarray, surface: TexelSurface
+) -> np.ndarray:
+    """``fill (N, 3)`` with the seen skin's local tone carried into the unseen texels: the
+    residual ``baked - fill`` of the well-seen skin, spread by a normalized Gaussian
+    (:data:`TONE_SPREAD_FRACTION` of the map) and faded out over the same distance, so a
+    forehead under hair or a cheek in the person's own shade does not meet a flat template."""
+    import cv2
+
+    size = surface.size
+    good = surface.skin & (weight >= FULL_WEIGHT)
+    residual = np.zeros((size * size, 3), np.float32)
+    known = np.zeros(size * size, np.float32)
+    residual[surface.texel[good]] = (baked[good] - fill[good]).astype(np.float32)
+    known[surface.texel[good]] = 1.0
+    sigma = TONE_SPREAD_FRACTION * size
+    spread = cv2.GaussianBlur(residual.reshape(size, size, 3), (0, 0), sigma)
+    support = cv2.GaussianBlur(known.reshape(size, size), (0, 0), sigma)
+    tone = spread / np.maximum(support, 1e-6)[..., None] * np.clip(support / TONE_SUPPORT, 0, 1)[..., None]
+    return np.clip(fill + tone.reshape(-1, 3)[surface.texel] * surface.skin[:, None], 0.0, 1.0)
+
+
 def _feathered(values: np.ndarray, fill: np.ndarray, weight: np.ndarray, surface: TexelSurface) -> np.ndarray:
     """The ``(size, size, 3)`` map: ``values`` where well seen, ``fill`` elsewhere, feathered,
     with filled gutters."""
@@ -268,7 +294,7 @@ def bake_albedo(
         exposure = exposure_factor(baked, total, surface.skin)
         baked, lights = baked / exposure, [g * exposure for g in lights]
         reference = np.where((total > 0)[:, None], baked, template)
-    fill = tinted_fill(template, baked, total, surface.skin)
+    fill = carried_tone(tinted_fill(template, baked, total, surface.skin), baked, total, surface)
     albedo = _feathered(np.clip(baked, 0.0, 1.0), fill, total, surface)
     confidence = np.zeros(surface.size**2, np.float32)
     confidence[surface.texel] = total
