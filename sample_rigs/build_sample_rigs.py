@@ -34,7 +34,7 @@ sys.path.insert(0, str(REPO))
 from facepersona_addon.blender_io import mesh as mesh_io  # noqa: E402
 from facepersona_addon.blender_io import shape_keys  # noqa: E402
 from ml_backend import template as template_module  # noqa: E402
-from ml_backend.arkit import ARKIT_52, pascal_case  # noqa: E402
+from ml_backend.model.arkit import ARKIT_52, pascal_case  # noqa: E402
 
 EYE_SCALE = 1.35
 """Stylized rig: eyes (and the skin around them) scaled up about the eye centers."""
