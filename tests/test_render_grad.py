@@ -12,10 +12,11 @@ pytest.importorskip("numba")
 
 from ml_backend.errors import InputError  # noqa: E402
 from ml_backend.model.regions import NUM_REGIONS, Region  # noqa: E402
+from ml_backend.model.sh import A_0, C_0  # noqa: E402
 from ml_backend.render.meshes import grid, uv_sphere  # noqa: E402
 from ml_backend.render.pose import pose_to_camera, translation_from_blender_location  # noqa: E402
 from ml_backend.render.renderer import FaceRenderer  # noqa: E402
-from ml_backend.render.shading import A_0, C_0, neutral_sh, sh_irradiance, vertex_normals  # noqa: E402
+from ml_backend.render.shading import neutral_sh, sh_irradiance, vertex_normals  # noqa: E402
 
 F64 = torch.float64
 

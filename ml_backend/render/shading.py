@@ -1,5 +1,8 @@
 """Per-vertex normals and spherical-harmonics Lambertian shading (paper section 3.3), in torch.
 
+The SH constants and basis live in :mod:`ml_backend.model.sh` (shared with the numpy texture
+bake); this module is their differentiable use.
+
 Illumination gamma in R^27 follows Tewari et al. (MoFA) / Deep3DFaceRecon: 9 real SH
 coefficients per color channel, laid out channel-major ``gamma.view(B, 3, 9)`` (R's 9, then
 G's, then B's), band-limited Lambertian reflectance: ``color = albedo * (H(n) @ gamma_c)``
@@ -11,30 +14,10 @@ camera frame, so the lighting is camera-relative.  ``gamma = 0`` except
 
 from __future__ import annotations
 
-import math
-
 import torch
 
 from ..errors import InputError
-
-SH_PER_CHANNEL = 9
-"""Second-order real SH: bands 0, 1, 2."""
-
-SH_COEFFS = 3 * SH_PER_CHANNEL
-"""27 illumination coefficients (paper section 3.3)."""
-
-A_0 = math.pi
-"""Lambertian kernel, band 0."""
-A_1 = 2.0 * math.pi / math.sqrt(3.0)
-"""Lambertian kernel, band 1."""
-A_2 = 2.0 * math.pi / math.sqrt(8.0)
-"""Lambertian kernel, band 2."""
-C_0 = 1.0 / math.sqrt(4.0 * math.pi)
-"""SH normalisation, band 0."""
-C_1 = math.sqrt(3.0) / math.sqrt(4.0 * math.pi)
-"""SH normalisation, band 1."""
-C_2 = 3.0 * math.sqrt(5.0) / math.sqrt(12.0 * math.pi)
-"""SH normalisation, band 2."""
+from ..model.sh import SH_COEFFS, SH_PER_CHANNEL, basis_terms
 
 AMBIENT_INIT = 0.8
 """Deep3DFaceRecon's initial band-0 coefficient: uniform shading ``A_0 C_0 0.8 ~ 0.71``."""
@@ -65,23 +48,7 @@ def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 def sh_basis(normals: torch.Tensor) -> torch.Tensor:
     """The 9 Lambertian-convolved SH basis values H(n) (..., 9) of unit normals (..., 3)."""
-    nx, ny, nz = normals.unbind(-1)
-    band1 = A_1 * C_1
-    band2 = A_2 * C_2
-    return torch.stack(
-        [
-            torch.full_like(nx, A_0 * C_0),
-            -band1 * ny,
-            band1 * nz,
-            -band1 * nx,
-            band2 * nx * ny,
-            -band2 * ny * nz,
-            band2 * 0.5 / math.sqrt(3.0) * (3.0 * nz * nz - 1.0),
-            -band2 * nx * nz,
-            band2 * 0.5 * (nx * nx - ny * ny),
-        ],
-        dim=-1,
-    )
+    return torch.stack(basis_terms(*normals.unbind(-1)), dim=-1)
 
 
 def sh_irradiance(normals: torch.Tensor, gamma: torch.Tensor) -> torch.Tensor:

@@ -1,5 +1,6 @@
 """Mesh operators the losses need (numpy; index arrays torch code can use directly).
 
+* :func:`vertex_normals`: area-weighted unit vertex normals (the rig, the texture bake).
 * :func:`vertex_adjacency` / :func:`laplacian_coo`: the neighbour pairs of eq. 6 (shape
   deformation smoothness, sum over v and u in N(v) of ||D(v) - D(u)||^2).
 * :func:`deformation_gradients`: per-triangle deformation gradients G_{a->b} of eq. 7 in the
@@ -22,6 +23,16 @@ if TYPE_CHECKING:
     import torch
 
 NORMAL_EPSILON = 1e-20
+
+
+def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals ``(V, 3)`` (outward for counter-clockwise faces)."""
+    p = positions
+    n = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+    out = np.zeros_like(p)
+    for k in range(3):
+        np.add.at(out, faces[:, k], n)
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
 
 
 def vertex_adjacency(faces: np.ndarray, num_vertices: int) -> tuple[np.ndarray, np.ndarray]:

@@ -23,6 +23,7 @@ from ..model.parsing_regions import face_oval, region_polygons
 from ..model.regions import Region
 from ..model.uvmap import rasterize_barycentric
 from ..template.labels import EYEBALL, MOUTH_INTERIOR, SKIN
+from ..template.mesh_ops import vertex_normals
 from . import lighting
 from .projection import View, camera_vertices, project, sample_image, triangle_ids, visible_depth
 
@@ -140,7 +141,7 @@ def view_samples(vertices: np.ndarray, faces: np.ndarray, view: View, surface: T
     ids = triangle_ids(pixels, cam[:, 2], faces, view.size)
     corner = np.asarray(faces, np.int64)[surface.face]  # (N, 3)
     point = np.einsum("nk,nkc->nc", surface.bary, cam[corner])
-    normal = np.einsum("nk,nkc->nc", surface.bary, lighting.vertex_normals(cam, faces)[corner])
+    normal = np.einsum("nk,nkc->nc", surface.bary, vertex_normals(cam, faces)[corner])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True) + lighting.NORMAL_EPS
     facing = -np.einsum("nc,nc->n", normal, point / np.linalg.norm(point, axis=1, keepdims=True))
     texel_px = project(point, view.size)

@@ -1,9 +1,8 @@
 """Normals and SH Lambertian shading in numpy (paper section 3.3), for baking and measuring texture.
 
-The same model as :mod:`ml_backend.render.shading` (which is torch, for training): 9 real SH
-coefficients per colour channel, Lambertian-convolved basis ``H(n)``, ``color = albedo * (H(n) @
-gamma_c)``, normals in the OpenCV camera frame.  ``tests/test_texture_bake.py`` checks the
-basis against the torch one.
+The same model as :mod:`ml_backend.render.shading` (torch, for training), on the constants and
+basis of :mod:`ml_backend.model.sh`: 9 real SH coefficients per colour channel,
+``color = albedo * (H(n) @ gamma_c)``, normals in the OpenCV camera frame.
 
 Albedo and light are only known up to a common factor (a dark face in bright light looks like a
 pale one in dim light).  Baking fixes the factor with :data:`REFERENCE_IRRADIANCE`: the mean
@@ -13,17 +12,10 @@ in skin tone, and the texture is as bright as the face looks in the frames.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-SH_PER_CHANNEL = 9
-A_0, A_1, A_2 = math.pi, 2.0 * math.pi / math.sqrt(3.0), 2.0 * math.pi / math.sqrt(8.0)
-"""Lambertian kernel per band."""
-C_0 = 1.0 / math.sqrt(4.0 * math.pi)
-C_1 = math.sqrt(3.0) / math.sqrt(4.0 * math.pi)
-C_2 = 3.0 * math.sqrt(5.0) / math.sqrt(12.0 * math.pi)
-"""SH normalisation per band."""
+from ..model.sh import A_0, C_0, SH_PER_CHANNEL, basis_terms
+
 REFERENCE_IRRADIANCE = 1.0
 """Mean shading over the visible face that the baked light is scaled to: the texture keeps the
 brightness the face has in the footage, with only the light's direction divided out.  (Levels
@@ -41,35 +33,9 @@ def uniform_light() -> np.ndarray:
     return gamma.reshape(-1)
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Unit area-weighted vertex normals ``(V, 3)`` of ``vertices (V, 3)``, ``faces (F, 3)``."""
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64)
-    face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    summed = np.zeros_like(v)
-    for corner in range(3):
-        np.add.at(summed, f[:, corner], face_n)
-    return summed / np.sqrt((summed * summed).sum(-1, keepdims=True) + NORMAL_EPS)
-
-
 def sh_basis(normals: np.ndarray) -> np.ndarray:
     """The 9 Lambertian-convolved SH basis values ``H(n) (..., 9)`` of unit normals ``(..., 3)``."""
-    nx, ny, nz = np.moveaxis(np.asarray(normals, np.float64), -1, 0)
-    band1, band2 = A_1 * C_1, A_2 * C_2
-    return np.stack(
-        [
-            np.full_like(nx, A_0 * C_0),
-            -band1 * ny,
-            band1 * nz,
-            -band1 * nx,
-            band2 * nx * ny,
-            -band2 * ny * nz,
-            band2 * 0.5 / math.sqrt(3.0) * (3.0 * nz * nz - 1.0),
-            -band2 * nx * nz,
-            band2 * 0.5 * (nx * nx - ny * ny),
-        ],
-        axis=-1,
-    )
+    return np.stack(basis_terms(*np.moveaxis(np.asarray(normals, np.float64), -1, 0)), axis=-1)
 
 
 def shading(basis: np.ndarray, gamma: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ import numpy as np
 from ..model.parsing_regions import face_oval
 from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
+from ..template.mesh_ops import vertex_normals
 from . import lighting
 from .projection import NO_TRIANGLE, View, camera_vertices, project, triangle_ids
 
@@ -78,7 +79,7 @@ def render_view(
     texture = persona.albedo_at(view.weights) if albedo is None else albedo
     uv = np.einsum("pk,pkc->pc", bary, np.asarray(persona.uv, np.float64)[faces[tri]])
     reflectance = sample_uv_map(texture, uv).astype(np.float64)
-    normal = np.einsum("pk,pkc->pc", bary, lighting.vertex_normals(cam, faces)[faces[tri]])
+    normal = np.einsum("pk,pkc->pc", bary, vertex_normals(cam, faces)[faces[tri]])
     basis = lighting.sh_basis(normal / (np.linalg.norm(normal, axis=1, keepdims=True) + lighting.NORMAL_EPS))
     frame = np.asarray(view.image, np.float64).reshape(-1, 3)
     observed = frame[flat]

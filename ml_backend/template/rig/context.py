@@ -11,8 +11,9 @@ from functools import cached_property
 import numpy as np
 
 from ..geometry import TemplateGeometry
+from ..mesh_ops import vertex_normals
 from ..topology import unique_edges
-from .fields import EdgeGraph, falloff, rotation_matrix, smoothstep, vertex_normals
+from .fields import EdgeGraph, falloff, rotation_matrix, smoothstep
 
 MIDLINE_BLEND_M = 0.012
 """Half width of the band around X = 0 where a Left shape fades out (Left + Right = 1 there)."""

@@ -68,16 +68,6 @@ def falloff(distance: np.ndarray, radius: float, plateau: float = 0.0) -> np.nda
     return 1.0 - smoothstep(plateau * radius, radius, distance)
 
 
-def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals ``(V, 3)`` (outward for counter-clockwise faces)."""
-    p = positions
-    n = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
-    out = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(out, faces[:, k], n)
-    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
-
-
 def rotation_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues rotation ``(3, 3)`` by ``angle`` radians about unit ``axis`` (right-handed)."""
     a = np.asarray(axis, dtype=np.float64)
