@@ -62,16 +62,7 @@ def on_channels(motion: Any, names: tuple[str, ...]) -> Any:
 def source_panels(analysis: Any, frames: np.ndarray, panel_px: int) -> dict[int, np.ndarray]:
     """Source frames ``frames`` of the analyzed input as RGB ``(panel_px, panel_px, 3)``
     letterboxed squares (any input ``analyze`` reads: video, image folder, image)."""
-    from ..video.frames import parse_frame_spec
-    from ..video.sources import open_source
-
-    wanted = {int(f) for f in frames}
-    source = open_source(Path(analysis.manifest["key"]["input"]["path"]))
-    return {
-        index: letterbox_panel(rgb, panel_px)
-        for index, rgb in source.frames(parse_frame_spec(sorted(wanted)))
-        if rgb is not None and index in wanted
-    }
+    return {index: letterbox_panel(rgb, panel_px) for index, rgb in analysis.source_frames(frames).items()}
 
 
 def letterbox_panel(image: np.ndarray, panel_px: int) -> np.ndarray:

@@ -75,22 +75,21 @@ def usable_positions(analysis: Any, frames: Sequence[int] | None) -> np.ndarray:
 
 
 def closed_neutral_lips(
-    template: Template, neutral: np.ndarray, blendshapes: np.ndarray
+    template: Template, neutral: np.ndarray, blendshapes: np.ndarray, mouth: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """``neutral (V, 3)`` with its inner lips closed again where the identity correction parted
     them (``template.lip_seal``), the same displacement added to every ``blendshapes (K, V, 3)``.
 
     Frames of a speaking or expressive person show the mouth open; the landmark lift cannot tell
     that from identity and parts the neutral's lips by 0.5-1 mm (the template's gap is 0.3 mm),
-    so the mouth interior shows on a neutral face.  A neutral mouth is closed.
+    so the mouth interior shows on a neutral face.  A neutral mouth is closed.  ``mouth``: the
+    skin's inner-lip loop (:func:`_opening_loops`).
     """
     from ..template.lip_seal import seal_lips
     from ..template.skin import MOUTH_INNER_LEFT, MOUTH_INNER_RIGHT, UPPER_INNER_LIP_MID, split_contour
-    from ..template.topology import boundary_loops
 
     ids = template.landmarks468
     skin_faces = np.asarray(template.faces)[np.asarray(template.face_part) == SKIN]
-    mouth = next(loop for loop in boundary_loops(skin_faces) if ids[UPPER_INNER_LIP_MID] in loop)
     upper, lower = split_contour(
         mouth, ids[MOUTH_INNER_RIGHT], ids[MOUTH_INNER_LEFT], ids[UPPER_INNER_LIP_MID]
     )
@@ -116,7 +115,11 @@ def _opening_loops(template: Template) -> tuple[np.ndarray, list[np.ndarray]]:
 
 
 def parts_follow_their_openings(
-    template: Template, neutral: np.ndarray, blendshapes: np.ndarray
+    template: Template,
+    neutral: np.ndarray,
+    blendshapes: np.ndarray,
+    mouth: np.ndarray,
+    eyes: list[np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eyeballs and mouth interior moved rigidly with the skin around them: each part takes the
     mean identity offset (``neutral - template.neutral``) of its opening's rim (the eye's lid loop,
@@ -124,9 +127,8 @@ def parts_follow_their_openings(
 
     The identity corrections are UV maps made for the face skin; sampled at the parts' own UV
     islands they can push the mouth interior through closed lips (17 mm on an expressive real
-    clip) or an eyeball through its lids.
+    clip) or an eyeball through its lids.  ``mouth``, ``eyes``: the rims (:func:`_opening_loops`).
     """
-    mouth, eyes = _opening_loops(template)
     offset = np.asarray(neutral, np.float64) - template.neutral
     change = np.zeros_like(offset)
     interior = np.asarray(template.vertex_part) == MOUTH_INTERIOR
@@ -155,8 +157,9 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
     stacked = output.shape_blendshapes.transpose(1, 2, 0, 3).reshape(u, u, k * 3)
     local = sample_uv_map(stacked, template.uv).reshape(-1, k, 3).transpose(1, 0, 2)
     neutral, blendshapes = personalized_blendshapes(template.neutral, template.blendshapes, identity, local)
-    neutral, blendshapes = closed_neutral_lips(template, neutral, blendshapes)
-    neutral, blendshapes = parts_follow_their_openings(template, neutral, blendshapes)
+    mouth, eyes = _opening_loops(template)
+    neutral, blendshapes = closed_neutral_lips(template, neutral, blendshapes, mouth)
+    neutral, blendshapes = parts_follow_their_openings(template, neutral, blendshapes, mouth, eyes)
     albedo = np.clip(output.albedo, 0.0, 1.0)
     masks = template.masks[..., None]
     safe = np.where(masks > MASK_DIVIDE_FLOOR, masks, 1.0)

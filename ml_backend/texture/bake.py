@@ -25,7 +25,15 @@ from ..model.uvmap import rasterize_barycentric
 from ..template.labels import EYEBALL, MOUTH_INTERIOR, SKIN
 from ..template.mesh_ops import vertex_normals
 from . import lighting
-from .projection import View, camera_vertices, project, sample_image, triangle_ids, visible_depth
+from .projection import (
+    View,
+    camera_vertices,
+    landmark_mask,
+    project,
+    sample_image,
+    triangle_ids,
+    visible_depth,
+)
 
 MIN_FACING = 0.25
 """Cosine between normal and view ray below which a texel is too oblique to sample (~75 deg)."""
@@ -85,6 +93,8 @@ class BakeResult:
     report: dict = field(default_factory=dict)
     residual: np.ndarray | None = None
     weights: np.ndarray | None = None
+    surface: TexelSurface | None = None
+    """The texels ``residual`` and ``weights`` are given at."""
 
 
 def texel_surface(uv: np.ndarray, faces: np.ndarray, face_part: np.ndarray | None, size: int) -> TexelSurface:
@@ -104,17 +114,11 @@ def openings_agree(
     inside the inner lips, eyeballs anywhere (where the persona's eye opening is wider than the
     person's, the eyeball takes the lid's colour rather than showing a white the person lacks).
     So neither an iris nor a dark mouth is baked onto skin when the fit is a little off."""
-    import cv2
-
     width, height = size
-    masks = {}
-    for region in (Region.EYES, Region.MOUTH_INTERIOR):
-        mask = np.zeros((height, width), np.uint8)
-        polygons = [
-            np.rint(np.asarray(landmarks)[p] - 0.5).astype(np.int32) for p in region_polygons()[region]
-        ]
-        cv2.fillPoly(mask, polygons, 1)
-        masks[region] = mask.astype(bool)[pixel]
+    masks = {
+        region: landmark_mask(landmarks, region_polygons()[region], (height, width))[pixel]
+        for region in (Region.EYES, Region.MOUTH_INTERIOR)
+    }
     opening = masks[Region.EYES] | masks[Region.MOUTH_INTERIOR]
     return np.where(
         part == EYEBALL, True, np.where(part == MOUTH_INTERIOR, masks[Region.MOUTH_INTERIOR], ~opening)
@@ -150,12 +154,10 @@ def view_samples(vertices: np.ndarray, faces: np.ndarray, view: View, surface: T
     row = np.clip(np.floor(texel_px[:, 1]).astype(np.int64), 0, height - 1)
     inside = (texel_px >= 0).all(axis=1) & (texel_px[:, 0] < width) & (texel_px[:, 1] < height)
     unoccluded = point[:, 2] <= visible_depth(ids, cam, faces)[row, col] + DEPTH_TOLERANCE_M
-    covered = np.pad(ids != -1, 1).astype(np.uint8)  # the frame's border counts as silhouette
-    if view.landmarks is not None:  # and so does the face oval the front end sees
-        oval = np.zeros_like(covered)
-        polygon = np.rint(np.asarray(view.landmarks)[face_oval()] - 0.5 + 1).astype(np.int32)
-        cv2.fillPoly(oval, [polygon], 1)
-        covered &= oval
+    covered = ids != -1
+    if view.landmarks is not None:  # the face oval the front end sees counts as silhouette too
+        covered &= landmark_mask(view.landmarks, [face_oval()], covered.shape)
+    covered = np.pad(covered, 1).astype(np.uint8)  # and so does the frame's border
     edge = cv2.distanceTransform(covered, cv2.DIST_L2, 3)[1:-1, 1:-1]
     face_px = max(float(np.ptp(pixels[:, 0])), 1.0)
     ramp = np.clip(edge[row, col] / (EDGE_FRACTION * face_px), 0.0, 1.0)
@@ -316,4 +318,5 @@ def bake_albedo(
         report,
         residual,
         weights.astype(np.float32),
+        surface,
     )

@@ -34,19 +34,7 @@ TEXTURE_SOURCES = ("frames", "model")
 
 def decode_frames(analysis: Any, frames: Sequence[int]) -> dict[int, np.ndarray]:
     """Source frames ``frames`` as RGB float32 ``(H, W, 3)`` in [0, 1] (any input ``analyze`` reads)."""
-    from ..video.frames import parse_frame_spec
-    from ..video.sources import open_source
-
-    wanted = sorted({int(f) for f in frames})
-    path = Path(analysis.manifest["key"]["input"]["path"])
-    if not path.exists():
-        raise InputError(f"{path}: the analyzed input is gone; restore it or analyze the video again")
-    source = open_source(path)
-    return {
-        index: rgb.astype(np.float32) / 255.0
-        for index, rgb in source.frames(parse_frame_spec(wanted))
-        if rgb is not None and index in wanted
-    }
+    return {index: rgb.astype(np.float32) / 255.0 for index, rgb in analysis.source_frames(frames).items()}
 
 
 def views_for(workdir: Path, persona: Persona, frames: Sequence[int]) -> list[View]:
@@ -113,7 +101,7 @@ def bake_dynamic(persona: Persona, views: list[View], bake: BakeResult) -> tuple
     """Eq. 2's maps with the channels ``views`` exercise fitted to ``bake``'s residuals
     (:mod:`.dynamic`); the others stay the net's.  Returns the maps and the fitted channel names."""
     size = persona.albedo_dynamic.shape[1]
-    surface = texel_surface(persona.uv, persona.faces, persona.face_part, bake.albedo.shape[0])
+    surface = bake.surface
     weight = texel_maps(bake.weights[..., None], surface, size)[..., 0]
     residual = texel_maps(bake.residual * bake.weights[..., None], surface, size)
     residual = residual / np.maximum(weight, 1e-6)[..., None]

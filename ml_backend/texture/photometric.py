@@ -21,7 +21,7 @@ from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
 from ..template.mesh_ops import vertex_normals
 from . import lighting
-from .projection import NO_TRIANGLE, View, camera_vertices, project, triangle_ids
+from .projection import NO_TRIANGLE, View, camera_vertices, landmark_mask, project, triangle_ids
 
 MIN_SKIN_PIXELS = 200
 """Fewer visible skin pixels than this: the frame is not measured."""
@@ -57,15 +57,6 @@ def _pixel_surface(
     return flat, tri, bary / bary.sum(axis=1, keepdims=True)
 
 
-def inside_face_oval(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``shape`` bool mask of the pixels inside the front end's face oval (``landmarks (468, 2)`` px)."""
-    import cv2
-
-    mask = np.zeros(shape, np.uint8)
-    cv2.fillPoly(mask, [np.rint(np.asarray(landmarks)[face_oval()] - 0.5).astype(np.int32)], 1)
-    return mask.astype(bool)
-
-
 def render_view(
     persona: object, view: View, albedo: np.ndarray | None = None, light: np.ndarray | None = None
 ) -> RenderedView:
@@ -86,7 +77,7 @@ def render_view(
     part = getattr(persona, "face_part", None)
     skin = np.ones(len(flat), bool) if part is None else np.asarray(part)[tri] == SKIN
     if view.landmarks is not None:
-        skin &= inside_face_oval(view.landmarks, ids.shape).ravel()[flat]
+        skin &= landmark_mask(view.landmarks, [face_oval()], ids.shape).ravel()[flat]
     out = frame.copy()
     skin_map = np.zeros(len(frame), bool)
     skin_map[flat[skin]] = True

@@ -9,6 +9,7 @@ per pixel, from which :func:`visible_depth` reads the depth of the nearest surfa
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,19 @@ def visible_depth(ids: np.ndarray, points_cam: np.ndarray, faces: np.ndarray) ->
     hit = ids != NO_TRIANGLE
     out[hit] = mean_depth[ids[hit]]
     return out
+
+
+def landmark_mask(
+    landmarks: np.ndarray, polygons: Sequence[np.ndarray], shape: tuple[int, int]
+) -> np.ndarray:
+    """``shape`` bool mask of the pixels inside ``polygons`` (landmark index loops, e.g.
+    ``model.parsing_regions.face_oval()``) of the front end's ``landmarks (468, 2)`` source px."""
+    import cv2
+
+    mask = np.zeros(shape, np.uint8)
+    corners = [np.rint(np.asarray(landmarks)[p] - 0.5).astype(np.int32) for p in polygons]
+    cv2.fillPoly(mask, corners, 1)
+    return mask.astype(bool)
 
 
 def sample_image(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:

@@ -23,13 +23,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
 
-from ..errors import FormatError
+from ..errors import FormatError, InputError
 from ..model.camera import CROP_SIZE
 
 ANALYSIS_FORMAT = "facepersona.analysis"
@@ -118,6 +119,22 @@ class Analysis:
     def selected_positions(self) -> np.ndarray:
         """Positions (K,) of the selected frames in the T analyzed frames."""
         return np.searchsorted(self.frame_indices, self.selected)
+
+    def source_frames(self, frames: Sequence[int]) -> dict[int, np.ndarray]:
+        """Source frames ``frames`` of the analyzed input, decoded again: index -> RGB uint8
+        ``(H, W, 3)`` (frames the input no longer yields are absent)."""
+        from .frames import parse_frame_spec
+        from .sources import open_source
+
+        path = Path(self.manifest["key"]["input"]["path"])
+        if not path.exists():
+            raise InputError(f"{path}: the analyzed input is gone; restore it or analyze the video again")
+        wanted = sorted({int(f) for f in frames})
+        return {
+            index: rgb
+            for index, rgb in open_source(path).frames(parse_frame_spec(wanted))
+            if rgb is not None and index in wanted
+        }
 
 
 def _npy_header(shape: tuple[int, ...], dtype: np.dtype) -> bytes:
