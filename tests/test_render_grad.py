@@ -176,7 +176,7 @@ def test_facing_is_one_toward_the_camera_and_falls_to_zero_at_the_silhouette() -
     its outline (the occlusion contour), 0 on the background; the parsing map's contour pixels
     are what ``LossWeights.parsing_min_facing`` leaves out of eq. 5."""
     from ml_backend.nets.config import LossWeights
-    from ml_backend.train.compose import parsing_pixels
+    from ml_backend.train.loss_terms import parsing_pixels
 
     mesh = uv_sphere(24, 48, 0.1)
     renderer = FaceRenderer(mesh.faces, mesh.uv, size_px=64, dtype=F64)

@@ -318,9 +318,10 @@ def test_the_landmark_lift_is_part_of_delta0(template) -> None:
 def test_eq6_smooths_what_modelnet_predicts_not_the_lift(template) -> None:
     """LossWeights.smoothness_includes_lift: eq. 6 on D_S's Delta_0^S alone (False) or on it plus the lift."""
     from ml_backend.train import losses
-    from ml_backend.train.compose import JointModel, loss_terms
+    from ml_backend.train.compose import JointModel
     from ml_backend.train.corpus import collate
     from ml_backend.train.loop import build_nets
+    from ml_backend.train.loss_terms import loss_terms
 
     config = tiny_config()
     config = replace(config, loss=replace(config.loss, smoothness_includes_lift=False))

@@ -25,7 +25,7 @@ import functools
 import logging
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -35,96 +35,19 @@ from ..errors import FormatError, InputError, NoFaceError
 from ..formats.motion import Motion
 from ..formats.persona import Persona
 from ..formats.persona import load as load_persona
-from ..progress import ProgressCallback, check_cancel, null_progress, sub_progress
-from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, has_nets, prepare_images
+from ..progress import ProgressCallback, null_progress, sub_progress
 from ..template import load as load_template
 from . import calibration, gaze, pose, response, smoothing, solve
 from . import refine as fitting
+from .options import TrackOptions, TrackReport
+from .tracknet_estimate import tracknet_estimate
+
+__all__ = ["TrackOptions", "TrackReport", "hold_missing_frames", "track", "track_with_report"]
 
 LOG = logging.getLogger(__name__)
 
 DEFAULT_FPS = 30.0
 """Frame rate given to motions tracked from image folders (which have none)."""
-REFINE_MODES = ("auto", "always", "never")
-WEIGHT_PRIORS = ("tracknet", "neutral")
-NEUTRAL_SH = np.concatenate([[0.8] + [0.0] * 8] * 3).astype(np.float32)
-"""Ambient-only light (the renderer's AMBIENT_INIT) used when there is no TrackNet."""
-TRACKNET_BATCH = 32
-"""Crops per TrackNet run."""
-INITIAL_TRANSLATION_M = (0.0, 0.0, 1.2)
-"""Crop-camera translation of a face framed by the front end (``camera.DEFAULT_DISTANCE_M``)."""
-
-
-@dataclass(frozen=True)
-class TrackOptions:
-    """Everything ``track`` can be told (plain data, built by the CLI or the extension)."""
-
-    smoothing: smoothing.OneEuroSettings = field(default_factory=smoothing.OneEuroSettings)
-    smooth: bool = True
-    """Apply the One-Euro filter to weights, head pose and gaze."""
-    neutral_frame: int | str | None = None
-    """None: no calibration; "auto": the most relaxed frame; an int: that source frame."""
-    calibrate_head: bool = False
-    """With a neutral frame, also make its head rotation the rest pose."""
-    refine: str = "always"
-    """"always" (default): the landmark solve reads every frame; "auto": only frames whose
-    TrackNet NME exceeds ``refine_nme``; "never": TrackNet alone.  TrackNet's weights read
-    nothing on renders by another renderer (r ~ 0, ``bench expressions``), so by default it only
-    gives the starting pose and the lighting."""
-    refine_nme: float = 0.025
-    """NME (per inter-ocular distance) above which TrackNet is not trusted: 2.5 % is about 1.7 px
-    on a 224 px crop (inter-ocular ~68 px).  With 4 % the demo kept a briefly fine-tuned
-    TrackNet's raw estimate on 40 of 96 sample frames, whose FaceMesh fit is ~2.5 %."""
-    refine_iterations: int = fitting.MAX_ITERATIONS
-    weight_prior: str = "neutral"
-    """What the landmark solve pulls the weights toward: "neutral" (zero, default) or
-    "tracknet" (TrackNet's estimate, which carries no expression on other renderers)."""
-    prior_strength: float = fitting.WEIGHT_PRIOR
-    """lambda of that pull, px^2 per unit weight^2 (:data:`.refine.WEIGHT_PRIOR`)."""
-    absorb_neutral: bool = True
-    """Take the landmark model's neutral from the video: the mean residual of the most relaxed
-    frames (fitted rigidly, weights at zero) is added to the persona's landmark vertices, then
-    every frame is solved again, so an identity mismatch or the detector's own offsets are not
-    read as expressions (:func:`.refine.neutral_residual`)."""
-    gaze: bool = True
-    """Estimate eyeLook* channels and eye rotations from the iris."""
-    photometric_blink: bool = False
-    """Also read blinks from the eye's image contrast (:func:`.gaze.blink_from_contrast`).  Off
-    by default: with the attention mesh's lids it fired on open eyes (blink r 0.69 / 0.97 ->
-    0.28 / 0.23 with true landmarks, ``bench expressions``)."""
-    response: bool = True
-    """Re-read the solved weights through the detector's measured response
-    (:mod:`.response`, ``ml_backend/assets/expression_response.npz``)."""
-    tracknet: bool = True
-    """Start from TrackNet's estimate (False: every frame starts from the neutral frontal face,
-    and the landmark solve alone reads the weights)."""
-    models_dir: Path = MODELS_DIR
-    threads: int = DEFAULT_THREADS
-
-    def __post_init__(self) -> None:
-        if self.weight_prior not in WEIGHT_PRIORS:
-            raise InputError(f"weight_prior must be one of {WEIGHT_PRIORS}, got {self.weight_prior!r}")
-        if not (np.isfinite(self.prior_strength) and self.prior_strength >= 0):
-            raise InputError(f"prior_strength must be >= 0, got {self.prior_strength}")
-        if self.refine not in REFINE_MODES:
-            raise InputError(f"refine must be one of {REFINE_MODES}, got {self.refine!r}")
-        if not (np.isfinite(self.refine_nme) and self.refine_nme >= 0):
-            raise InputError(f"refine_nme must be >= 0, got {self.refine_nme}")
-
-
-@dataclass(frozen=True)
-class TrackReport:
-    """Diagnostics of one run: per tracked frame ``nme_tracknet``, ``nme_final`` (crop space,
-    after refinement), ``nme_source`` (the smoothed motion, before calibration, projected into the source frames),
-    ``refined`` flags; ``skipped`` source frames without a face; ``notes`` for the user."""
-
-    frames: np.ndarray
-    nme_tracknet: np.ndarray
-    nme_final: np.ndarray
-    nme_source: np.ndarray
-    refined: np.ndarray
-    skipped: list[int]
-    notes: list[str]
 
 
 def _persona_for(workdir: Path, persona: Persona | None) -> Persona:
@@ -159,45 +82,6 @@ def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.
         )
         return gaze.gaze_from_iris(centers, crop_landmarks)
     return gaze.gaze_angles(np.asarray(analysis.crops[position]), crop_landmarks)
-
-
-def _tracknet_estimate(
-    analysis: Any,
-    positions: np.ndarray,
-    names: tuple[str, ...],
-    options: TrackOptions,
-    notes: list[str],
-    progress: ProgressCallback,
-    cancel: threading.Event | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """TrackNet on the analysis crops at ``positions (T,)``: ``weights (T, K)``, ``euler (T, 3)``
-    rad, ``translation (T, 3)`` m and ``sh (T, 27)``; the neutral frontal face without nets."""
-    t = len(positions)
-    weights = np.zeros((t, len(names)))
-    euler = np.zeros((t, 3))
-    translation = np.tile(np.asarray(INITIAL_TRANSLATION_M), (t, 1))
-    sh = np.tile(NEUTRAL_SH, (t, 1)).astype(np.float64)
-    if options.tracknet and has_nets(options.models_dir):
-        nets = FaceNets(options.models_dir, options.threads)
-        if tuple(nets.info.blendshape_names) != tuple(names):
-            raise InputError(
-                "TrackNet's channels differ from the persona's blendshapes; use a persona made with the "
-                f"same nets ({options.models_dir})"
-            )
-        notes.append(f"TrackNet: {nets.info.describe()}")
-        for start in range(0, t, TRACKNET_BATCH):
-            check_cancel(cancel)
-            chunk = positions[start : start + TRACKNET_BATCH]
-            out = nets.track(prepare_images(np.asarray(analysis.crops[chunk]), nets.info.image_px))
-            end = start + len(chunk)
-            weights[start:end], euler[start:end] = out.weights, out.euler_rad
-            translation[start:end], sh[start:end] = out.translation_m, out.sh
-            progress(0.3 * end / t, f"TrackNet {end}/{t}")
-    elif options.tracknet:
-        notes.append(f"no TrackNet ONNX in {options.models_dir}: tracking by landmark fitting alone")
-        if options.refine == "never":
-            notes.append("refine='never' without TrackNet gives a static neutral face")
-    return weights, euler, translation, sh
 
 
 def _add_photometric_blinks(
@@ -348,6 +232,61 @@ def _calibrate_neutral(
     return weights, eye_angles, rotation
 
 
+def _smooth(
+    options: TrackOptions,
+    times: np.ndarray,
+    names: tuple[str, ...],
+    weights: np.ndarray,
+    euler: np.ndarray,
+    translation: np.ndarray,
+    eye_angles: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """One-Euro smoothing over ``times (T,)`` s of the weights, the crop-camera pose and the gaze
+    (unless ``options.smooth`` is off).  Smoothed in the crop camera: the crop follows FaceMesh
+    frame by frame, so fast head motion lives in the crop matrices and is not lagged."""
+    t = len(times)
+    euler = np.unwrap(euler, axis=0)
+    if not options.smooth or t <= 1:
+        return weights, euler, translation, eye_angles
+    settings = options.smoothing
+    weights = np.clip(smoothing.smooth_weights(weights, times, settings, names), 0.0, 1.0)
+    euler = smoothing.one_euro(euler, times, settings)
+    translation = smoothing.one_euro(translation, times, settings)
+    if eye_angles is not None:
+        eye_angles = smoothing.one_euro(eye_angles.reshape(t, -1), times, settings).reshape(t, 2, 2)
+    return weights, euler, translation, eye_angles
+
+
+def _motion_with_gaze(
+    names: tuple[str, ...],
+    weights: np.ndarray,
+    rotation: np.ndarray,
+    location: np.ndarray,
+    sh: np.ndarray,
+    fps: float,
+    frames: np.ndarray,
+    eye_angles: np.ndarray | None,
+) -> Motion:
+    """The Motion, its eyeLook* channels and eye rotations taken from ``eye_angles (T, 2, 2)``."""
+    weights = weights.copy()
+    eye_rotation = None
+    if eye_angles is not None:
+        for name, values in gaze.look_channels(eye_angles).items():
+            if name in names:
+                weights[:, names.index(name)] = values
+        eye_rotation = gaze.eye_rotation(eye_angles)
+    return Motion(
+        names=names,
+        weights=np.clip(weights, 0.0, 1.0).astype(np.float32),
+        rotation=rotation.astype(np.float32),
+        translation=location.astype(np.float32),
+        sh=sh.astype(np.float32),
+        fps=fps,
+        frames=frames,
+        eye_rotation=eye_rotation,
+    )
+
+
 def track_with_report(
     workdir: str | Path,
     persona: Persona | None = None,
@@ -377,7 +316,7 @@ def track_with_report(
     t = len(positions)
 
     # 1. TrackNet: the starting pose and the light.
-    weights, euler, translation, sh = _tracknet_estimate(
+    weights, euler, translation, sh = tracknet_estimate(
         analysis, positions, names, options, notes, progress, cancel
     )
 
@@ -407,17 +346,10 @@ def track_with_report(
     if options.response:
         weights = _apply_response(weights, names, notes)
 
-    # 4. Smoothing in the crop camera (the crop follows FaceMesh frame by frame, so fast head
-    # motion lives in the crop matrices and is not lagged), then the pose to the source camera.
-    times = frames / fps
-    euler = np.unwrap(euler, axis=0)
-    if options.smooth and t > 1:
-        settings = options.smoothing
-        weights = np.clip(smoothing.smooth_weights(weights, times, settings, names), 0.0, 1.0)
-        euler = smoothing.one_euro(euler, times, settings)
-        translation = smoothing.one_euro(translation, times, settings)
-        if eye_angles is not None:
-            eye_angles = smoothing.one_euro(eye_angles.reshape(t, -1), times, settings).reshape(t, 2, 2)
+    # 4. Smoothing in the crop camera, then the pose to the source camera.
+    weights, euler, translation, eye_angles = _smooth(
+        options, frames / fps, names, weights, euler, translation, eye_angles
+    )
     rotation, location = _source_pose(analysis, positions, model, euler, translation)
 
     # Tracking accuracy: the smoothed (not yet calibrated) model projected into the source frames.
@@ -426,23 +358,7 @@ def track_with_report(
     )
     weights, eye_angles, rotation = _calibrate_neutral(options, frames, weights, eye_angles, rotation, notes)
 
-    eye_rotation = None
-    if eye_angles is not None:
-        for name, values in gaze.look_channels(eye_angles).items():
-            if name in names:
-                weights[:, names.index(name)] = values
-        eye_rotation = gaze.eye_rotation(eye_angles)
-
-    motion = Motion(
-        names=names,
-        weights=np.clip(weights, 0.0, 1.0).astype(np.float32),
-        rotation=rotation.astype(np.float32),
-        translation=location.astype(np.float32),
-        sh=sh.astype(np.float32),
-        fps=fps,
-        frames=frames,
-        eye_rotation=eye_rotation,
-    )
+    motion = _motion_with_gaze(names, weights, rotation, location, sh, fps, frames, eye_angles)
     if skipped and not subset:
         motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
         notes.append(f"{len(skipped)} frames without a face hold the last tracked pose and weights")

@@ -5,7 +5,7 @@ the identity signal in the landmarks (how this person's face differs from the te
 a pixel or two.  The plain landmark loss hands ModelNet the pose error as if it were shape
 error, so the identity correction learns from noise.  Refitting each frame's 6-DoF pose to
 the target landmarks with the predicted shape held fixed, then measuring the landmark error
-at that pose (:func:`ml_backend.train.compose.loss_terms`' ``landmark_refit``), gives the
+at that pose (:func:`ml_backend.train.loss_terms.loss_terms`' ``landmark_refit``), gives the
 shape a residual that pose cannot explain: the part only identity and expression can fix.
 Only the 2D landmarks the paper's landmark loss already uses enter, so training stays
 self-supervised; TrackNet still learns pose from the plain landmark loss.
