@@ -48,6 +48,15 @@ def build_parser() -> argparse.ArgumentParser:
     retarget.add_argument("--action", default="FacePersonaRetarget", help="name of the new action")
     retarget.add_argument("--out", required=True, type=Path, help="the .blend to write (never the rig file)")
     retarget.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    keys = verbs.add_parser(
+        "generate-keys", help="give a head mesh the persona's ARKit shape keys (deformation transfer)"
+    )
+    keys.add_argument("--rig", required=True, type=Path, help="the .blend holding the head mesh")
+    keys.add_argument("--object", help="the head mesh (default: the mesh with the most vertices)")
+    keys.add_argument("--persona", type=Path, help="persona file (.persona; default: the template's shapes)")
+    keys.add_argument("--redetect", action="store_true", help="detect the landmarks again")
+    keys.add_argument("--out", required=True, type=Path, help="the .blend to write (never the rig file)")
+    keys.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     return parser
 
 
@@ -132,7 +141,39 @@ def run_retarget(args: argparse.Namespace) -> list[str]:
     return [*warnings, applied.report, f"action {applied.shape_action} on {rig.name}", f"wrote {args.out}"]
 
 
-VERBS = {"blend": run_blend, "retarget": run_retarget}
+def _pick_mesh(name: str | None) -> bpy.types.Object:
+    from ml_backend.errors import InputError
+
+    if name:
+        return _pick_rig(name)
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    if not meshes:
+        raise InputError("the file has no mesh; pass the .blend holding the head mesh")
+    return max(meshes, key=lambda o: len(o.data.vertices))
+
+
+def run_generate_keys(args: argparse.Namespace) -> list[str]:
+    from ml_backend.errors import InputError
+
+    from .transfer import shape_keys_ops
+
+    _check_out(args.out, args.overwrite, protected=args.rig)
+    if not args.rig.is_file():
+        raise InputError(f"rig file {args.rig} does not exist")
+    shapes = shape_keys_ops.read_shapes(str(args.persona) if args.persona else "", "")
+    bpy.ops.wm.open_mainfile(filepath=str(args.rig.resolve()))
+    target = _pick_mesh(args.object)
+    if target.type != "MESH":
+        raise InputError(
+            f"{target.name!r} is a {target.type.lower()}, not a mesh; pass --object with the head mesh"
+        )
+    plan = shape_keys_ops.plan_keys(bpy.context, target, shapes, args.redetect)
+    line, warnings = shape_keys_ops.write_keys(target, plan, plan.compute())
+    _save(args.out)
+    return [*warnings, line, f"wrote {args.out}"]
+
+
+VERBS = {"blend": run_blend, "retarget": run_retarget, "generate-keys": run_generate_keys}
 
 
 def main(argv: Sequence[str]) -> int:

@@ -12,6 +12,7 @@ from .animation import ops as animation_ops
 from .capture import ops as capture_ops
 from .persona import ops as persona_ops
 from .transfer import ops as transfer_ops
+from .transfer import shape_keys_ops
 from .ui import panel
 
 log = logging.getLogger(__name__)
@@ -26,6 +27,7 @@ CLASSES: tuple[type, ...] = (
     *persona_ops.CLASSES,
     *animation_ops.CLASSES,
     *transfer_ops.CLASSES,
+    *shape_keys_ops.CLASSES,
     *panel.CLASSES,
 )
 

@@ -29,8 +29,17 @@ ADDON = REPO / "facepersona_addon"
 STAGE = REPO / "build" / "extension"
 CACHE = REPO / "build" / "wheel_cache"
 
-BUNDLED = ("onnxruntime", "flatbuffers", "packaging", "protobuf", "opencv-contrib-python-headless", "xatlas")
-"""Third-party distributions bundled as wheels (numpy ships with Blender and is left out)."""
+BUNDLED = (
+    "onnxruntime",
+    "flatbuffers",
+    "packaging",
+    "protobuf",
+    "opencv-contrib-python-headless",
+    "xatlas",
+    "scipy",
+)
+"""Third-party distributions bundled as wheels (numpy ships with Blender and is left out; scipy
+gives the rig transfer its KD-tree and sparse solver)."""
 
 NEVER_BUNDLED = ("torch", "bpy", "numpy")
 PLATFORM_TAGS = (

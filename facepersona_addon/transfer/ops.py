@@ -21,7 +21,7 @@ from ..blender_io import dynamic_albedo
 from ..jobs import BackgroundJobOperator, Job, ThreadJob
 from ..persona.build import unique_name
 from ..reporting import lookup
-from . import scene_io
+from . import head_fit, scene_io
 
 ATLAS_LAYER_NAME = "FacePersonaAtlas"
 UV_MODES = (
@@ -129,6 +129,11 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
     inner_m: bpy.props.FloatProperty(name="Full Within", default=0.004, min=0.0, subtype="DISTANCE")  # type: ignore[valid-type]
     outer_m: bpy.props.FloatProperty(name="Fade Out At", default=0.012, min=0.0001, subtype="DISTANCE")  # type: ignore[valid-type]
     border_m: bpy.props.FloatProperty(name="Border Fade", default=0.012, min=0.0, subtype="DISTANCE")  # type: ignore[valid-type]
+    redetect: bpy.props.BoolProperty(  # type: ignore[valid-type]
+        name="Re-detect",
+        description="Find the face's landmarks on the target again instead of reading its landmark object",
+        default=False,
+    )
 
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend import template
@@ -139,12 +144,10 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
             Falloff,
             SourceSurface,
             TargetSurface,
-            align,
             check_existing_uv,
             generate_atlas,
             transfer_textures,
         )
-        from ml_backend.transfer.alignment import LANDMARK_PREFIX
         from ml_backend.transfer.channels import maps_for_rig
         from ml_backend.transfer.mesh_checks import non_manifold_edge_count, require_manifold
 
@@ -171,18 +174,16 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
             bad = non_manifold_edge_count(mesh_data.triangles)
             if bad:
                 warnings.append(f"{target.name!r} has {bad} non-manifold edge(s); transferred anyway")
-        marked = scene_io.marked_points(target, LANDMARK_PREFIX)
-        empty = scene_io.empty_groups(target, LANDMARK_PREFIX, marked)
-        if empty:
-            warnings.append(f"landmark group(s) without vertices ignored: {', '.join(empty)}")
         face = template.load()
         if len(source.vertices) != len(face.neutral):
             raise InputError(
                 f"the persona has {len(source.vertices)} vertices, the template {len(face.neutral)}; "
                 "transfer needs a persona on the shipped template (rebuild it)"
             )
-        alignment = align(mesh_data.vertices, source.vertices, face.landmarks468, marked)
-        warnings.extend(alignment.warnings)
+        alignment, notes = head_fit.fit_alignment(
+            context, target, mesh_data, source.vertices, source.faces, self.redetect
+        )
+        warnings.extend([*notes, *alignment.warnings])
         keys = scene_io.shape_key_names(target)
         rig_maps: dict[str, np.ndarray] = {}
         if keys:

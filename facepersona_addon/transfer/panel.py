@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The albedo-transfer options drawn inside the Retarget panel."""
+"""Generate Shape Keys and the albedo-transfer options, drawn inside the Retarget panel."""
 
 from __future__ import annotations
 
@@ -13,8 +13,14 @@ def draw_transfer(layout: bpy.types.UILayout, context: bpy.types.Context) -> Non
     if settings is None:
         return
     props = scene.facepersona
-    layout.prop(settings, "carry_albedo")
     target = props.retarget_target
+    keys = layout.row()
+    keys.enabled = target is not None
+    keys_op = keys.operator("facepersona.generate_shape_keys", icon="SHAPEKEY_DATA")
+    keys_op.target_name = target.name if target is not None else ""
+    keys_op.source_name = props.retarget_source.name if props.retarget_source is not None else ""
+    keys_op.persona_path = "" if props.retarget_source is not None else props.persona_path
+    layout.prop(settings, "carry_albedo")
     if not settings.carry_albedo:
         return
     column = layout.column()

@@ -1,4 +1,4 @@
-"""CLI verbs that need Blender (``blend``, ``retarget``), run in a child process.
+"""CLI verbs that need Blender (``blend``, ``retarget``, ``generate-keys``), run in a child process.
 
 The engine never imports bpy: these verbs start ``python -m
 facepersona_addon.batch <verb> ...`` in the same interpreter (which must have the
@@ -20,6 +20,7 @@ from ..errors import MissingDependencyError
 BLENDER_VERBS = {
     "blend": "write a .blend: persona object, shape keys, dynamic-albedo material, animation",
     "retarget": "retarget a motion onto a rig .blend's shape keys as a new action",
+    "generate-keys": "give a head mesh in a .blend the persona's ARKit shape keys (deformation transfer)",
 }
 ADDON_PACKAGE = "facepersona_addon"
 

@@ -21,7 +21,14 @@ from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
 from ..template.mesh_ops import vertex_normals
 from . import lighting
-from .projection import NO_TRIANGLE, View, camera_vertices, landmark_mask, project, triangle_ids
+from .projection import (
+    View,
+    camera_vertices,
+    landmark_mask,
+    pixel_surface,
+    project,
+    triangle_ids,
+)
 
 MIN_SKIN_PIXELS = 200
 """Fewer visible skin pixels than this: the frame is not measured."""
@@ -38,25 +45,6 @@ class RenderedView:
     error: float
 
 
-def _pixel_surface(
-    pixels: np.ndarray, faces: np.ndarray, ids: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Covered pixels: flat indices ``(P,)``, their triangle ``(P,)``, barycentrics ``(P, 3)``
-    (affine in the image, clipped to the triangle)."""
-    width = ids.shape[1]
-    flat = np.flatnonzero(ids.ravel() != NO_TRIANGLE)
-    tri = ids.ravel()[flat].astype(np.int64)
-    centre = np.stack([flat % width + 0.5, flat // width + 0.5], axis=1)
-    a, b, c = (pixels[np.asarray(faces, np.int64)[tri, k]] for k in range(3))
-    v0, v1, v2 = b - a, c - a, centre - a
-    det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
-    det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-    w1 = (v2[:, 0] * v1[:, 1] - v2[:, 1] * v1[:, 0]) / det
-    w2 = (v0[:, 0] * v2[:, 1] - v0[:, 1] * v2[:, 0]) / det
-    bary = np.clip(np.stack([1.0 - w1 - w2, w1, w2], axis=1), 0.0, 1.0)
-    return flat, tri, bary / bary.sum(axis=1, keepdims=True)
-
-
 def render_view(
     persona: object, view: View, albedo: np.ndarray | None = None, light: np.ndarray | None = None
 ) -> RenderedView:
@@ -66,7 +54,7 @@ def render_view(
     cam = camera_vertices(persona.evaluate(view.weights), view.rotation, view.translation)
     pixels = project(cam, view.size)
     ids = triangle_ids(pixels, cam[:, 2], faces, view.size)
-    flat, tri, bary = _pixel_surface(pixels, faces, ids)
+    flat, tri, bary = pixel_surface(pixels, faces, ids)
     texture = persona.albedo_at(view.weights) if albedo is None else albedo
     uv = np.einsum("pk,pkc->pc", bary, np.asarray(persona.uv, np.float64)[faces[tri]])
     reflectance = sample_uv_map(texture, uv).astype(np.float64)

@@ -90,6 +90,25 @@ def triangle_ids(
     return ids
 
 
+def pixel_surface(
+    pixels: np.ndarray, faces: np.ndarray, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels covered in ``ids (H, W)`` (:func:`triangle_ids` of ``pixels (V, 2)`` / ``faces``): flat indices ``(P,)``, their triangle ``(P,)``, barycentrics ``(P, 3)``
+    (affine in the image, clipped to the triangle)."""
+    width = ids.shape[1]
+    flat = np.flatnonzero(ids.ravel() != NO_TRIANGLE)
+    tri = ids.ravel()[flat].astype(np.int64)
+    centre = np.stack([flat % width + 0.5, flat // width + 0.5], axis=1)
+    a, b, c = (pixels[np.asarray(faces, np.int64)[tri, k]] for k in range(3))
+    v0, v1, v2 = b - a, c - a, centre - a
+    det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+    w1 = (v2[:, 0] * v1[:, 1] - v2[:, 1] * v1[:, 0]) / det
+    w2 = (v0[:, 0] * v2[:, 1] - v0[:, 1] * v2[:, 0]) / det
+    bary = np.clip(np.stack([1.0 - w1 - w2, w1, w2], axis=1), 0.0, 1.0)
+    return flat, tri, bary / bary.sum(axis=1, keepdims=True)
+
+
 def visible_depth(ids: np.ndarray, points_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(H, W)`` depth (m) of the visible triangle's plane at each pixel (its mean depth; inf on
     background)."""

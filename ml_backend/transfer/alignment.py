@@ -114,8 +114,13 @@ class WarpedSimilarity:
         return moved + self.offset(moved)
 
 
-def residual_warp(similarity: Similarity, source: np.ndarray, target: np.ndarray) -> WarpedSimilarity:
-    """The :class:`WarpedSimilarity` that maps ``source (N, 3)`` target points exactly onto ``target (N, 3)``.
+def residual_warp(
+    similarity: Similarity, source: np.ndarray, target: np.ndarray, smoothing: float = 0.0
+) -> WarpedSimilarity:
+    """The :class:`WarpedSimilarity` that maps ``source (N, 3)`` target points onto ``target (N, 3)``:
+    exactly with ``smoothing`` 0, else the smoothing spline (``smoothing`` in persona meters on
+    the diagonal of the kernel ``-r``, the conditionally positive definite sign), which lets noisy
+    points (detected landmarks) miss by a little instead of bending the warp through them.
 
     Points closer than :data:`MIN_EXTENT_M` to an earlier one are merged (a singular system otherwise).
     """
@@ -126,7 +131,7 @@ def residual_warp(similarity: Similarity, source: np.ndarray, target: np.ndarray
     centers, offsets = centers[keep], offsets[keep]
     count = len(centers)
     system = np.zeros((count + 4, count + 4))
-    system[:count, :count] = cdist(centers, centers)
+    system[:count, :count] = cdist(centers, centers) - smoothing * np.eye(count)
     system[:count, count] = system[count, :count] = 1.0
     system[:count, count + 1 :] = centers
     system[count + 1 :, :count] = centers.T

@@ -1,0 +1,218 @@
+"""Deformation transfer (Sumner and Popovic 2004): the persona's blendshapes on another mesh.
+
+Each persona triangle's blendshape is a deformation gradient ``Q = V~ V^-1`` (its two edges and
+Sumner's fourth vertex along the scaled normal, :func:`deformation_gradients`).  A target
+triangle takes the gradient of the persona triangle its centroid corresponds to (through the
+alignment's map and the closest persona point), pulled back into the target's frame by the
+alignment's rotation and faded by a region weight (distance to the persona surface and normal
+agreement), so outside the face it is the identity.  The target's new vertex positions are the
+least-squares fit of those gradients over the target's own edges (:func:`solve_displacements`):
+a sparse Poisson system (scipy's SuperLU, factorized once for every key), with every vertex that touches no
+weighted triangle held at rest and a weak pull toward the closest-point displacement
+(:func:`direct_displacements`) that fixes what gradients cannot (where a part moves as a whole).  Because the gradients act on the target's own edges, the keys
+keep the rig's proportions (a wide mouth opens as a wide mouth, a large head moves in its own
+scale).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .alignment import Alignment
+from .closest import ClosestPoints, TriangleMeshQuery, closest_on_triangles
+from .sampling import Falloff, smoothstep
+
+MIN_NORMAL_AGREEMENT = (0.2, 0.6)
+"""Cosine between a target triangle's normal and its persona triangle's, from no weight to full
+weight (eyeballs behind the lids and the inside of the lips do not take the skin's motion)."""
+ANCHOR_WEIGHT = 1e-3
+"""Weak pull toward the closest-point displacements, relative to the mean edge weight per vertex."""
+STILL_TOLERANCE = 1e-6
+FACING_CANDIDATES = 16
+"""Persona triangles tested per query (nearest centroids) by :func:`closest_facing`."""
+NORMAL_PENALTY_M = 0.01
+"""Distance added per unit of ``1 - cos`` between the query's and a candidate's normals: the
+lower lip's top (normal up) takes the lower lip, not the upper lip's underside 0.3 mm above it."""
+"""A key whose gradients all lie this close to the identity is written as the rest shape."""
+
+
+@dataclass(frozen=True)
+class TriangleCorrespondence:
+    """Per target triangle: ``source (F_t,)`` the persona triangle, ``weight (F_t,)`` in [0, 1]."""
+
+    source: np.ndarray
+    weight: np.ndarray
+
+
+def triangle_frames(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(..., F, 3, 3)`` columns: the two edges from corner 0 and the normal scaled to
+    ``1 / sqrt(|e1 x e2|)`` (Sumner's fourth vertex), of ``vertices (..., V, 3)``."""
+    corners = vertices[..., faces, :]
+    e1 = corners[..., 1, :] - corners[..., 0, :]
+    e2 = corners[..., 2, :] - corners[..., 0, :]
+    normal = np.cross(e1, e2)
+    length = np.linalg.norm(normal, axis=-1, keepdims=True)
+    normal = normal / np.sqrt(np.maximum(length, 1e-30))
+    return np.stack([e1, e2, normal], axis=-1)
+
+
+def deformation_gradients(rest: np.ndarray, shapes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(K, F, 3, 3)`` gradients Q with ``Q @ frame(rest) = frame(shape)`` per triangle, for
+    ``rest (V, 3)`` and ``shapes (K, V, 3)`` absolute positions."""
+    rest_frames = triangle_frames(np.asarray(rest, np.float64), faces)
+    inverse = np.linalg.pinv(rest_frames)
+    return triangle_frames(np.asarray(shapes, np.float64), faces) @ inverse[None]
+
+
+def closest_facing(
+    points: np.ndarray, normals: np.ndarray, source_vertices: np.ndarray, source_faces: np.ndarray
+) -> tuple[ClosestPoints, np.ndarray]:
+    """The persona point each of ``points (N, 3)`` corresponds to, preferring triangles whose
+    normal agrees with ``normals (N, 3)`` (cost: distance + :data:`NORMAL_PENALTY_M` (1 - cos)),
+    and that cosine ``(N,)``."""
+    query = TriangleMeshQuery(source_vertices, source_faces)
+    k = min(FACING_CANDIDATES, len(query.faces))
+    _, candidates = query.tree.query(points, k=k)
+    candidates = np.asarray(candidates).reshape(len(points), k)
+    tri = query.corners[candidates.ravel()]
+    repeated = np.repeat(points, k, axis=0)
+    bary = closest_on_triangles(repeated, tri[:, 0], tri[:, 1], tri[:, 2])
+    nearest = np.einsum("mk,mkd->md", bary, tri)
+    distance = np.linalg.norm(nearest - repeated, axis=1).reshape(len(points), k)
+    face_normal = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).reshape(len(points), k, 3)
+    cosine = np.einsum("nkc,nc->nk", face_normal, _unit(normals))
+    best = np.argmin(distance + NORMAL_PENALTY_M * (1.0 - cosine), axis=1)
+    rows = np.arange(len(points))
+    picked = bary.reshape(len(points), k, 3)[rows, best]
+    face = candidates[rows, best]
+    point = np.einsum("nk,nkd->nd", picked, query.corners[face])
+    found = ClosestPoints(face=face, bary=picked, point=point, distance=distance[rows, best])
+    return found, cosine[rows, best]
+
+
+def correspond_triangles(
+    target_vertices: np.ndarray,
+    target_faces: np.ndarray,
+    alignment: Alignment,
+    source_vertices: np.ndarray,
+    source_faces: np.ndarray,
+    falloff: Falloff | None = None,
+) -> TriangleCorrespondence:
+    """Each target triangle's persona triangle (:func:`closest_facing` to its mapped centroid)
+    and weight: the falloff of that distance times the agreement of the two normals."""
+    falloff = falloff or Falloff()
+    corners = alignment.point_map.apply(np.asarray(target_vertices, np.float64)[target_faces].reshape(-1, 3))
+    corners = corners.reshape(-1, 3, 3)
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    closest, agreement = closest_facing(corners.mean(axis=1), normal, source_vertices, source_faces)
+    near = 1.0 - smoothstep(falloff.inner_m, falloff.outer_m, closest.distance)
+    facing = smoothstep(MIN_NORMAL_AGREEMENT[0], MIN_NORMAL_AGREEMENT[1], agreement)
+    return TriangleCorrespondence(closest.face, near * facing)
+
+
+def target_gradients(
+    source_gradients: np.ndarray, correspondence: TriangleCorrespondence, alignment: Alignment
+) -> np.ndarray:
+    """``(K, F_t, 3, 3)`` target-frame gradients minus the identity, faded by the weights:
+    ``w (R^T Q R - I)`` with R the alignment's rotation (target -> persona)."""
+    rotation = alignment.similarity.rotation
+    pulled = np.einsum("ji,kfjl,lm->kfim", rotation, source_gradients[:, correspondence.source], rotation)
+    return (pulled - np.eye(3)) * correspondence.weight[None, :, None, None]
+
+
+def direct_displacements(
+    target_vertices: np.ndarray,
+    target_faces: np.ndarray,
+    alignment: Alignment,
+    source_vertices: np.ndarray,
+    source_shapes: np.ndarray,
+    source_faces: np.ndarray,
+) -> np.ndarray:
+    """``(K, V_t, 3)`` each target vertex's corresponding persona point's blendshape offset
+    (:func:`closest_facing`; the very vertex where the topology is shared), carried back into the
+    target's frame by the alignment's similarity (the translation the gradients miss)."""
+    from ..template.mesh_ops import vertex_normals
+
+    offsets = np.asarray(source_shapes, np.float64) - np.asarray(source_vertices, np.float64)[None]
+    if alignment.correspondence is not None:
+        at_point = offsets[:, np.asarray(alignment.correspondence)]
+    else:
+        mapped = alignment.point_map.apply(np.asarray(target_vertices, np.float64))
+        normals = vertex_normals(mapped, np.asarray(target_faces))
+        closest, _ = closest_facing(mapped, normals, source_vertices, source_faces)
+        corners = np.asarray(source_faces)[closest.face]
+        at_point = np.einsum("vc,kvcd->kvd", closest.bary, offsets[:, corners])
+    similarity = alignment.similarity
+    return at_point @ similarity.rotation / similarity.scale
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
+
+
+def _edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per triangle corner pair: ``(3F,)`` start and end vertices and the triangle index."""
+    faces = np.asarray(faces, np.int64)
+    start = faces[:, [0, 1, 2]].ravel()
+    end = faces[:, [1, 2, 0]].ravel()
+    return start, end, np.repeat(np.arange(len(faces)), 3)
+
+
+def solve_displacements(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    gradients: np.ndarray,
+    weights: np.ndarray,
+    anchor: np.ndarray,
+) -> np.ndarray:
+    """``(K, V, 3)`` displacements whose edges best match ``(Q - I) e`` of ``gradients
+    (K, F, 3, 3)`` (minus the identity) over each triangle's rest edges ``e``, area-weighted;
+    vertices touching no triangle with ``weights (F,) > 0`` stay at zero.
+
+    Energy per key: sum_t A_t sum_(a,b) |u_b - u_a - G_t e_ab|^2 + beta sum_v |u_v - anchor_v|^2
+    (``anchor (K, V, 3)``, beta = :data:`ANCHOR_WEIGHT` x the mean edge weight per vertex): one
+    sparse symmetric system over the free vertices, factorized once for every key and axis."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import factorized
+
+    vertices = np.asarray(vertices, np.float64)
+    faces = np.asarray(faces, np.int64)
+    start, end, tri = _edges(faces)
+    corners = vertices[faces]
+    area = 0.5 * np.linalg.norm(
+        np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1
+    )
+    edge_weight = np.maximum(area, 1e-30)[tri]
+    k, v = len(gradients), len(vertices)
+    free = np.zeros(v, bool)
+    free[faces[weights > 0].ravel()] = True
+    out = np.zeros((k, v, 3))
+    if not free.any() or not np.any(np.abs(gradients) > STILL_TOLERANCE):
+        return out
+    target = np.einsum("kecd,ed->kec", gradients[:, tri], vertices[end] - vertices[start])  # (K, E, 3)
+    flat = (edge_weight[:, None, None] * target.transpose(1, 0, 2)).reshape(len(start), k * 3)
+    rhs = np.zeros((v, k * 3))
+    np.add.at(rhs, end, flat)
+    np.add.at(rhs, start, -flat)
+    index = np.cumsum(free) - 1
+    both = free[start] & free[end]
+    rows = np.concatenate([index[start[both]], index[end[both]]])
+    cols = np.concatenate([index[end[both]], index[start[both]]])
+    n = int(free.sum())
+    diagonal = (np.bincount(start, edge_weight, v) + np.bincount(end, edge_weight, v))[free]
+    beta = ANCHOR_WEIGHT * float(diagonal.mean())
+    off = -np.concatenate([edge_weight[both], edge_weight[both]])
+    matrix = coo_matrix(
+        (
+            np.concatenate([off, diagonal + beta]),
+            (np.concatenate([rows, np.arange(n)]), np.concatenate([cols, np.arange(n)])),
+        ),
+        shape=(n, n),
+    ).tocsc()
+    rhs = rhs[free] + beta * np.asarray(anchor, np.float64).transpose(1, 0, 2).reshape(v, k * 3)[free]
+    solve = factorized(matrix)
+    solution = np.stack([solve(np.ascontiguousarray(rhs[:, c])) for c in range(rhs.shape[1])], axis=1)
+    out[:, free] = solution.reshape(n, k, 3).transpose(1, 0, 2)
+    return out
