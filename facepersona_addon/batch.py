@@ -167,8 +167,8 @@ def run_generate_keys(args: argparse.Namespace) -> list[str]:
         raise InputError(
             f"{target.name!r} is a {target.type.lower()}, not a mesh; pass --object with the head mesh"
         )
-    plan = shape_keys_ops.plan_keys(bpy.context, target, shapes, args.redetect)
-    line, warnings = shape_keys_ops.write_keys(target, plan, plan.compute())
+    plan = shape_keys_ops.plan_keys(target, shapes, args.redetect)
+    line, warnings = shape_keys_ops.write_keys(bpy.context, target, plan, plan.compute())
     _save(args.out)
     return [*warnings, line, f"wrote {args.out}"]
 

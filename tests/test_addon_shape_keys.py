@@ -78,9 +78,10 @@ def test_marked_groups_win_over_detection(empty_scene, installed_extension) -> N
     for group, landmark in LANDMARK_NAMES.items():
         nearest = int(np.argmin(np.linalg.norm(vertices - face.neutral[landmark], axis=1)))
         head.vertex_groups.new(name=group).add([nearest], 1.0, "REPLACE")
-    alignment, _ = head_fit.fit_alignment(
-        bpy.context, head, scene_io.read_mesh(head), face.neutral, np.asarray(face.faces)
+    alignment, _, detected = head_fit.fit_alignment(
+        head, scene_io.read_mesh(head), face.neutral, np.asarray(face.faces)
     )
+    assert detected is None
     assert alignment.method == "marked"
     assert LANDMARKS not in bpy.data.objects
 
@@ -114,3 +115,24 @@ def test_the_batch_verb_writes_a_copy_with_keys(tmp_path) -> None:
     printed = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert printed.stdout.split()[-2:] == [str(len(template_module.load().names) + 1), "True"]
     assert run_in_blender("generate-keys", ["--rig", str(rig), "--out", str(rig)]) == 1
+
+
+def test_albedo_reaches_a_remeshed_head_without_marked_groups(
+    empty_scene, installed_extension, tmp_path
+) -> None:
+    """No fp_ groups, other topology: Transfer Albedo finds the face itself and the persona's skin
+    lands on the head's face, the artist's material kept."""
+    from transfer_synth import synthetic_persona
+
+    from ml_backend.formats import persona as persona_format
+
+    path = tmp_path / "synthetic.fpersona"
+    persona_format.save(synthetic_persona(), path)
+    head = remeshed_head(keep=0.12)
+    head.data.materials.append(bpy.data.materials.new("ArtistSkin"))
+    result = bpy.ops.facepersona.transfer_albedo(
+        persona_path=str(path), target_name=head.name, resolution=64, uv_mode="NEW_ATLAS"
+    )
+    assert result == {"FINISHED"}
+    assert [m.name for m in head.data.materials] == ["ArtistSkin", "RemeshedHead_persona_skin"]
+    assert LANDMARKS in bpy.data.objects

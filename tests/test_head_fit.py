@@ -163,3 +163,12 @@ def test_the_smoothing_warp_misses_noisy_points_by_a_little() -> None:
     np.testing.assert_allclose(exact.apply(source), target, atol=1e-9)
     miss = np.linalg.norm(smooth.apply(source) - target, axis=1)
     assert 1e-5 < miss.mean() < np.linalg.norm(target - source, axis=1).mean()
+
+
+def test_two_faces_in_one_mesh_are_refused(face) -> None:
+    shift = np.array([0.09, 0.0, 0.0])
+    left = np.asarray(face.neutral, np.float64) - shift
+    right = np.asarray(face.neutral, np.float64) + shift
+    faces = np.concatenate([face.faces, np.asarray(face.faces) + len(left)])
+    with pytest.raises(InputError, match="2 faces"):
+        find_head_landmarks(np.vstack([left, right]), faces, name="Twins")

@@ -94,15 +94,15 @@ def detect(target: bpy.types.Object, mesh_data: scene_io.MeshData) -> Any:
 
 
 def fit_alignment(
-    context: bpy.types.Context,
     target: bpy.types.Object,
     mesh_data: scene_io.MeshData,
     persona_vertices: np.ndarray,
     persona_faces: np.ndarray,
     redetect: bool = False,
-) -> tuple[Any, list[str]]:
-    """The target -> persona :class:`~ml_backend.transfer.Alignment` (module docstring) and
-    notes for the report."""
+) -> tuple[Any, list[str], Any | None]:
+    """The target -> persona :class:`~ml_backend.transfer.Alignment` (module docstring), notes
+    for the report, and the landmarks just detected (to show with :func:`write_landmark_object`
+    once the job succeeds; None when none were detected).  Creates nothing in the scene."""
     from ml_backend import template
     from ml_backend.transfer import align
     from ml_backend.transfer.alignment import LANDMARK_PREFIX, align_by_topology
@@ -115,18 +115,19 @@ def fit_alignment(
     if empty:
         notes.append(f"landmark group(s) without vertices ignored: {', '.join(empty)}")
     if marked:
-        return align(mesh_data.vertices, persona_vertices, landmarks468, marked), notes
+        return align(mesh_data.vertices, persona_vertices, landmarks468, marked), notes, None
     shared = align_by_topology(mesh_data.vertices, persona_vertices, landmarks468)
     if shared is not None:
-        return shared, notes
+        return shared, notes, None
     landmarks = None if redetect else read_landmark_object(target)
+    detected = None
     if landmarks is None:
-        landmarks = detect(target, mesh_data)
-        shown = write_landmark_object(context, target, landmarks)
+        landmarks = detected = detect(target, mesh_data)
         notes.append(
-            f"landmarks detected on {target.name!r} and shown as {shown!r} (move any that are wrong, run again)"
+            f"landmarks detected on {target.name!r} and shown as {landmarks_name(target)!r} "
+            "(move any that are wrong, run again)"
         )
     alignment = align_detected(
         landmarks, mesh_data.vertices, mesh_data.triangles, persona_vertices, persona_faces, landmarks468
     )
-    return alignment, notes
+    return alignment, notes, detected

@@ -180,8 +180,8 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
                 f"the persona has {len(source.vertices)} vertices, the template {len(face.neutral)}; "
                 "transfer needs a persona on the shipped template (rebuild it)"
             )
-        alignment, notes = head_fit.fit_alignment(
-            context, target, mesh_data, source.vertices, source.faces, self.redetect
+        alignment, notes, detected = head_fit.fit_alignment(
+            target, mesh_data, source.vertices, source.faces, self.redetect
         )
         warnings.extend([*notes, *alignment.warnings])
         keys = scene_io.shape_key_names(target)
@@ -239,6 +239,7 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
             "source": source.label,
             "background": base.source if base is not None else "neutral skin tone",
             "skin_slot": scene_io.main_slot(target, mesh_data),
+            "detected": detected,
         }
         return ThreadJob("Transfer albedo", work, abandon_on_cancel=True)
 
@@ -252,6 +253,8 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
         if not mesh_data.unchanged(mesh):
             raise InputError(f"{target.name!r} was edited while the transfer ran; run it again")
         warnings = list(plan["warnings"])
+        if plan["detected"] is not None:
+            head_fit.write_landmark_object(context, target, plan["detected"])
         layer = plan["layer"]
         if outcome.atlas is not None:
             layer, conflicts = scene_io.write_uv_layer(

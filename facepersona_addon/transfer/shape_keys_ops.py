@@ -78,19 +78,20 @@ class _Plan:
     notes: list[str]
     alignment: str
     source: str
+    detected: Any | None
 
 
-def plan_keys(context: bpy.types.Context, target: bpy.types.Object, shapes: _Shapes, redetect: bool) -> _Plan:
-    """Check the inputs and align ``target`` (may detect and show its landmarks); the returned
-    plan's ``compute`` makes the keys without touching Blender data."""
+def plan_keys(target: bpy.types.Object, shapes: _Shapes, redetect: bool) -> _Plan:
+    """Check the inputs and align ``target`` (detecting its landmarks if needed; :func:`write_keys`
+    shows them); the plan's ``compute`` makes the keys without touching Blender data."""
     from ml_backend.errors import InputError
     from ml_backend.transfer.shape_key_transfer import generate_shape_keys
 
     mesh_data = scene_io.read_mesh(target)
     if len(mesh_data.triangles) == 0:
         raise InputError(f"{target.name!r} has no faces; pick the head mesh")
-    alignment, notes = head_fit.fit_alignment(
-        context, target, mesh_data, shapes.neutral, shapes.faces, redetect
+    alignment, notes, detected = head_fit.fit_alignment(
+        target, mesh_data, shapes.neutral, shapes.faces, redetect
     )
     existing = tuple(scene_io.shape_key_names(target))
 
@@ -107,16 +108,21 @@ def plan_keys(context: bpy.types.Context, target: bpy.types.Object, shapes: _Sha
         )
 
     label = f"{alignment.method}, {alignment.num_points} points"
-    return _Plan(mesh_data, compute, [*notes, *alignment.warnings], label, shapes.label)
+    return _Plan(mesh_data, compute, [*notes, *alignment.warnings], label, shapes.label, detected)
 
 
-def write_keys(target: bpy.types.Object, plan: _Plan, generated: Any) -> tuple[str, list[str]]:
-    """Add the generated keys to ``target``; returns the report line and the warnings."""
+def write_keys(
+    context: bpy.types.Context, target: bpy.types.Object, plan: _Plan, generated: Any
+) -> tuple[str, list[str]]:
+    """Add the generated keys to ``target`` (and show the landmarks detected); returns the report
+    line and the warnings."""
     from ml_backend.errors import InputError
 
     if not plan.mesh_data.unchanged(target.data):
         raise InputError(f"{target.name!r} was edited while the keys were made; run it again")
     warnings = [*plan.notes, *generated.notes]
+    if plan.detected is not None:
+        head_fit.write_landmark_object(context, target, plan.detected)
     if generated.names:
         add_shape_keys(target, generated.names, generated.positions.astype(np.float32))
     if generated.skipped:
@@ -153,7 +159,7 @@ class FACEPERSONA_OT_generate_shape_keys(BackgroundJobOperator, bpy.types.Operat
         target = _mesh_object(context, self.target_name, "Target")
         if self.source_name and self.source_name == target.name:
             raise InputError("source and target are the same object; pick the head mesh to give keys to")
-        plan = plan_keys(context, target, read_shapes(self.persona_path, self.source_name), self.redetect)
+        plan = plan_keys(target, read_shapes(self.persona_path, self.source_name), self.redetect)
         self._plan = plan
 
         def work(progress: Callable[[float, str], None], cancel: threading.Event) -> Any:
@@ -166,7 +172,7 @@ class FACEPERSONA_OT_generate_shape_keys(BackgroundJobOperator, bpy.types.Operat
         from .ops import _mesh_object
 
         target = _mesh_object(context, self._plan.mesh_data.name, "Target")
-        line, warnings = write_keys(target, self._plan, generated)
+        line, warnings = write_keys(context, target, self._plan, generated)
         self.report({"INFO"}, line[0].upper() + line[1:])
         return warnings
 
