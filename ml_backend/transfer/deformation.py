@@ -103,23 +103,38 @@ def correspond_triangles(
     """Each target triangle's persona triangle (:func:`closest_facing` to its mapped centroid)
     and weight: the falloff of that distance times the agreement of the two normals."""
     falloff = falloff or Falloff()
-    corners = alignment.point_map.apply(np.asarray(target_vertices, np.float64)[target_faces].reshape(-1, 3))
-    corners = corners.reshape(-1, 3, 3)
-    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    closest, agreement = closest_facing(corners.mean(axis=1), normal, source_vertices, source_faces)
+    source_vertices = np.asarray(source_vertices, np.float64)
+    corners = np.asarray(target_vertices, np.float64)[target_faces]
+    centroid = corners.mean(axis=1)
+    source = np.zeros(len(target_faces), np.int64)
+    weight = np.zeros(len(target_faces))
+    # Only triangles whose centroid maps near the persona's bounding box can be on its face.
+    lo, hi = source_vertices.min(axis=0) - falloff.outer_m, source_vertices.max(axis=0) + falloff.outer_m
+    near_box = np.all(
+        (alignment.point_map.apply(centroid) >= lo) & (alignment.point_map.apply(centroid) <= hi), axis=1
+    )
+    if not near_box.any():
+        return TriangleCorrespondence(source, weight)
+    mapped = alignment.point_map.apply(corners[near_box].reshape(-1, 3)).reshape(-1, 3, 3)
+    normal = np.cross(mapped[:, 1] - mapped[:, 0], mapped[:, 2] - mapped[:, 0])
+    closest, agreement = closest_facing(mapped.mean(axis=1), normal, source_vertices, source_faces)
     near = 1.0 - smoothstep(falloff.inner_m, falloff.outer_m, closest.distance)
     facing = smoothstep(MIN_NORMAL_AGREEMENT[0], MIN_NORMAL_AGREEMENT[1], agreement)
-    return TriangleCorrespondence(closest.face, near * facing)
+    source[near_box], weight[near_box] = closest.face, near * facing
+    return TriangleCorrespondence(source, weight)
 
 
 def target_gradients(
     source_gradients: np.ndarray, correspondence: TriangleCorrespondence, alignment: Alignment
 ) -> np.ndarray:
-    """``(K, F_t, 3, 3)`` target-frame gradients minus the identity, faded by the weights:
-    ``w (R^T Q R - I)`` with R the alignment's rotation (target -> persona)."""
+    """``(K, A, 3, 3)`` target-frame gradients minus the identity of the A target triangles with
+    weight > 0 (in order), faded by the weights: ``w (R^T Q R - I)`` with R the alignment's
+    rotation (target -> persona)."""
     rotation = alignment.similarity.rotation
-    pulled = np.einsum("ji,kfjl,lm->kfim", rotation, source_gradients[:, correspondence.source], rotation)
-    return (pulled - np.eye(3)) * correspondence.weight[None, :, None, None]
+    active = correspondence.weight > 0
+    chosen = source_gradients[:, correspondence.source[active]]
+    pulled = np.einsum("ji,kfjl,lm->kfim", rotation, chosen, rotation)
+    return (pulled - np.eye(3)) * correspondence.weight[active][None, :, None, None]
 
 
 def direct_displacements(
@@ -129,23 +144,33 @@ def direct_displacements(
     source_vertices: np.ndarray,
     source_shapes: np.ndarray,
     source_faces: np.ndarray,
+    wanted: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(K, V_t, 3)`` each target vertex's corresponding persona point's blendshape offset
     (:func:`closest_facing`; the very vertex where the topology is shared), carried back into the
-    target's frame by the alignment's similarity (the translation the gradients miss)."""
+    target's frame by the alignment's similarity (the translation the gradients miss); only for
+    the ``wanted (V_t,)`` vertices (zero elsewhere; None: all)."""
     from ..template.mesh_ops import vertex_normals
 
+    target_vertices = np.asarray(target_vertices, np.float64)
+    wanted = np.ones(len(target_vertices), bool) if wanted is None else np.asarray(wanted, bool)
     offsets = np.asarray(source_shapes, np.float64) - np.asarray(source_vertices, np.float64)[None]
+    out = np.zeros((len(offsets), len(target_vertices), 3))
+    if not wanted.any():
+        return out
     if alignment.correspondence is not None:
-        at_point = offsets[:, np.asarray(alignment.correspondence)]
+        at_point = offsets[:, np.asarray(alignment.correspondence)[wanted]]
     else:
-        mapped = alignment.point_map.apply(np.asarray(target_vertices, np.float64))
-        normals = vertex_normals(mapped, np.asarray(target_faces))
-        closest, _ = closest_facing(mapped, normals, source_vertices, source_faces)
+        normals = vertex_normals(target_vertices, np.asarray(target_faces))[wanted]
+        mapped = alignment.point_map.apply(target_vertices[wanted])
+        closest, _ = closest_facing(
+            mapped, normals @ alignment.similarity.rotation.T, source_vertices, source_faces
+        )
         corners = np.asarray(source_faces)[closest.face]
         at_point = np.einsum("vc,kvcd->kvd", closest.bary, offsets[:, corners])
     similarity = alignment.similarity
-    return at_point @ similarity.rotation / similarity.scale
+    out[:, wanted] = at_point @ similarity.rotation / similarity.scale
+    return out
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -168,8 +193,9 @@ def solve_displacements(
     anchor: np.ndarray,
 ) -> np.ndarray:
     """``(K, V, 3)`` displacements whose edges best match ``(Q - I) e`` of ``gradients
-    (K, F, 3, 3)`` (minus the identity) over each triangle's rest edges ``e``, area-weighted;
-    vertices touching no triangle with ``weights (F,) > 0`` stay at zero.
+    (K, A, 3, 3)`` (minus the identity, for the A triangles with ``weights (F,) > 0``; the
+    others keep their rest edges) over each triangle's rest edges ``e``, area-weighted;
+    vertices touching no weighted triangle stay at zero.
 
     Energy per key: sum_t A_t sum_(a,b) |u_b - u_a - G_t e_ab|^2 + beta sum_v |u_v - anchor_v|^2
     (``anchor (K, V, 3)``, beta = :data:`ANCHOR_WEIGHT` x the mean edge weight per vertex): one
@@ -186,33 +212,33 @@ def solve_displacements(
     )
     edge_weight = np.maximum(area, 1e-30)[tri]
     k, v = len(gradients), len(vertices)
+    active = weights > 0
     free = np.zeros(v, bool)
-    free[faces[weights > 0].ravel()] = True
+    free[faces[active].ravel()] = True
     out = np.zeros((k, v, 3))
     if not free.any() or not np.any(np.abs(gradients) > STILL_TOLERANCE):
         return out
-    target = np.einsum("kecd,ed->kec", gradients[:, tri], vertices[end] - vertices[start])  # (K, E, 3)
-    flat = (edge_weight[:, None, None] * target.transpose(1, 0, 2)).reshape(len(start), k * 3)
-    rhs = np.zeros((v, k * 3))
-    np.add.at(rhs, end, flat)
-    np.add.at(rhs, start, -flat)
-    index = np.cumsum(free) - 1
-    both = free[start] & free[end]
-    rows = np.concatenate([index[start[both]], index[end[both]]])
-    cols = np.concatenate([index[end[both]], index[start[both]]])
     n = int(free.sum())
+    index = np.cumsum(free) - 1
     diagonal = (np.bincount(start, edge_weight, v) + np.bincount(end, edge_weight, v))[free]
     beta = ANCHOR_WEIGHT * float(diagonal.mean())
+    both = free[start] & free[end]
     off = -np.concatenate([edge_weight[both], edge_weight[both]])
-    matrix = coo_matrix(
-        (
-            np.concatenate([off, diagonal + beta]),
-            (np.concatenate([rows, np.arange(n)]), np.concatenate([cols, np.arange(n)])),
-        ),
-        shape=(n, n),
-    ).tocsc()
-    rhs = rhs[free] + beta * np.asarray(anchor, np.float64).transpose(1, 0, 2).reshape(v, k * 3)[free]
+    rows = np.concatenate([index[start[both]], index[end[both]], np.arange(n)])
+    cols = np.concatenate([index[end[both]], index[start[both]], np.arange(n)])
+    matrix = coo_matrix((np.concatenate([off, diagonal + beta]), (rows, cols)), shape=(n, n)).tocsc()
     solve = factorized(matrix)
-    solution = np.stack([solve(np.ascontiguousarray(rhs[:, c])) for c in range(rhs.shape[1])], axis=1)
-    out[:, free] = solution.reshape(n, k, 3).transpose(1, 0, 2)
+    # Edges of weighted triangles carry G e; the rest carry nothing (their rest edge is kept).
+    slot = np.full(len(faces), -1)
+    slot[active] = np.arange(int(active.sum()))
+    moving = slot[tri] >= 0
+    rest_edges = (vertices[end] - vertices[start])[moving]
+    for key in range(k):
+        target = np.einsum("ecd,ed->ec", gradients[key][slot[tri[moving]]], rest_edges)
+        flux = edge_weight[moving, None] * target
+        rhs = np.stack(
+            [np.bincount(end[moving], f, v) - np.bincount(start[moving], f, v) for f in flux.T], axis=1
+        )
+        rhs = rhs[free] + beta * np.asarray(anchor[key], np.float64)[free]
+        out[key, free] = np.stack([solve(np.ascontiguousarray(rhs[:, c])) for c in range(3)], axis=1)
     return out

@@ -28,6 +28,9 @@ OUTLIER_FACTOR = 3.0
 ICP_MAX_DISTANCE_M = (0.01, 0.006, 0.004, 0.003, 0.003, 0.003)
 """Per ICP iteration, the farthest (persona meters) a pair may be apart (so the neck, ears and
 hair next to the face drop out as the fit tightens)."""
+ICP_MAX_POINTS = 40_000
+"""ICP pairs at most this many target vertices (evenly strided): a 400K-vertex scan fits as
+fast as a 40K one."""
 ICP_MIN_COSINE = 0.5
 """Pairs whose normals disagree more than this are not used by ICP."""
 STYLIZED_RESIDUAL = 0.06
@@ -66,15 +69,17 @@ def refine_by_closest_points(
     """ICP from ``similarity``: returns the refined similarity, the RMS distance of the last
     pairs (persona m) and how many target vertices were paired."""
     rms, count = float("nan"), 0
+    normals = vertex_normals(np.asarray(target_vertices, np.float64), target_faces)
+    stride = max(1, len(target_vertices) // ICP_MAX_POINTS)
+    points, normals = np.asarray(target_vertices, np.float64)[::stride], normals[::stride]
     for max_distance in ICP_MAX_DISTANCE_M:
-        mapped = similarity.apply(target_vertices)
         closest, cosine = closest_facing(
-            mapped, vertex_normals(mapped, target_faces), persona_vertices, persona_faces
+            similarity.apply(points), normals @ similarity.rotation.T, persona_vertices, persona_faces
         )
         pair = (closest.distance < max_distance) & (cosine > ICP_MIN_COSINE)
         if pair.sum() < MIN_POINTS:
             break
-        similarity, rms = fit_similarity(target_vertices[pair], closest.point[pair])
+        similarity, rms = fit_similarity(points[pair], closest.point[pair])
         count = int(pair.sum())
     return similarity, rms, count
 

@@ -73,7 +73,7 @@ def generate_shape_keys(
         deformation_gradients(source_neutral, shapes, source_faces), correspondence, alignment
     )
     anchor = direct_displacements(
-        target_vertices, target_faces, alignment, source_neutral, shapes, source_faces
+        target_vertices, target_faces, alignment, source_neutral, shapes, source_faces, wanted=region > 0
     )
     displacement = solve_displacements(
         target_vertices, target_faces, gradients, correspondence.weight, anchor * region[None, :, None]
