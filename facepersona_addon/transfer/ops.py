@@ -96,6 +96,34 @@ def _read_source(
     )
 
 
+def _target_uv(
+    target: bpy.types.Object, mesh_data: scene_io.MeshData, uv_mode: str, warnings: list[str]
+) -> tuple[str | None, np.ndarray | None]:
+    """The UV layer to write into and its corner UVs ``(F, 3, 2)``; corners None when a new atlas
+    is to be made (checked: the mesh is manifold)."""
+    from ml_backend.errors import InputError
+    from ml_backend.transfer import check_existing_uv
+    from ml_backend.transfer.mesh_checks import non_manifold_edge_count, require_manifold
+
+    mesh = target.data
+    layer = scene_io.active_render_uv(mesh)
+    if uv_mode == "ACTIVE" and layer is None:
+        raise InputError(f"{target.name!r} has no UV layer; choose UV 'New UV Atlas' (or 'Automatic')")
+    if uv_mode == "NEW_ATLAS" or layer is None:
+        require_manifold(mesh_data.triangles, target.name)
+        return layer, None
+    corners = scene_io.corner_uv(mesh, layer, mesh_data.loops)
+    check_existing_uv(corners, layer)
+    if len(mesh.uv_layers) > 1:
+        warnings.append(
+            f"{target.name!r} has {len(mesh.uv_layers)} UV layers; using the active render one, {layer!r}"
+        )
+    bad = non_manifold_edge_count(mesh_data.triangles)
+    if bad:
+        warnings.append(f"{target.name!r} has {bad} non-manifold edge(s); transferred anyway")
+    return layer, corners
+
+
 @dataclass(frozen=True)
 class _Outcome:
     atlas: Any
@@ -144,12 +172,10 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
             Falloff,
             SourceSurface,
             TargetSurface,
-            check_existing_uv,
             generate_atlas,
             transfer_textures,
         )
         from ml_backend.transfer.channels import maps_for_rig
-        from ml_backend.transfer.mesh_checks import non_manifold_edge_count, require_manifold
 
         target = _mesh_object(context, self.target_name, "Target")
         source = _read_source(context, self.persona_path, self.source_name, target)
@@ -157,23 +183,8 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
         mesh = target.data
         mesh_data = scene_io.read_mesh(target)
         warnings: list[str] = []
-        layer = scene_io.active_render_uv(mesh)
-        if self.uv_mode == "ACTIVE" and layer is None:
-            raise InputError(f"{target.name!r} has no UV layer; choose UV 'New UV Atlas' (or 'Automatic')")
-        make_atlas = self.uv_mode == "NEW_ATLAS" or layer is None
-        corners = None
-        if make_atlas:
-            require_manifold(mesh_data.triangles, target.name)
-        else:
-            corners = scene_io.corner_uv(mesh, layer, mesh_data.loops)
-            check_existing_uv(corners, layer)
-            if len(mesh.uv_layers) > 1:
-                warnings.append(
-                    f"{target.name!r} has {len(mesh.uv_layers)} UV layers; using the active render one, {layer!r}"
-                )
-            bad = non_manifold_edge_count(mesh_data.triangles)
-            if bad:
-                warnings.append(f"{target.name!r} has {bad} non-manifold edge(s); transferred anyway")
+        layer, corners = _target_uv(target, mesh_data, self.uv_mode, warnings)
+        make_atlas = corners is None
         face = template.load()
         if len(source.vertices) != len(face.neutral):
             raise InputError(

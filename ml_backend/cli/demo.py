@@ -20,6 +20,7 @@ import logging
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -80,157 +81,109 @@ def render_rig(blend: Path, frames: np.ndarray, fps: float, out_dir: Path) -> li
     return panels
 
 
-def run_demo(
-    out: Path,
-    *,
-    finetune_seconds: float = DEFAULT_FINETUNE_S,
-    preview_step: int = 2,
-    models_dir: Path | None = None,
-    progress: ProgressCallback | None = None,
-) -> dict[str, Any]:
-    """Run the whole demo into ``out``; returns the report (also written to ``out/demo_report.json``)."""
+@dataclass
+class _Log:
+    """What the demo says, how long each step took and the files it wrote (the report)."""
+
+    said: list[str] = field(default_factory=list)
+    times: dict[str, float] = field(default_factory=dict)
+    files: dict[str, str] = field(default_factory=dict)
+    nme: float = float("nan")
+
+    def say(self, text: str) -> None:
+        _say(self.said, text)
+
+
+def _fine_tune(out: Path, models_dir: Path, seconds: float, log: _Log, progress: ProgressCallback) -> Any:
+    """train-personalization on the sample (None when skipped); says what it gained."""
+    if seconds <= 0:
+        log.say("fine-tuning skipped (--finetune-seconds 0)")
+        return None
+    try:
+        from ..personalize.finetune import FinetuneOptions, finetune
+    except ImportError as error:  # pragma: no cover - torch missing
+        log.say(f"fine-tuning skipped: {error} (install the [train] extras)")
+        return None
+    start = time.monotonic()
+    result = finetune(
+        out / "work",
+        out / "finetune",
+        options=FinetuneOptions(max_seconds=seconds, models_dir=models_dir),
+        progress=progress,
+    )
+    _timed(log.times, "finetune_s", start)
+    log.files.update(persona_finetuned=str(result.persona_path), finetuned_models=str(result.models_dir))
+    b, a = result.before, result.after
+    log.say(
+        f"fine-tuned {result.steps} steps in {result.seconds:.0f} s ({result.stopped}) from {result.start}: "
+        f"held-out landmark NME {b['landmark_nme']:.4f} -> {a['landmark_nme']:.4f}, "
+        f"photometric {b['photometric_l21']:.4f} -> {a['photometric_l21']:.4f}"
+    )
+    for note in result.notes:
+        log.say(f"  fine-tune: {note}")
+    return result
+
+
+def _track(
+    out: Path, persona: Any, models_dir: Path, log: _Log, progress: ProgressCallback
+) -> tuple[Any, Path, dict]:
+    """Track the sample, write the motion and its Live Link CSV; returns the motion, its path and
+    the scripted-vs-tracked correlations."""
     from ..formats import livelink
     from ..formats import motion as motion_format
-    from ..formats import persona as persona_format
-    from ..personalize.feedforward import personalize
-    from ..runtime.nets import MODELS_DIR, has_nets, read_info
     from ..track import TrackOptions, track_with_report
-    from ..video import analyze
-    from .blender_bridge import run_in_blender
-
-    progress = progress or TerminalBar("demo")
-    models_dir = models_dir or MODELS_DIR
-    if not SAMPLE_VIDEO.is_file():
-        raise InputError(
-            f"the sample video {SAMPLE_VIDEO} is missing; make it with `python tools/make_sample_video.py`"
-        )
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    said: list[str] = []
-    times: dict[str, float] = {}
-    files: dict[str, str] = {}
-    begin = time.monotonic()
-
-    if has_nets(models_dir):
-        info = read_info(models_dir)
-        _say(said, f"nets: {info.describe()}")
-    else:
-        _say(
-            said,
-            f"nets: no ModelNet/TrackNet ONNX in {models_dir}: the persona is the template prior and tracking is landmark fitting",
-        )
-
-    start = time.monotonic()
-    analysis = analyze(
-        SAMPLE_VIDEO, out / "work", select=SELECT_FRAMES, progress=sub_progress(progress, 0.0, 0.1)
-    )
-    _timed(times, "analyze_s", start)
-    times["analyze_fps"] = round(len(analysis.frame_indices) / max(times["analyze_s"], 1e-6), 1)
-    _say(
-        said,
-        f"analyzed {len(analysis.frame_indices)} frames ({int(analysis.found.sum())} with a face), selected {len(analysis.selected)}",
-    )
-
-    start = time.monotonic()
-    plain = personalize(out / "work", progress=sub_progress(progress, 0.1, 0.15), models_dir=models_dir)
-    persona_format.save(plain, out / "persona_feedforward.persona")
-    _timed(times, "personalize_s", start)
-    files["persona_feedforward"] = str(out / "persona_feedforward.persona")
-    _say(said, f"personalize (feed-forward ModelNet): {plain.metadata['model']}")
-
-    persona = plain
-    track_models = models_dir
-    finetune_report: dict[str, Any] | None = None
-    if finetune_seconds > 0:
-        try:
-            from ..personalize.finetune import FinetuneOptions, finetune
-        except ImportError as error:  # pragma: no cover - torch missing
-            _say(said, f"fine-tuning skipped: {error} (install the [train] extras)")
-        else:
-            start = time.monotonic()
-            result = finetune(
-                out / "work",
-                out / "finetune",
-                options=FinetuneOptions(max_seconds=finetune_seconds, models_dir=models_dir),
-                progress=sub_progress(progress, 0.15, 0.55),
-            )
-            _timed(times, "finetune_s", start)
-            persona = persona_format.load(result.persona_path)
-            track_models = result.models_dir
-            finetune_report = result.to_json()
-            files["persona_finetuned"] = str(result.persona_path)
-            files["finetuned_models"] = str(result.models_dir)
-            b, a = result.before, result.after
-            _say(
-                said,
-                f"fine-tuned {result.steps} steps in {result.seconds:.0f} s ({result.stopped}) from {result.start}: "
-                f"held-out landmark NME {b['landmark_nme']:.4f} -> {a['landmark_nme']:.4f}, "
-                f"photometric {b['photometric_l21']:.4f} -> {a['photometric_l21']:.4f}",
-            )
-            for note in result.notes:
-                _say(said, f"  fine-tune: {note}")
-    else:
-        _say(said, "fine-tuning skipped (--finetune-seconds 0)")
-    persona_path = out / "persona.persona"
-    persona_format.save(persona, persona_path)
-    files["persona"] = str(persona_path)
 
     start = time.monotonic()
     motion, report = track_with_report(
-        out / "work",
-        persona,
-        TrackOptions(models_dir=track_models, neutral_frame="auto"),
-        sub_progress(progress, 0.55, 0.7),
+        out / "work", persona, TrackOptions(models_dir=models_dir, neutral_frame="auto"), progress
     )
-    _timed(times, "track_s", start)
-    times["track_ms_per_frame"] = round(1000 * times["track_s"] / motion.num_frames, 1)
+    _timed(log.times, "track_s", start)
+    log.times["track_ms_per_frame"] = round(1000 * log.times["track_s"] / motion.num_frames, 1)
     motion_path = motion_format.save(motion, out / "motion.npz")
     csv_path = out / "motion_livelink.csv"
     livelink.write_csv(motion, csv_path)
-    files.update(motion=str(motion_path), livelink_csv=str(csv_path))
-    nme = float(report.nme_source.mean())
-    _say(
-        said,
-        f"tracked {motion.num_frames} frames, landmark NME {nme:.4f}, {int(report.refined.sum())} refined by landmark fitting",
+    log.files.update(motion=str(motion_path), livelink_csv=str(csv_path))
+    log.nme = float(report.nme_source.mean())
+    log.say(
+        f"tracked {motion.num_frames} frames, landmark NME {log.nme:.4f}, "
+        f"{int(report.refined.sum())} refined by landmark fitting"
     )
     for note in report.notes:
-        _say(said, f"  track: {note}")
+        log.say(f"  track: {note}")
     truth = _compare_with_truth(motion)
     if truth:
-        _say(
-            said, "scripted vs tracked (correlation): " + ", ".join(f"{k} {v:.2f}" for k, v in truth.items())
-        )
+        log.say("scripted vs tracked (correlation): " + ", ".join(f"{k} {v:.2f}" for k, v in truth.items()))
+    return motion, motion_path, truth
+
+
+def _blender_steps(out: Path, persona_path: Path, motion_path: Path, log: _Log) -> Path:
+    """``blend`` the persona with its motion and ``retarget`` the motion onto the sample rig;
+    returns the retargeted rig's path."""
+    from .blender_bridge import run_in_blender
 
     start = time.monotonic()
     blend_path = out / "persona_animated.blend"
-    if run_in_blender(
-        "blend",
-        [
-            "--persona",
-            str(persona_path),
-            "--motion",
-            str(motion_path),
-            "--out",
-            str(blend_path),
-            "--overwrite",
-        ],
-    ):
+    arguments = ["--persona", str(persona_path), "--motion", str(motion_path), "--out", str(blend_path)]
+    if run_in_blender("blend", [*arguments, "--overwrite"]):
         raise InputError("the blend step failed (see above)")
     rig_path = out / "stylized_head_retargeted.blend"
-    if run_in_blender(
-        "retarget",
-        ["--motion", str(motion_path), "--rig", str(SAMPLE_RIG), "--out", str(rig_path), "--overwrite"],
-    ):
+    arguments = ["--motion", str(motion_path), "--rig", str(SAMPLE_RIG), "--out", str(rig_path)]
+    if run_in_blender("retarget", [*arguments, "--overwrite"]):
         raise InputError("the retarget step failed (see above)")
-    _timed(times, "blender_s", start)
-    files.update(persona_blend=str(blend_path), retargeted_rig=str(rig_path))
-    progress(0.8, "rendering the preview")
+    _timed(log.times, "blender_s", start)
+    log.files.update(persona_blend=str(blend_path), retargeted_rig=str(rig_path))
+    return rig_path
 
-    start = time.monotonic()
+
+def _preview(
+    out: Path, analysis: Any, persona: Any, motion: Any, rig_path: Path, step: int, log: _Log
+) -> None:
+    """The side-by-side preview: input + tracked landmarks | reconstruction | retargeted rig."""
     from ..template import load as load_template
     from .preview import annotated_input, source_panels
 
-    positions = np.arange(0, motion.num_frames, max(1, preview_step))
+    start = time.monotonic()
+    positions = np.arange(0, motion.num_frames, max(1, step))
     frames = motion.frames[positions]
     ids = load_template().landmarks468
     panels = source_panels(analysis, frames, PANEL_PX)
@@ -247,28 +200,91 @@ def run_demo(
         out / "preview.mp4",
         columns,
         ["input + tracked landmarks", "reconstruction", "retargeted rig"],
-        motion.fps / max(1, preview_step),
+        motion.fps / max(1, step),
     )
-    _timed(times, "preview_s", start)
-    files["preview"] = str(preview)
+    _timed(log.times, "preview_s", start)
+    log.files["preview"] = str(preview)
 
+
+def run_demo(
+    out: Path,
+    *,
+    finetune_seconds: float = DEFAULT_FINETUNE_S,
+    preview_step: int = 2,
+    models_dir: Path | None = None,
+    progress: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Run the whole demo into ``out``; returns the report (also written to ``out/demo_report.json``)."""
+    from ..formats import persona as persona_format
+    from ..personalize.feedforward import personalize
+    from ..runtime.nets import MODELS_DIR, has_nets, read_info
+    from ..video import analyze
+
+    progress = progress or TerminalBar("demo")
+    models_dir = models_dir or MODELS_DIR
+    if not SAMPLE_VIDEO.is_file():
+        raise InputError(
+            f"the sample video {SAMPLE_VIDEO} is missing; make it with `python tools/make_sample_video.py`"
+        )
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = _Log()
+    begin = time.monotonic()
+    if has_nets(models_dir):
+        log.say(f"nets: {read_info(models_dir).describe()}")
+    else:
+        log.say(
+            f"nets: no ModelNet/TrackNet ONNX in {models_dir}: the persona is the template prior and "
+            "tracking is landmark fitting"
+        )
+
+    start = time.monotonic()
+    analysis = analyze(
+        SAMPLE_VIDEO, out / "work", select=SELECT_FRAMES, progress=sub_progress(progress, 0.0, 0.1)
+    )
+    _timed(log.times, "analyze_s", start)
+    log.times["analyze_fps"] = round(len(analysis.frame_indices) / max(log.times["analyze_s"], 1e-6), 1)
+    log.say(
+        f"analyzed {len(analysis.frame_indices)} frames ({int(analysis.found.sum())} with a face), "
+        f"selected {len(analysis.selected)}"
+    )
+
+    start = time.monotonic()
+    persona = personalize(out / "work", progress=sub_progress(progress, 0.1, 0.15), models_dir=models_dir)
+    persona_format.save(persona, out / "persona_feedforward.persona")
+    _timed(log.times, "personalize_s", start)
+    log.files["persona_feedforward"] = str(out / "persona_feedforward.persona")
+    log.say(f"personalize (feed-forward ModelNet): {persona.metadata['model']}")
+
+    tuned = _fine_tune(out, models_dir, finetune_seconds, log, sub_progress(progress, 0.15, 0.55))
+    track_models = models_dir
+    if tuned is not None:
+        persona, track_models = persona_format.load(tuned.persona_path), tuned.models_dir
+    persona_path = out / "persona.persona"
+    persona_format.save(persona, persona_path)
+    log.files["persona"] = str(persona_path)
+
+    motion, motion_path, truth = _track(out, persona, track_models, log, sub_progress(progress, 0.55, 0.7))
+    rig_path = _blender_steps(out, persona_path, motion_path, log)
+    progress(0.8, "rendering the preview")
+    _preview(out, analysis, persona, motion, rig_path, preview_step, log)
     try:
-        files.update(_astronaut(out, models_dir, motion_path))
+        log.files.update(_astronaut(out, models_dir, motion_path))
     except ImportError as error:
-        _say(said, f"astronaut step skipped: {error} (scikit-image provides the photo)")
-    times["total_s"] = round(time.monotonic() - begin, 1)
+        log.say(f"astronaut step skipped: {error} (scikit-image provides the photo)")
+    log.times["total_s"] = round(time.monotonic() - begin, 1)
     result_report = {
-        "said": said,
-        "times": times,
-        "files": files,
-        "nme": nme,
-        "finetune": finetune_report,
+        "said": log.said,
+        "times": log.times,
+        "files": log.files,
+        "nme": log.nme,
+        "finetune": tuned.to_json() if tuned is not None else None,
         "truth_correlation": truth,
     }
     (out / "demo_report.json").write_text(json.dumps(result_report, indent=2) + "\n")
     progress(1.0, "done")
-    print("\nFacePersona demo finished in {:.0f} s. Files:".format(times["total_s"]))
-    for name, path in files.items():
+    print("\nFacePersona demo finished in {:.0f} s. Files:".format(log.times["total_s"]))
+    for name, path in log.files.items():
         print(f"  {name:22s} {path}")
     print(f"  {'report':22s} {out / 'demo_report.json'}")
     return result_report

@@ -190,6 +190,109 @@ def _read_rows(path: Path) -> list[list[str]]:
     return rows
 
 
+class _Table:
+    """A Live Link CSV's cells: ``header``, ``body`` rows, lower-cased column index, checked shape."""
+
+    def __init__(self, target: Path) -> None:
+        self.label = str(target)
+        rows = _read_rows(target)
+        self.header = [cell.strip() for cell in rows[0]]
+        self.body = rows[1:]
+        if not self.body:
+            raise FormatError(f"{self.label}: header only, no frames; record a take with at least one frame")
+        self.columns: dict[str, int] = {}
+        for index, name in enumerate(self.header):
+            if name.lower() in self.columns:
+                raise FormatError(f"{self.label}: column {name!r} appears twice; remove the duplicate")
+            self.columns[name.lower()] = index
+        if TIMECODE_COLUMN.lower() not in self.columns:
+            raise FormatError(f"{self.label}: no 'Timecode' column; this is not a Live Link Face CSV")
+        for row_number, row in enumerate(self.body, start=2):
+            if len(row) != len(self.header):
+                raise FormatError(
+                    f"{self.label}: row {row_number} has {len(row)} cells, the header has {len(self.header)}; "
+                    "the file is truncated or damaged"
+                )
+
+    def column(self, name: str) -> np.ndarray | None:
+        """The named column as finite floats ``(T,)``, or None when the take lacks it."""
+        index = self.columns.get(name.lower())
+        if index is None:
+            return None
+        values = np.empty(len(self.body))
+        for row_number, row in enumerate(self.body, start=2):
+            try:
+                values[row_number - 2] = float(row[index])
+            except ValueError:
+                raise FormatError(
+                    f"{self.label}: row {row_number}, column {self.header[index]!r}: {row[index]!r} is not a number"
+                ) from None
+        if not np.all(np.isfinite(values)):
+            raise FormatError(f"{self.label}: column {self.header[index]!r} holds NaN or infinite values")
+        return values
+
+
+def _blendshapes(table: _Table, warnings: list[str]) -> tuple[list[str], np.ndarray]:
+    """The ARKit channels present (ARKit order) and their weights ``(T, K)``."""
+    names = [n for n in ARKIT_52 if n.lower() in table.columns]
+    missing = [pascal_case(n) for n in ARKIT_52 if n.lower() not in table.columns]
+    if missing:
+        warnings.append(
+            f"{len(missing)} ARKit column(s) missing, left out of the motion: {', '.join(missing)}"
+        )
+    known = {n.lower() for n in ARKIT_52} | {n.lower() for n in LIVE_LINK_HEAD_EYE_CHANNELS}
+    known |= {TIMECODE_COLUMN.lower(), COUNT_COLUMN.lower()}
+    extra = [h for h in table.header if h.lower() not in known]
+    if extra:
+        warnings.append(f"ignored {len(extra)} unknown column(s): {', '.join(extra)}")
+    weights = np.stack([table.column(n) for n in names], axis=1) if names else np.zeros((len(table.body), 0))
+    return names, weights
+
+
+def _head_and_eyes(table: _Table, warnings: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
+    """Head rotation ``(T, 3)`` and, when any eye column is there, eye rotations ``(T, 2, 3)``."""
+    pose: dict[str, np.ndarray] = {}
+    absent = []
+    for name in LIVE_LINK_HEAD_EYE_CHANNELS:
+        values = table.column(name)
+        if values is None:
+            absent.append(name)
+            values = np.zeros(len(table.body))
+        pose[name] = values
+    if absent:
+        warnings.append(f"head/eye column(s) missing, read as 0: {', '.join(absent)}")
+    rotation = rotation_from_livelink(pose["HeadYaw"], pose["HeadPitch"], pose["HeadRoll"])
+    if all(n in absent for n in LIVE_LINK_HEAD_EYE_CHANNELS[3:]):
+        return rotation, None
+    eyes = [
+        rotation_from_livelink(pose[f"{side}EyeYaw"], pose[f"{side}EyePitch"], pose[f"{side}EyeRoll"])
+        for side in ("Left", "Right")
+    ]
+    return rotation, np.stack(eyes, axis=1)
+
+
+def _timing(table: _Table, fps: float | None, warnings: list[str]) -> tuple[np.ndarray, float]:
+    """Frame numbers ``(T,)`` from the timecodes and the capture rate (given or inferred)."""
+    seconds, in_second, plain = _parse_timecodes(
+        [row[table.columns["timecode"]] for row in table.body], table.label
+    )
+    if fps is not None:
+        if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
+            raise InputError(f"fps must be a finite number > 0, got {fps!r}")
+        rate = float(fps)
+    elif plain:
+        rate = DEFAULT_FPS
+        warnings.append(f"Timecode holds plain frame numbers; assuming {rate:g} fps (pass fps= to override)")
+    else:
+        rate = _infer_rate(seconds, in_second, warnings)
+    if not plain and in_second.size and in_second.max() >= round(rate):
+        raise FormatError(
+            f"{table.label}: timecode frame {int(in_second.max())} does not exist at {rate:g} fps; "
+            "pass the take's real capture rate as fps"
+        )
+    return _frames_from_timecode(seconds, in_second, rate, fps is None, warnings)
+
+
 def read_csv(
     path: str | os.PathLike[str], fps: float | None = None, warnings_out: list[str] | None = None
 ) -> Motion:
@@ -203,102 +306,18 @@ def read_csv(
     filled when any eye column is present.
     """
     target = Path(path)
-    label = str(target)
     if not target.is_file():
-        raise InputError(f"Live Link CSV {label} does not exist; check the path")
+        raise InputError(f"Live Link CSV {target} does not exist; check the path")
     warnings: list[str] = []
-    rows = _read_rows(target)
-    header = [cell.strip() for cell in rows[0]]
-    body = rows[1:]
-    if not body:
-        raise FormatError(f"{label}: header only, no frames; record a take with at least one frame")
-    columns: dict[str, int] = {}
-    for index, name in enumerate(header):
-        key = name.lower()
-        if key in columns:
-            raise FormatError(f"{label}: column {name!r} appears twice; remove the duplicate")
-        columns[key] = index
-    if TIMECODE_COLUMN.lower() not in columns:
-        raise FormatError(f"{label}: no 'Timecode' column; this is not a Live Link Face CSV")
-    for row_number, row in enumerate(body, start=2):
-        if len(row) != len(header):
-            raise FormatError(
-                f"{label}: row {row_number} has {len(row)} cells, the header has {len(header)}; "
-                "the file is truncated or damaged"
-            )
-
-    def column(name: str) -> np.ndarray | None:
-        index = columns.get(name.lower())
-        if index is None:
-            return None
-        values = np.empty(len(body))
-        for row_number, row in enumerate(body, start=2):
-            try:
-                values[row_number - 2] = float(row[index])
-            except ValueError:
-                raise FormatError(
-                    f"{label}: row {row_number}, column {header[index]!r}: {row[index]!r} is not a number"
-                ) from None
-        if not np.all(np.isfinite(values)):
-            raise FormatError(f"{label}: column {header[index]!r} holds NaN or infinite values")
-        return values
-
-    names = [n for n in ARKIT_52 if n.lower() in columns]
-    missing = [pascal_case(n) for n in ARKIT_52 if n.lower() not in columns]
-    if missing:
-        warnings.append(
-            f"{len(missing)} ARKit column(s) missing, left out of the motion: {', '.join(missing)}"
-        )
-    known = {n.lower() for n in ARKIT_52} | {n.lower() for n in LIVE_LINK_HEAD_EYE_CHANNELS}
-    known |= {TIMECODE_COLUMN.lower(), COUNT_COLUMN.lower()}
-    extra = [h for h in header if h.lower() not in known]
-    if extra:
-        warnings.append(f"ignored {len(extra)} unknown column(s): {', '.join(extra)}")
-    weights = np.stack([column(n) for n in names], axis=1) if names else np.zeros((len(body), 0))
-
-    pose: dict[str, np.ndarray] = {}
-    absent_pose = []
-    for name in LIVE_LINK_HEAD_EYE_CHANNELS:
-        values = column(name)
-        if values is None:
-            absent_pose.append(name)
-            values = np.zeros(len(body))
-        pose[name] = values
-    if absent_pose:
-        warnings.append(f"head/eye column(s) missing, read as 0: {', '.join(absent_pose)}")
-    rotation = rotation_from_livelink(pose["HeadYaw"], pose["HeadPitch"], pose["HeadRoll"])
-    eye_rotation = None
-    if any(n not in absent_pose for n in LIVE_LINK_HEAD_EYE_CHANNELS[3:]):
-        eye_rotation = np.stack(
-            [
-                rotation_from_livelink(pose[f"{side}EyeYaw"], pose[f"{side}EyePitch"], pose[f"{side}EyeRoll"])
-                for side in ("Left", "Right")
-            ],
-            axis=1,
-        )
-
-    seconds, in_second, plain = _parse_timecodes([row[columns["timecode"]] for row in body], label)
-    if fps is not None:
-        if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
-            raise InputError(f"fps must be a finite number > 0, got {fps!r}")
-        rate = float(fps)
-    elif plain:
-        rate = DEFAULT_FPS
-        warnings.append(f"Timecode holds plain frame numbers; assuming {rate:g} fps (pass fps= to override)")
-    else:
-        rate = _infer_rate(seconds, in_second, warnings)
-    if not plain and in_second.size and in_second.max() >= round(rate):
-        raise FormatError(
-            f"{label}: timecode frame {int(in_second.max())} does not exist at {rate:g} fps; "
-            "pass the take's real capture rate as fps"
-        )
-    frames, rate = _frames_from_timecode(seconds, in_second, rate, fps is None, warnings)
-
+    table = _Table(target)
+    names, weights = _blendshapes(table, warnings)
+    rotation, eye_rotation = _head_and_eyes(table, warnings)
+    frames, rate = _timing(table, fps, warnings)
     for message in warnings:
-        logger.warning("%s: %s", label, message)
+        logger.warning("%s: %s", table.label, message)
     if warnings_out is not None:
         warnings_out.extend(warnings)
-    frame_count = len(body)
+    frame_count = len(table.body)
     try:
         return Motion(
             names=tuple(names),
@@ -311,7 +330,7 @@ def read_csv(
             eye_rotation=eye_rotation,
         )
     except FacePersonaError as error:
-        raise FormatError(f"{label}: invalid take: {error}") from None
+        raise FormatError(f"{table.label}: invalid take: {error}") from None
 
 
 def write_csv(motion: Motion, path: str | os.PathLike[str], start_frame: int = 0) -> list[str]:
