@@ -27,12 +27,14 @@ OFFSET = np.array([0.5, -1.0, 2.0])
 @dataclass(frozen=True)
 class Retopologised:
     """``vertices (V, 3)``, ``faces (F, 3)``, ``shapes (K, V, 3)`` the template's blendshapes on
-    it (exact: midpoints of linear shapes), and the similarity's ``scale``."""
+    it (exact: midpoints of linear shapes), ``uv (V, 2)`` the template's UVs carried the same way,
+    and the similarity's ``scale``."""
 
     vertices: np.ndarray
     faces: np.ndarray
     shapes: np.ndarray
     scale: float
+    uv: np.ndarray
 
 
 def _turn(points: np.ndarray) -> np.ndarray:
@@ -58,9 +60,10 @@ def retopologised_template(seed: int = 0) -> Retopologised:
 
     vertices = with_midpoints(np.asarray(face.neutral, np.float64))
     shapes = with_midpoints(np.asarray(face.blendshapes, np.float64))
+    uv = with_midpoints(np.asarray(face.uv, np.float64))
     order = np.random.default_rng(seed).permutation(len(vertices))
     position = np.argsort(order)
-    return Retopologised(_turn(vertices[order]), position[split], _turn(shapes[:, order]), SCALE)
+    return Retopologised(_turn(vertices[order]), position[split], _turn(shapes[:, order]), SCALE, uv[order])
 
 
 def stylized(

@@ -117,6 +117,36 @@ def _measure(face, mesh: dict) -> tuple[list[str], dict, object, object]:
     return cells, per_key, found, keys
 
 
+def _albedo_check(face) -> str:
+    """Albedo transfer through the detected fit onto the re-topologised template, whose UVs are the
+    template's: the transferred map should be the template's own map where the face is fully in."""
+    from ml_backend.formats.persona import from_template
+    from ml_backend.transfer import SourceSurface, TargetSurface, transfer_textures
+
+    retopo = retopologised_template()
+    found = find_head_landmarks(retopo.vertices, retopo.faces, name="retopologised")
+    alignment = align_detected(
+        found, retopo.vertices, retopo.faces, face.neutral, face.faces, face.landmarks468
+    )
+    persona = from_template(face, {"model": "template"})
+    size = 256
+    result = transfer_textures(
+        SourceSurface.from_persona(persona),
+        TargetSurface(retopo.vertices, retopo.faces, retopo.uv[retopo.faces]),
+        alignment.point_map,
+        size,
+    )
+    import cv2
+
+    truth = cv2.resize(np.asarray(persona.albedo, np.float32), (size, size), interpolation=cv2.INTER_AREA)
+    inside = result.covered & (result.weight > 0.999)
+    error = np.abs(result.albedo - truth).max(axis=2)[inside]
+    return (
+        f"albedo through the detected fit onto the re-topologised template ({size} px, {inside.sum()} texels "
+        f"fully on the face): |error| median {np.median(error):.4f}, 95th percentile {np.percentile(error, 95):.4f}"
+    )
+
+
 def _figure_row(mesh: dict, found, keys) -> np.ndarray:
     import cv2
 
@@ -162,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         print("| key | error | motion |\n|---|---|---|")
         for key, (error, motion) in per_key.items():
             print(f"| {key} | {error:.2f} | {motion:.2f} |")
+    print("\n" + _albedo_check(face))
     image = np.concatenate(figure, axis=0)
     cv2.imwrite(
         str(args.figure), cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)[:, :, ::-1]
