@@ -51,7 +51,7 @@ def solved_weights(root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, tupl
                 print(f"{folder.name}: the front end missed a frame, skipped", flush=True)
                 continue
             persona = personalize(work, texture="model")
-            motion = track(work, persona, TrackOptions(smooth=False, response=False))
+            motion = track(work, persona, TrackOptions(smooth=False, response=False, couple_blinks=False))
         names = persona.blendshape_names
         solved.append(motion.weights)
         true.append(truth["weights"])

@@ -68,9 +68,16 @@ TARGET_CHANNELS = (
 STRONG_WEIGHT = 0.5
 """A frame is strong when any true weight reaches this."""
 ROWS: dict[str, TrackOptions] = {
-    "tracknet": TrackOptions(refine="never", photometric_blink=False, smooth=False, response=False),
+    "tracknet": TrackOptions(
+        refine="never", photometric_blink=False, smooth=False, response=False, couple_blinks=False
+    ),
     "landmarks": TrackOptions(
-        tracknet=False, refine="always", photometric_blink=False, smooth=False, response=False
+        tracknet=False,
+        refine="always",
+        photometric_blink=False,
+        smooth=False,
+        response=False,
+        couple_blinks=False,
     ),
     "final": TrackOptions(smooth=False),
 }

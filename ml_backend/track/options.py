@@ -59,6 +59,9 @@ class TrackOptions:
     response: bool = True
     """Re-read the solved weights through the detector's measured response
     (:mod:`.response`, ``ml_backend/assets/expression_response.npz``)."""
+    couple_blinks: bool = True
+    """Draw the weaker eye's blink toward the stronger one where both close (:mod:`.blinks`;
+    winks and open eyes unchanged)."""
     tracknet: bool = True
     """Start from TrackNet's estimate (False: every frame starts from the neutral frontal face,
     and the landmark solve alone reads the weights)."""

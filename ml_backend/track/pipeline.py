@@ -37,7 +37,7 @@ from ..formats.persona import Persona
 from ..formats.persona import load as load_persona
 from ..progress import ProgressCallback, null_progress, sub_progress
 from ..template import load as load_template
-from . import calibration, gaze, pose, response, smoothing, solve
+from . import blinks, calibration, gaze, pose, response, smoothing, solve
 from . import refine as fitting
 from .options import TrackOptions, TrackReport
 from .tracknet_estimate import tracknet_estimate
@@ -336,7 +336,7 @@ def track_with_report(
     weights, euler, translation = solved
     progress(0.85, "gaze and head pose")
 
-    # 3. Gaze, the photometric blink, the detector's response.
+    # 3. Gaze, the photometric blink, the detector's response, both eyes blinking together.
     eye_angles = None
     if options.gaze:
         angles = np.stack([_frame_gaze(analysis, p, targets[j]) for j, p in enumerate(positions)])
@@ -345,6 +345,8 @@ def track_with_report(
         _add_photometric_blinks(analysis, positions, targets, weights, names)
     if options.response:
         weights = _apply_response(weights, names, notes)
+    if options.couple_blinks:
+        weights = blinks.couple_blinks(weights, names)
 
     # 4. Smoothing in the crop camera, then the pose to the source camera.
     weights, euler, translation, eye_angles = _smooth(
