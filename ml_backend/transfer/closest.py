@@ -1,6 +1,6 @@
 """Closest points on a triangle mesh (bpy-free): a KD-tree over triangle centroids proposes
 candidates, exact point-triangle projection (plane projection when inside, else the nearest of the three edges)
-picks the nearest.
+picks the nearest; :func:`closest_facing` prefers candidates whose normal agrees with the query's.
 
 Exactness: the true closest triangle is found whenever it is among the :data:`CANDIDATES`
 triangles with the nearest centroids, which holds for meshes whose triangles are of similar
@@ -19,6 +19,11 @@ CANDIDATES = 8
 DEGENERATE_DET = 1e-12
 """A triangle whose Gram determinant is below this fraction of ``|ab|^2 |ac|^2`` is treated as its edges."""
 CHUNK_POINTS = 1 << 16
+FACING_CANDIDATES = 16
+"""Persona triangles tested per query (nearest centroids) by :func:`closest_facing`."""
+NORMAL_PENALTY_M = 0.01
+"""Distance added per unit of ``1 - cos`` between the query's and a candidate's normals: the
+lower lip's top (normal up) takes the lower lip, not the upper lip's underside 0.3 mm above it."""
 
 
 @dataclass(frozen=True)
@@ -107,3 +112,35 @@ class TriangleMeshQuery:
         return ClosestPoints(
             face=face, bary=bary, point=point, distance=np.linalg.norm(point - points, axis=1)
         )
+
+
+def closest_facing(
+    points: np.ndarray, normals: np.ndarray, source_vertices: np.ndarray, source_faces: np.ndarray
+) -> tuple[ClosestPoints, np.ndarray]:
+    """The persona point each of ``points (N, 3)`` corresponds to, preferring triangles whose
+    normal agrees with ``normals (N, 3)`` (cost: distance + :data:`NORMAL_PENALTY_M` (1 - cos)),
+    and that cosine ``(N,)``."""
+    query = TriangleMeshQuery(source_vertices, source_faces)
+    k = min(FACING_CANDIDATES, len(query.faces))
+    _, candidates = query.tree.query(points, k=k)
+    candidates = np.asarray(candidates).reshape(len(points), k)
+    tri = query.corners[candidates.ravel()]
+    repeated = np.repeat(points, k, axis=0)
+    bary = closest_on_triangles(repeated, tri[:, 0], tri[:, 1], tri[:, 2])
+    nearest = np.einsum("mk,mkd->md", bary, tri)
+    distance = np.linalg.norm(nearest - repeated, axis=1).reshape(len(points), k)
+    face_normal = _unit_rows(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).reshape(
+        len(points), k, 3
+    )
+    cosine = np.einsum("nkc,nc->nk", face_normal, _unit_rows(normals))
+    best = np.argmin(distance + NORMAL_PENALTY_M * (1.0 - cosine), axis=1)
+    rows = np.arange(len(points))
+    picked = bary.reshape(len(points), k, 3)[rows, best]
+    face = candidates[rows, best]
+    point = np.einsum("nk,nkd->nd", picked, query.corners[face])
+    found = ClosestPoints(face=face, bary=picked, point=point, distance=distance[rows, best])
+    return found, cosine[rows, best]
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)

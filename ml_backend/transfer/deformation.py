@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .alignment import Alignment
-from .closest import ClosestPoints, TriangleMeshQuery, closest_on_triangles
+from .closest import closest_facing
 from .sampling import Falloff, smoothstep
 
 MIN_NORMAL_AGREEMENT = (0.2, 0.6)
@@ -30,11 +30,6 @@ weight (eyeballs behind the lids and the inside of the lips do not take the skin
 ANCHOR_WEIGHT = 1e-3
 """Weak pull toward the closest-point displacements, relative to the mean edge weight per vertex."""
 STILL_TOLERANCE = 1e-6
-FACING_CANDIDATES = 16
-"""Persona triangles tested per query (nearest centroids) by :func:`closest_facing`."""
-NORMAL_PENALTY_M = 0.01
-"""Distance added per unit of ``1 - cos`` between the query's and a candidate's normals: the
-lower lip's top (normal up) takes the lower lip, not the upper lip's underside 0.3 mm above it."""
 """A key whose gradients all lie this close to the identity is written as the rest shape."""
 
 
@@ -64,32 +59,6 @@ def deformation_gradients(rest: np.ndarray, shapes: np.ndarray, faces: np.ndarra
     rest_frames = triangle_frames(np.asarray(rest, np.float64), faces)
     inverse = np.linalg.pinv(rest_frames)
     return triangle_frames(np.asarray(shapes, np.float64), faces) @ inverse[None]
-
-
-def closest_facing(
-    points: np.ndarray, normals: np.ndarray, source_vertices: np.ndarray, source_faces: np.ndarray
-) -> tuple[ClosestPoints, np.ndarray]:
-    """The persona point each of ``points (N, 3)`` corresponds to, preferring triangles whose
-    normal agrees with ``normals (N, 3)`` (cost: distance + :data:`NORMAL_PENALTY_M` (1 - cos)),
-    and that cosine ``(N,)``."""
-    query = TriangleMeshQuery(source_vertices, source_faces)
-    k = min(FACING_CANDIDATES, len(query.faces))
-    _, candidates = query.tree.query(points, k=k)
-    candidates = np.asarray(candidates).reshape(len(points), k)
-    tri = query.corners[candidates.ravel()]
-    repeated = np.repeat(points, k, axis=0)
-    bary = closest_on_triangles(repeated, tri[:, 0], tri[:, 1], tri[:, 2])
-    nearest = np.einsum("mk,mkd->md", bary, tri)
-    distance = np.linalg.norm(nearest - repeated, axis=1).reshape(len(points), k)
-    face_normal = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).reshape(len(points), k, 3)
-    cosine = np.einsum("nkc,nc->nk", face_normal, _unit(normals))
-    best = np.argmin(distance + NORMAL_PENALTY_M * (1.0 - cosine), axis=1)
-    rows = np.arange(len(points))
-    picked = bary.reshape(len(points), k, 3)[rows, best]
-    face = candidates[rows, best]
-    point = np.einsum("nk,nkd->nd", picked, query.corners[face])
-    found = ClosestPoints(face=face, bary=picked, point=point, distance=distance[rows, best])
-    return found, cosine[rows, best]
 
 
 def correspond_triangles(
@@ -171,10 +140,6 @@ def direct_displacements(
     similarity = alignment.similarity
     out[:, wanted] = at_point @ similarity.rotation / similarity.scale
     return out
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
 
 
 def _edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

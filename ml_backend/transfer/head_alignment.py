@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import NoFaceError
 from ..template.mesh_ops import vertex_normals
 from .alignment import MIN_POINTS, Alignment, Similarity, fit_similarity, residual_warp
-from .deformation import closest_facing
+from .closest import closest_facing
 from .head_landmarks import EYE_CORNERS, HeadLandmarks
 
 DETECTED = "detected landmarks"

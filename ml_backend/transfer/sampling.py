@@ -36,7 +36,7 @@ from ..errors import InputError
 from ..model.uvmap import bilinear_stencil, texel_uv
 from ..progress import ProgressCallback, check_cancel, null_progress
 from .alignment import PointMap
-from .closest import TriangleMeshQuery
+from .closest import closest_facing
 from .mesh_checks import check_triangles
 from .raster import check_corner_uv, rasterize_uv
 
@@ -221,7 +221,6 @@ def transfer_textures(
     bary = raster.bary.reshape(-1, 3)[texels]
     target_vertices = np.asarray(target.vertices, dtype=np.float64)
     points = np.einsum("nk,nkd->nd", bary, target_vertices[triangles[face]])
-    centroids = target_vertices[triangles].mean(axis=1)  # triangles smaller than a texel still get a weight
     check_cancel(cancel)
     progress(0.15, f"projecting {len(texels)} texels onto the persona surface")
     source_vertices = np.asarray(source.vertices, dtype=np.float64)
@@ -234,10 +233,14 @@ def transfer_textures(
             persona_of[triangles], np.full((len(triangles), 3), 1 / 3), np.zeros(len(triangles))
         )
     else:
-        query = TriangleMeshQuery(source_vertices, source_faces)
-        closest = query.query(mapping.apply(points))
+        # Each texel prefers persona triangles facing its own (mapped) triangle's way, so a texel
+        # on the lower lip reads the lower lip even where the upper lip lies closer.
+        mapped = mapping.apply(target_vertices[triangles].reshape(-1, 3)).reshape(-1, 3, 3)
+        normals = np.cross(mapped[:, 1] - mapped[:, 0], mapped[:, 2] - mapped[:, 0])
+        closest, _ = closest_facing(mapping.apply(points), normals[face], source_vertices, source_faces)
         corners, weights, distance = source_faces[closest.face], closest.bary, closest.distance
-        at_centroids = query.query(mapping.apply(centroids))
+        # Triangles smaller than a texel still get a weight, from their centroid.
+        at_centroids, _ = closest_facing(mapped.mean(axis=1), normals, source_vertices, source_faces)
         centroid_weight = region(source_faces[at_centroids.face], at_centroids.bary, at_centroids.distance)
     weight = region(corners, weights, distance)
     check_cancel(cancel)
