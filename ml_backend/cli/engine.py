@@ -74,9 +74,14 @@ def parse_frames(text: str | None) -> list[int] | None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``personalize``, ``track`` and ``export-motion``."""
+    _add_personalize(subparsers)
+    _add_track(subparsers)
+    _add_export(subparsers)
+
+
+def _add_personalize(subparsers: argparse._SubParsersAction) -> None:
     from ..runtime.nets import MODELS_DIR
     from ..texture.persona_texture import DEFAULT_TEXTURE_SIZE, TEXTURE_SIZES, TEXTURE_SOURCES
-    from ..track import OneEuroSettings, TrackOptions
 
     p = subparsers.add_parser(
         "personalize",
@@ -105,6 +110,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
     p.set_defaults(func=run_personalize)
+
+
+def _add_track(subparsers: argparse._SubParsersAction) -> None:
+    from ..runtime.nets import MODELS_DIR
+    from ..track import OneEuroSettings, TrackOptions
 
     t = subparsers.add_parser(
         "track",
@@ -145,10 +155,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--photometric-blink", action="store_true", help="also read blinks from the eyes' image contrast"
     )
     t.add_argument("--no-gaze", action="store_true", help="do not estimate eyeLook channels")
+    t.add_argument(
+        "--independent-blinks",
+        action="store_true",
+        help="do not draw the weaker eye's blink toward the stronger one's",
+    )
     t.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
     t.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
     t.set_defaults(func=run_track)
 
+
+def _add_export(subparsers: argparse._SubParsersAction) -> None:
     e = subparsers.add_parser(
         "export-motion",
         help="motion -> Live Link Face CSV; persona -> OBJ (+ albedo PNG)",
@@ -231,6 +248,7 @@ def run_track(args: argparse.Namespace) -> int:
         refine=args.refine,
         photometric_blink=args.photometric_blink,
         gaze=not args.no_gaze,
+        couple_blinks=not args.independent_blinks,
         models_dir=args.models,
         threads=args.threads,
     )
