@@ -41,12 +41,17 @@ def test_keys_on_a_remeshed_head_follow_the_templates(empty_scene, installed_ext
     head.shape_key_add(name="Basis")
     own = head.shape_key_add(name="jawOpen")  # the artist's own jawOpen: kept as it is
     own.data[0].co = (9.0, 9.0, 9.0)
+    driver = own.driver_add("value").driver  # ... and its driver
+    driver.expression = "0.25"
     rest = _vertices(head)
     assert bpy.ops.facepersona.generate_shape_keys(target_name=head.name) == {"FINISHED"}
     names = set(head.data.shape_keys.key_blocks.keys())
     face = template_module.load()
     assert set(face.names) <= names and len(names) == len(face.names) + 1
     assert tuple(_key(head, "jawOpen")[0]) == (9.0, 9.0, 9.0)
+    drivers = head.data.shape_keys.animation_data.drivers
+    assert [d.data_path for d in drivers] == ['key_blocks["jawOpen"].value']
+    assert drivers[0].driver.expression == "0.25"
     np.testing.assert_array_equal(_vertices(head), rest)
     shown = bpy.data.objects[LANDMARKS]
     assert len(shown.data.vertices) == 468 and shown.show_in_front
