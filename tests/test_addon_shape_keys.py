@@ -141,3 +141,21 @@ def test_albedo_reaches_a_remeshed_head_without_marked_groups(
     assert result == {"FINISHED"}
     assert [m.name for m in head.data.materials] == ["ArtistSkin", "RemeshedHead_persona_skin"]
     assert LANDMARKS in bpy.data.objects
+
+
+def test_keys_from_a_persona_object(empty_scene, installed_extension, tmp_path) -> None:
+    """Source = an object made by Build Persona: its shape keys are what is carried over."""
+    from transfer_synth import synthetic_persona
+
+    from ml_backend.formats import persona as persona_format
+
+    path = tmp_path / "synthetic.fpersona"
+    persona_format.save(synthetic_persona(), path)
+    assert bpy.ops.facepersona.build_persona(filepath=str(path), object_name="Persona") == {"FINISHED"}
+    head = remeshed_head(keep=0.12)
+    result = bpy.ops.facepersona.generate_shape_keys(target_name=head.name, source_name="Persona")
+    assert result == {"FINISHED"}
+    source_keys = [k.name for k in bpy.data.objects["Persona"].data.shape_keys.key_blocks][1:]
+    assert [k.name for k in head.data.shape_keys.key_blocks][1:] == source_keys
+    with pytest.raises(RuntimeError, match="same object"):
+        bpy.ops.facepersona.generate_shape_keys(target_name=head.name, source_name=head.name)
