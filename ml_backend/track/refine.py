@@ -11,6 +11,7 @@ landmarks cannot see (gaze, tongue) are not fitted.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -68,6 +69,20 @@ class FitModel:
     deltas: np.ndarray
     fitted: np.ndarray
 
+    @functools.cached_property
+    def vertex_major_deltas(self) -> np.ndarray:
+        """``(468, 3, K)`` the deltas with the channels last (shape = neutral + this @ w)."""
+        return np.ascontiguousarray(self.deltas.transpose(1, 2, 0))
+
+    @functools.cached_property
+    def vertex_major_fitted(self) -> np.ndarray:
+        """``(468, 3, F)`` the fitted channels' deltas, channels last (batched Jacobians)."""
+        return np.ascontiguousarray(self.deltas[self.fitted].transpose(1, 2, 0))
+
+    def shape(self, weights: np.ndarray) -> np.ndarray:
+        """``(468, 3)`` landmark vertices at ``weights (K,)``."""
+        return self.neutral + self.vertex_major_deltas @ np.asarray(weights, np.float64)
+
     def with_closed_lids(self, names: Sequence[str]) -> FitModel:
         """This model with each eyeBlink shape moved so its upper lid margin lands on the lower
         one (ARKit's blink = 1 is a closed eye, whatever the neutral's lid opening)."""
@@ -105,7 +120,7 @@ def project_landmarks(
     model: FitModel, weights: np.ndarray, euler: np.ndarray, translation: np.ndarray
 ) -> np.ndarray:
     """Crop pixels ``(468, 2)`` of the model with these parameters."""
-    x = model.neutral + np.einsum("k,kvc->vc", weights, model.deltas)
+    x = model.shape(weights) if len(weights) else model.neutral
     p = x @ (BLENDER_TO_CAMERA @ euler_xyz_to_matrix(euler)).T + translation
     k = intrinsics(CROP_SIZE)
     return p[:, :2] / p[:, 2:3] * k[0, 0] + k[:2, 2]
@@ -124,7 +139,7 @@ def _residual_and_jacobian(
     Jacobian ``(rows, 6 + F)`` in (rotation, translation, free weights)."""
     kmat = intrinsics(CROP_SIZE)
     f, c = kmat[0, 0], kmat[:2, 2]
-    x = model.neutral + np.einsum("k,kvc->vc", w, model.deltas)
+    x = model.shape(w) if len(w) else model.neutral
     r = BLENDER_TO_CAMERA @ euler_xyz_to_matrix(e)
     p = x @ r.T + t
     z = p[:, 2:3]
@@ -139,7 +154,11 @@ def _residual_and_jacobian(
     for axis in range(3):
         columns.append(dproj[:, :, axis].reshape(-1))
     pose_jac = np.stack(columns, axis=1)  # (2V, 6)
-    dw = np.einsum("vij,kvj->vik", dproj, model.deltas[free] @ r.T).reshape(len(p) * 2, -1)
+    if free is model.fitted or np.array_equal(free, model.fitted):
+        rotated = np.matmul(r, model.vertex_major_fitted)  # (V, 3, F)
+    else:
+        rotated = np.matmul(r, np.ascontiguousarray(model.deltas[free].transpose(1, 2, 0)))
+    dw = np.matmul(dproj, rotated).reshape(len(p) * 2, -1)
     jac = np.concatenate([pose_jac, dw], axis=1)
     return with_openings(residual, jac) if free.any() else (residual, jac)
 
