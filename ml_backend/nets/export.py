@@ -183,12 +183,29 @@ def export_models(
         "identities",
     )
     _export(track, (images,), out_dir / TRACKNET_FILE, ("images",), TRACK_OUTPUTS, "frames")
+    metadata = {
+        **_interface(dims, names, template_id, blendshape_names),
+        "sha256": {name: _sha256(out_dir / name) for name in (ENCODER_FILE, DECODER_FILE, TRACKNET_FILE)},
+        "config": config.to_dict(),
+        "training": record,
+    }
+    path = out_dir / METADATA_FILE
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(metadata, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _interface(
+    dims: Any, names: tuple[str, ...], template_id: str, blendshape_names: tuple[str, ...]
+) -> dict[str, Any]:
+    """The JSON sidecar's description of the three files: inputs, outputs, shapes and units."""
     p, u, k = dims.image_px, dims.uv_size, dims.num_blendshapes
     feature_shapes = {
         name: ["N", c, p // 2 ** (i + 1), p // 2 ** (i + 1)]
         for i, (name, c) in enumerate(zip(names, dims.model_channels, strict=True))
     }
-    metadata = {
+    return {
         "format": MODELS_FORMAT,
         "version": MODELS_VERSION,
         "config_version": CONFIG_VERSION,
@@ -235,15 +252,7 @@ def export_models(
             "sh": "channel-major 3 x 9 SH",
             "weights": "[0, 1]",
         },
-        "sha256": {name: _sha256(out_dir / name) for name in (ENCODER_FILE, DECODER_FILE, TRACKNET_FILE)},
-        "config": config.to_dict(),
-        "training": record,
     }
-    path = out_dir / METADATA_FILE
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(metadata, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
 
 
 def _sha256(path: Path) -> str:

@@ -218,23 +218,11 @@ class FaceRenderer(torch.nn.Module):
         Returns:
             :class:`RenderOutput`.
         """
-        n_batch = self._check(vertices_cam_m, albedo_uv, sh)
-        albedo_uv = (albedo_uv.unsqueeze(0) if albedo_uv.ndim == 3 else albedo_uv).expand(n_batch, -1, -1, -1)
-        if albedo_detail_uv is not None and albedo_detail_uv.shape != albedo_uv.shape:
-            raise InputError(
-                f"albedo_detail_uv must be (B, 3, Ht, Wt) like the albedo {tuple(albedo_uv.shape)}, "
-                f"got {tuple(albedo_detail_uv.shape)}"
-            )
-        if parsing_vertices_cam_m is not None and parsing_vertices_cam_m.shape != vertices_cam_m.shape:
-            raise InputError(
-                f"parsing_vertices_cam_m must match vertices_cam_m {tuple(vertices_cam_m.shape)}, "
-                f"got {tuple(parsing_vertices_cam_m.shape)}"
-            )
-        if tri_ids is None:
-            tri_ids = self.rasterize(vertices_cam_m)
+        albedo_uv, tri_ids = self._checked_inputs(
+            vertices_cam_m, albedo_uv, sh, tri_ids, parsing_vertices_cam_m, albedo_detail_uv
+        )
+        n_batch = albedo_uv.shape[0]
         shape = (n_batch, self.size_px, self.size_px)
-        if tuple(tri_ids.shape) != shape:
-            raise InputError(f"tri_ids must be {shape}, got {tuple(tri_ids.shape)}")
         frags = fragments_from_ids(tri_ids)
         screen_xy = project(vertices_cam_m, self.k)
         bary, depth_m = perspective_barycentrics(screen_xy, vertices_cam_m[..., 2], self.faces, frags)
@@ -286,6 +274,36 @@ class FaceRenderer(torch.nn.Module):
             landmarks68=None if self.landmarks68_idx is None else screen_xy[:, self.landmarks68_idx],
             landmarks468=None if self.landmarks468_idx is None else screen_xy[:, self.landmarks468_idx],
         )
+
+    def _checked_inputs(
+        self,
+        vertices_cam_m: torch.Tensor,
+        albedo_uv: torch.Tensor,
+        sh: torch.Tensor,
+        tri_ids: torch.Tensor | None,
+        parsing_vertices_cam_m: torch.Tensor | None,
+        albedo_detail_uv: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`forward`'s inputs checked: the albedo expanded to ``(B, 3, Ht, Wt)`` and the
+        triangle ids (rasterized when not given)."""
+        n_batch = self._check(vertices_cam_m, albedo_uv, sh)
+        albedo_uv = (albedo_uv.unsqueeze(0) if albedo_uv.ndim == 3 else albedo_uv).expand(n_batch, -1, -1, -1)
+        if albedo_detail_uv is not None and albedo_detail_uv.shape != albedo_uv.shape:
+            raise InputError(
+                f"albedo_detail_uv must be (B, 3, Ht, Wt) like the albedo {tuple(albedo_uv.shape)}, "
+                f"got {tuple(albedo_detail_uv.shape)}"
+            )
+        if parsing_vertices_cam_m is not None and parsing_vertices_cam_m.shape != vertices_cam_m.shape:
+            raise InputError(
+                f"parsing_vertices_cam_m must match vertices_cam_m {tuple(vertices_cam_m.shape)}, "
+                f"got {tuple(parsing_vertices_cam_m.shape)}"
+            )
+        if tri_ids is None:
+            tri_ids = self.rasterize(vertices_cam_m)
+        shape = (n_batch, self.size_px, self.size_px)
+        if tuple(tri_ids.shape) != shape:
+            raise InputError(f"tri_ids must be {shape}, got {tuple(tri_ids.shape)}")
+        return albedo_uv, tri_ids
 
     def _facing(
         self, vertices_cam_m: torch.Tensor, normals: torch.Tensor, frags: Fragments, bary: torch.Tensor

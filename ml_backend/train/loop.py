@@ -24,6 +24,7 @@ import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -151,6 +152,68 @@ def train(config: TrainingConfig, template: Template, out_dir: Path, **kwargs: o
     return run_training(config, template, out_dir, **kwargs)[0]
 
 
+def _start_state(
+    config: TrainingConfig,
+    template: Template,
+    modelnet: ModelNet,
+    tracknet: TrackNet,
+    checkpoint: Path,
+    init_from: Path | None,
+    record_dir: Path | None,
+) -> tuple[TrainState, list, torch.optim.Optimizer]:
+    """Where a run starts: its checkpoint (resume), a warm start from another run's nets
+    (recorded in ``record_dir``, rank 0 only), or step 0; with the trainable parameters and
+    the optimizer of that stage."""
+    state = TrainState(step=0, stage=1, template_id=template.template_id, elapsed_s=0.0, losses={})
+    if checkpoint.exists():
+        stage = int(read_metadata(checkpoint)[1].get("stage", 1))
+        params = _set_trainable(modelnet, tracknet, config, stage)
+        optimizer = _optimizer(params, config, stage)
+        state = load_checkpoint(checkpoint, config, modelnet, tracknet, optimizer)
+        LOG.info("resuming %s at step %d (stage %d)", checkpoint, state.step, state.stage)
+        return state, params, optimizer
+    if init_from is not None:
+        source_config, source = warm_start(Path(init_from), config, modelnet, tracknet)
+        if source.step >= config.optim.stage1_steps:
+            raise InputError(
+                f"warm start {init_from} is at step {source.step}, past this run's stage 1 "
+                f"({config.optim.stage1_steps} steps); raise --stage1-steps above {source.step}"
+            )
+        state = replace(state, step=source.step, elapsed_s=source.elapsed_s)
+        if record_dir is not None:
+            record_dir.mkdir(parents=True, exist_ok=True)
+            info = {
+                "checkpoint": str(init_from),
+                "step": source.step,
+                "ablation": dataclasses.asdict(source_config.ablation),
+                "elapsed_s": round(source.elapsed_s, 1),
+            }
+            (record_dir / WARM_START_NAME).write_text(json.dumps(info, indent=2) + "\n")
+    params = _set_trainable(modelnet, tracknet, config, 1)
+    return state, params, _optimizer(params, config, 1)
+
+
+def _optimise(
+    runner: Any,
+    batch: Any,
+    config: TrainingConfig,
+    step: int,
+    stage: int,
+    params: list,
+    optimizer: torch.optim.Optimizer,
+    autocast: bool,
+) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """One optimizer step on ``batch``: the eq. 3 terms and their weighted total (eq. 8's
+    regularisers in stage 1 only), clipped gradients."""
+    terms = runner(batch, _gradient_subset(config, step), autocast)
+    total = losses.total_loss(terms, config.loss, config.ablation, regularize=stage == 1)
+    optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    torch.nn.utils.clip_grad_norm_(params, config.optim.grad_clip_norm)
+    optimizer.step()
+    return terms, total
+
+
 def run_training(
     config: TrainingConfig,
     template: Template,
@@ -192,33 +255,9 @@ def run_training(
     modelnet.to(device)
     tracknet.to(device)
     face = FaceModelTensors(template, config.dims, device)
-    state = TrainState(step=0, stage=1, template_id=template.template_id, elapsed_s=0.0, losses={})
-    if checkpoint.exists():
-        stage = int(read_metadata(checkpoint)[1].get("stage", 1))
-        params = _set_trainable(modelnet, tracknet, config, stage)
-        optimizer = _optimizer(params, config, stage)
-        state = load_checkpoint(checkpoint, config, modelnet, tracknet, optimizer)
-        LOG.info("resuming %s at step %d (stage %d)", checkpoint, state.step, state.stage)
-    else:
-        if init_from is not None:
-            source_config, source = warm_start(Path(init_from), config, modelnet, tracknet)
-            if source.step >= config.optim.stage1_steps:
-                raise InputError(
-                    f"warm start {init_from} is at step {source.step}, past this run's stage 1 "
-                    f"({config.optim.stage1_steps} steps); raise --stage1-steps above {source.step}"
-                )
-            state = replace(state, step=source.step, elapsed_s=source.elapsed_s)
-            if env.main:
-                out_dir.mkdir(parents=True, exist_ok=True)
-                info = {
-                    "checkpoint": str(init_from),
-                    "step": source.step,
-                    "ablation": dataclasses.asdict(source_config.ablation),
-                    "elapsed_s": round(source.elapsed_s, 1),
-                }
-                (out_dir / WARM_START_NAME).write_text(json.dumps(info, indent=2) + "\n")
-        params = _set_trainable(modelnet, tracknet, config, 1)
-        optimizer = _optimizer(params, config, 1)
+    state, params, optimizer = _start_state(
+        config, template, modelnet, tracknet, checkpoint, init_from, out_dir if env.main else None
+    )
     log = CsvLog(out_dir / CSV_NAME, losses.LOSS_TERMS) if env.main else None
     if log is not None:
         log.truncate_after(state.step)
@@ -247,12 +286,7 @@ def run_training(
             state = replace(state, stage=stage)
         first = (step * env.world + env.rank) * batch_size
         batch = collate([corpus[first + j] for j in range(batch_size)], device)
-        terms = runner(batch, _gradient_subset(config, step), autocast)
-        total = losses.total_loss(terms, config.loss, config.ablation, regularize=stage == 1)
-        optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(params, config.optim.grad_clip_norm)
-        optimizer.step()
+        terms, total = _optimise(runner, batch, config, step, stage, params, optimizer, autocast)
         step += 1
         elapsed = elapsed_before + time.monotonic() - started
         values = {name: float(value.detach()) for name, value in terms.items()}
@@ -262,10 +296,11 @@ def run_training(
         if log is not None and (step % config.optim.log_every == 0 or step == n_total):
             log.append(step, stage, elapsed, float(total.detach()), values)
         if env.main:
-            eta = format_eta((time.monotonic() - started) / (step - first_step) * (n_total - step))
+            per_step = (time.monotonic() - started) / (step - first_step)
+            loss = float(total.detach())
             progress(
                 step / n_total,
-                f"stage {stage} step {step}/{n_total} loss {float(total.detach()):.4f} ETA {eta}",
+                f"stage {stage} step {step}/{n_total} loss {loss:.4f} ETA {format_eta(per_step * (n_total - step))}",
             )
         out_of_time = time_budget_s is not None and time.monotonic() - started >= time_budget_s
         cancelled = cancel is not None and cancel.is_set()

@@ -223,25 +223,12 @@ def transfer_textures(
     points = np.einsum("nk,nkd->nd", bary, target_vertices[triangles[face]])
     check_cancel(cancel)
     progress(0.15, f"projecting {len(texels)} texels onto the persona surface")
-    source_vertices = np.asarray(source.vertices, dtype=np.float64)
-    source_faces = np.asarray(source.faces, dtype=np.int64)
-    region = _RegionWeight(source_vertices, source_faces, falloff)
-    if vertex_correspondence is not None:
-        persona_of = _check_correspondence(vertex_correspondence, len(target_vertices), len(source_vertices))
-        corners, weights, distance = persona_of[triangles[face]], bary, np.zeros(len(texels))
-        centroid_weight = region(
-            persona_of[triangles], np.full((len(triangles), 3), 1 / 3), np.zeros(len(triangles))
-        )
-    else:
-        # Each texel prefers persona triangles facing its own (mapped) triangle's way, so a texel
-        # on the lower lip reads the lower lip even where the upper lip lies closer.
-        mapped = mapping.apply(target_vertices[triangles].reshape(-1, 3)).reshape(-1, 3, 3)
-        normals = np.cross(mapped[:, 1] - mapped[:, 0], mapped[:, 2] - mapped[:, 0])
-        closest, _ = closest_facing(mapping.apply(points), normals[face], source_vertices, source_faces)
-        corners, weights, distance = source_faces[closest.face], closest.bary, closest.distance
-        # Triangles smaller than a texel still get a weight, from their centroid.
-        at_centroids, _ = closest_facing(mapped.mean(axis=1), normals, source_vertices, source_faces)
-        centroid_weight = region(source_faces[at_centroids.face], at_centroids.bary, at_centroids.distance)
+    region = _RegionWeight(
+        np.asarray(source.vertices, np.float64), np.asarray(source.faces, np.int64), falloff
+    )
+    corners, weights, distance, centroid_weight = _texel_sources(
+        source, target_vertices, triangles, face, points, bary, mapping, region, vertex_correspondence
+    )
     weight = region(corners, weights, distance)
     check_cancel(cancel)
     progress(0.5, "blending the face region")
@@ -301,6 +288,40 @@ class _RegionWeight:
         w_border = smoothstep(0.0, self.falloff.border_m, depth)
         w_distance = 1.0 - smoothstep(self.falloff.inner_m, self.falloff.outer_m, distance)
         return (w_distance * w_border).astype(np.float32)
+
+
+def _texel_sources(
+    source: SourceSurface,
+    target_vertices: np.ndarray,
+    triangles: np.ndarray,
+    face: np.ndarray,
+    points: np.ndarray,
+    bary: np.ndarray,
+    mapping: PointMap,
+    region: _RegionWeight,
+    vertex_correspondence: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where each texel reads the persona: its persona triangle corners ``(N, 3)``, barycentrics
+    ``(N, 3)``, distance ``(N,)``, and each target triangle's centroid weight ``(F,)``."""
+    source_vertices = np.asarray(source.vertices, dtype=np.float64)
+    source_faces = np.asarray(source.faces, dtype=np.int64)
+    if vertex_correspondence is not None:
+        persona_of = _check_correspondence(vertex_correspondence, len(target_vertices), len(source_vertices))
+        corners, weights, distance = persona_of[triangles[face]], bary, np.zeros(len(face))
+        centroid_weight = region(
+            persona_of[triangles], np.full((len(triangles), 3), 1 / 3), np.zeros(len(triangles))
+        )
+    else:
+        # Each texel prefers persona triangles facing its own (mapped) triangle's way, so a texel
+        # on the lower lip reads the lower lip even where the upper lip lies closer.
+        mapped = mapping.apply(target_vertices[triangles].reshape(-1, 3)).reshape(-1, 3, 3)
+        normals = np.cross(mapped[:, 1] - mapped[:, 0], mapped[:, 2] - mapped[:, 0])
+        closest, _ = closest_facing(mapping.apply(points), normals[face], source_vertices, source_faces)
+        corners, weights, distance = source_faces[closest.face], closest.bary, closest.distance
+        # Triangles smaller than a texel still get a weight, from their centroid.
+        at_centroids, _ = closest_facing(mapped.mean(axis=1), normals, source_vertices, source_faces)
+        centroid_weight = region(source_faces[at_centroids.face], at_centroids.bary, at_centroids.distance)
+    return corners, weights, distance, centroid_weight
 
 
 def _background_values(
