@@ -124,6 +124,19 @@ def _target_uv(
     return layer, corners
 
 
+def _background(target: bpy.types.Object, mesh_data: scene_io.MeshData, base: Any) -> Any:
+    """What the target keeps outside the face: its base-colour image (through its UVs) or colour."""
+    from ml_backend.transfer import Background
+
+    if base is None:
+        return None
+    if base.image is not None:
+        return Background(
+            image=base.image, corner_uv=scene_io.corner_uv(target.data, base.uv_layer, mesh_data.loops)
+        )
+    return Background(color=base.color)
+
+
 @dataclass(frozen=True)
 class _Outcome:
     atlas: Any
@@ -168,7 +181,6 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
         from ml_backend.errors import InputError
         from ml_backend.progress import sub_progress
         from ml_backend.transfer import (
-            Background,
             Falloff,
             SourceSurface,
             TargetSurface,
@@ -180,7 +192,6 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
         target = _mesh_object(context, self.target_name, "Target")
         source = _read_source(context, self.persona_path, self.source_name, target)
         falloff = Falloff(self.inner_m, self.outer_m, self.border_m)
-        mesh = target.data
         mesh_data = scene_io.read_mesh(target)
         warnings: list[str] = []
         layer, corners = _target_uv(target, mesh_data, self.uv_mode, warnings)
@@ -202,14 +213,8 @@ class FACEPERSONA_OT_transfer_albedo(BackgroundJobOperator, bpy.types.Operator):
             warnings.extend(match.warnings)
         elif source.dynamic:
             warnings.append(f"{target.name!r} has no shape keys: only the static albedo is carried over")
-        background = None
         base = scene_io.base_color(target, mesh_data)
-        if base is not None and base.image is not None:
-            background = Background(
-                image=base.image, corner_uv=scene_io.corner_uv(mesh, base.uv_layer, mesh_data.loops)
-            )
-        elif base is not None:
-            background = Background(color=base.color)
+        background = _background(target, mesh_data, base)
         surface = SourceSurface(source.vertices, source.faces, source.uv, source.albedo, rig_maps)
         resolution, padding = int(self.resolution), int(self.padding)
 

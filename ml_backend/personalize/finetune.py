@@ -224,6 +224,26 @@ def _optimise(
     return step, stopped
 
 
+def _frozen_joint(
+    config: Any, template: Any, modelnet: Any, tracknet: Any, train: dict[str, Any], held: dict[str, Any]
+) -> tuple[Any, FrozenBody]:
+    """The training's JointModel over the nets in eval mode (frozen BatchNorm statistics, exact
+    for ONNX-loaded folded BatchNorms) with their bodies cached, and the person's landmark lift
+    fixed when the nets use it."""
+    import torch
+
+    from ..train.compose import FaceModelTensors, JointModel
+
+    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
+    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss)
+    modelnet.eval()
+    tracknet.eval()
+    body = FrozenBody(modelnet, tracknet, train["images"], torch.cat([train["images"], held["images"]]))
+    if face.lift is not None and config.ablation.shape_corrections:
+        joint.fixed_lift = person_lift(joint, body, train)
+    return joint, body
+
+
 def _caveats(start: str, scored_on_training: bool) -> list[str]:
     """What the report's figures do not say on their own."""
     notes = []
@@ -253,7 +273,6 @@ def finetune(
     """
     import torch
 
-    from ..train.compose import FaceModelTensors, JointModel
     from ..video import load_analysis
     from .feedforward import personalize as run_personalize
     from .feedforward import usable_positions
@@ -279,18 +298,11 @@ def finetune(
     config = replace(config, loss=replace(config.loss, **EQ5_AT_TRACKNET_POSE))
     base_steps = _base_steps(options)
     LOG.info("fine-tuning from %s", start)
-    face = FaceModelTensors(template, config.dims, torch.device("cpu"))
-    joint = JointModel(modelnet, tracknet, face, config.ablation, config.loss)
     train = frame_targets(analysis, train_pos, config.dims.image_px)
     held = frame_targets(analysis, held_pos, config.dims.image_px)
-    n_train = len(train_pos)
-    held_index = np.arange(n_train, n_train + len(held_pos))
-    modelnet.eval()
-    tracknet.eval()  # frozen BatchNorm statistics (and exact for ONNX-loaded folded BatchNorms)
+    held_index = np.arange(len(train_pos), len(train_pos) + len(held_pos))
     progress(0.05, "caching the frozen layers")
-    body = FrozenBody(modelnet, tracknet, train["images"], torch.cat([train["images"], held["images"]]))
-    if face.lift is not None and config.ablation.shape_corrections:
-        joint.fixed_lift = person_lift(joint, body, train)
+    joint, body = _frozen_joint(config, template, modelnet, tracknet, train, held)
     before = evaluate(joint, body, held, held_index)
     progress(0.08, f"held-out NME {before['landmark_nme']:.4f} before fine-tuning")
     step, stopped = _optimise(joint, body, train, config, options, (started, deadline), progress, cancel)
