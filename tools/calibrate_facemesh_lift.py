@@ -18,6 +18,10 @@ lift of few frames is noisier, so it wants a smaller gain.  ``bias (468, 3)`` is
 leave-one-out neutral error (each identity corrected with the others' bias).  The table printed
 shows that error per frame count and gain; with gain 0 the lift is switched off for FaceMesh.
 
+The gains written are those times :data:`RENDERER_SHRINK` (``--renderer-shrink``): the lift of
+another renderer's faces is less reliable than the calibration renders' own leave-one-out says
+(docs/experiments.md, 2026-12-21).
+
 Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.personalize.lift_calibration``).
 
 Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]
@@ -188,6 +192,12 @@ def check(
     return 0
 
 
+RENDERER_SHRINK = 0.4
+"""Factor on the leave-one-out gains.  Chosen on 12 Cycles identities of the expression set
+(0.2-1.0 tried: 0.966x the template's neutral error at 0.4, 1.033x unshrunk), held out on its
+other 12 (0.950x vs 0.984x) and on the embedded sample (2.13 vs 2.57 mm, template 2.23)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--identities", type=int, default=12)
@@ -202,6 +212,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{CHECK_SEED}), e.g. rendered with --engine cycles",
     )
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "ml_backend" / "assets" / "facemesh_lift.npz")
+    parser.add_argument(
+        "--renderer-shrink",
+        type=float,
+        default=RENDERER_SHRINK,
+        help=f"factor on the chosen gains (default {RENDERER_SHRINK}; 1: the calibration renders' own)",
+    )
     parser.add_argument(
         "--renders",
         type=Path,
@@ -283,12 +299,14 @@ def main(argv: list[str] | None = None) -> int:
     calibration = LiftCalibration(
         frames=np.array(counts),
         bias_m=np.stack(biases).astype(np.float32),
-        gains=np.array(gains),
+        gains=np.array(gains) * args.renderer_shrink,
         modelnet_mean_m=own_at_landmarks.mean(0).astype(np.float32),
         template_id=template.template_id,
         note=(
             f"{len(seeds)} {args.engine}-rendered identities (seeds {seeds[0]}-{seeds[-1]}) x {args.frames} frames, "
-            f"{nets_text}; leave-one-out neutral error, template -> calibrated lift: " + "; ".join(lines)
+            f"{nets_text}; leave-one-out neutral error, template -> calibrated lift: "
+            + "; ".join(lines)
+            + f"; gains x {args.renderer_shrink:g} for other renderers' faces"
         ),
     )
     save(calibration, args.out)

@@ -259,6 +259,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="analyzed real clips (bench real's cache)",
     )
     texture.set_defaults(func=_run_texture)
+    neutral = which.add_parser(
+        "neutral",
+        help="the persona's neutral against the truth on the Cycles expression set",
+        description="Analyze and personalize each identity of the set; the neutral's skin error after "
+        "rigid alignment beside the template's (ml_backend/personalize/neutral_bench.py).",
+    )
+    neutral.add_argument(
+        "--set", type=Path, default=Path("out/expressions"), help="the expression set folder"
+    )
+    neutral.add_argument("--work", type=Path, default=Path("out/neutral_work"), help="analysis cache folder")
+    neutral.add_argument("--identities", type=int, default=None, help="only the first N identities")
+    neutral.add_argument(
+        "--gain-factors",
+        type=float,
+        nargs="+",
+        default=[1.0],
+        help="also measure the lift with its gains scaled by these (1: as shipped)",
+    )
+    neutral.set_defaults(func=_run_neutral)
 
 
 def _run_expressions(args: argparse.Namespace) -> int:
@@ -286,6 +305,16 @@ def _run_real(args: argparse.Namespace) -> int:
     results = real_clip_bench.run(args.clips, args.labels, args.work)
     print(f"{len(results)} real clips; {machine()}")
     print(real_clip_bench.format_table(results))
+    return 0
+
+
+def _run_neutral(args: argparse.Namespace) -> int:
+    from ..personalize import neutral_bench
+
+    factors = tuple(args.gain_factors)
+    rows = neutral_bench.run(args.set, args.work, factors, args.identities)
+    print(f"{len(rows)} Cycles identities of {args.set}; {machine()}")
+    print(neutral_bench.format_table(rows, factors))
     return 0
 
 
