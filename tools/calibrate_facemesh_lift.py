@@ -18,9 +18,7 @@ lift of few frames is noisier, so it wants a smaller gain.  ``bias (468, 3)`` is
 leave-one-out neutral error (each identity corrected with the others' bias).  The table printed
 shows that error per frame count and gain; with gain 0 the lift is switched off for FaceMesh.
 
-The gains written are those times :data:`RENDERER_SHRINK` (``--renderer-shrink``): the lift of
-another renderer's faces is less reliable than the calibration renders' own leave-one-out says
-(docs/experiments.md, 2026-12-21).
+The gains written are those times ``--renderer-shrink`` (default :data:`RENDERER_SHRINK`, 1).
 
 Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.personalize.lift_calibration``).
 
@@ -192,10 +190,11 @@ def check(
     return 0
 
 
-RENDERER_SHRINK = 0.4
-"""Factor on the leave-one-out gains.  Chosen on 12 Cycles identities of the expression set
-(0.2-1.0 tried: 0.966x the template's neutral error at 0.4, 1.033x unshrunk), held out on its
-other 12 (0.950x vs 0.984x) and on the embedded sample (2.13 vs 2.57 mm, template 2.23)."""
+RENDERER_SHRINK = 1.0
+"""Factor on the leave-one-out gains.  0.4 makes the neutral better on another renderer's faces
+(Cycles set 1.008x -> 0.958x the template's error, the sample 2.57 -> 2.13 mm) but the expression
+response was fitted on personas with the full lift, and with 0.4 Katie Hill's labelled blinks
+reaching 0.7 fell 56 -> 22 % (docs/experiments.md, 2026-12-21): refit the response with it first."""
 
 
 def main(argv: list[str] | None = None) -> int:
