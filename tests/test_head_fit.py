@@ -172,3 +172,15 @@ def test_two_faces_in_one_mesh_are_refused(face) -> None:
     faces = np.concatenate([face.faces, np.asarray(face.faces) + len(left)])
     with pytest.raises(InputError, match="2 faces"):
         find_head_landmarks(np.vstack([left, right]), faces, name="Twins")
+
+
+def test_a_non_manifold_mesh_still_gets_keys(face) -> None:
+    """A fin on one edge (three triangles there) and a stray vertex: detection, fit and keys run."""
+    vertices = np.vstack([np.asarray(face.neutral, np.float64), [[0.0, 0.05, 0.12], [0.0, 0.3, 0.0]]])
+    a, b = np.asarray(face.faces)[0, :2]
+    faces = np.vstack([face.faces, [[a, b, len(face.neutral)]]])
+    found = find_head_landmarks(vertices, faces, name="Fin")
+    alignment = align_detected(found, vertices, faces, face.neutral, face.faces, face.landmarks468)
+    shapes, names = _subset(face, ("jawOpen",))
+    keys = generate_shape_keys(vertices, faces, alignment, face.neutral, shapes, face.faces, names)
+    assert np.isfinite(keys.positions).all() and keys.region.max() > 0.99
