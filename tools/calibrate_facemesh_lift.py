@@ -192,9 +192,9 @@ def check(
 
 RENDERER_SHRINK = 1.0
 """Factor on the leave-one-out gains.  0.4 makes the neutral better on another renderer's faces
-(Cycles set 1.008x -> 0.958x the template's error, the sample 2.57 -> 2.13 mm) but the expression
-response was fitted on personas with the full lift, and with 0.4 Katie Hill's labelled blinks
-reaching 0.7 fell 56 -> 22 % (docs/experiments.md, 2026-12-21): refit the response with it first."""
+(Cycles set 1.008x -> 0.958x the template's error, the sample 2.57 -> 2.13 mm) but the
+tracked blinks read lower on the shrunk personas' lids (Katie Hill's labelled blinks reaching 0.7
+56 -> 22 %, also with the response refitted; docs/experiments.md, 2026-12-21)."""
 
 
 def main(argv: list[str] | None = None) -> int:
