@@ -193,7 +193,7 @@ def check(
 RENDERER_SHRINK = 1.0
 """Factor on the leave-one-out gains.  0.4 makes the neutral better on another renderer's faces
 (Cycles set 1.008x -> 0.958x the template's error, the sample 2.57 -> 2.13 mm) but the
-tracked blinks read lower on the shrunk personas' lids (Katie Hill's labelled blinks reaching 0.7
+tracked blinks read lower on the shrunk personas (Katie Hill's labelled blinks reaching 0.7
 56 -> 22 %, also with the response refitted; docs/experiments.md, 2026-12-21)."""
 
 
