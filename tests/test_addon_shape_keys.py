@@ -159,3 +159,26 @@ def test_keys_from_a_persona_object(empty_scene, installed_extension, tmp_path) 
     assert [k.name for k in head.data.shape_keys.key_blocks][1:] == source_keys
     with pytest.raises(RuntimeError, match="same object"):
         bpy.ops.facepersona.generate_shape_keys(target_name=head.name, source_name=head.name)
+
+
+def test_an_object_rotated_like_a_y_up_import_is_fitted_in_the_world_frame(
+    empty_scene, installed_extension
+) -> None:
+    """Mesh data stored Y-up under an object rotated 90 degrees about X (a glTF/OBJ import): the
+    face is found in the world frame and jawOpen lowers the chin in the world."""
+    import mathutils
+
+    head = remeshed_head(keep=0.12)
+    turn = mathutils.Matrix.Rotation(np.radians(90.0), 4, "X")
+    head.data.transform(turn.inverted())
+    head.matrix_world = turn
+    bpy.context.view_layer.update()
+    assert bpy.ops.facepersona.generate_shape_keys(target_name=head.name) == {"FINISHED"}
+    world = np.asarray(head.matrix_world, np.float64)
+    rest = _vertices(head) @ world[:3, :3].T
+    moved = _key(head, "jawOpen") @ world[:3, :3].T - rest
+    front = rest[:, 1] < np.percentile(rest[:, 1], 30)  # the face side of the head (-Y)
+    assert moved[front, 2].min() < -0.005  # the chin goes down by more than 5 mm, in the world
+    assert np.abs(moved[:, 0]).max() < 0.02
+    shown = np.array([v.co[:] for v in bpy.data.objects[LANDMARKS].data.vertices])  # world frame
+    assert shown[1, 1] < rest[:, 1].mean()  # the nose tip is found on the face side
