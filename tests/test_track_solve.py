@@ -36,7 +36,7 @@ def test_opening_rows_are_pair_differences(template_model):
     euler, translation = _frontal_pose()
     target = fitting.project_landmarks(model, np.zeros(len(template.names)), euler, translation) + 0.5
     residual, jac = fitting._residual_and_jacobian(
-        model, np.zeros(len(template.names)), euler, translation, target, model.fitted
+        model, np.zeros(len(template.names)), euler, translation, target
     )
     pairs = len(fitting.OPENING_PAIRS)
     assert residual.shape == (2 * 468 + 2 * pairs,) and jac.shape[0] == residual.shape[0]

@@ -120,7 +120,7 @@ def project_landmarks(
     model: FitModel, weights: np.ndarray, euler: np.ndarray, translation: np.ndarray
 ) -> np.ndarray:
     """Crop pixels ``(468, 2)`` of the model with these parameters."""
-    x = model.shape(weights) if len(weights) else model.neutral
+    x = model.shape(weights)
     p = x @ (BLENDER_TO_CAMERA @ euler_xyz_to_matrix(euler)).T + translation
     k = intrinsics(CROP_SIZE)
     return p[:, :2] / p[:, 2:3] * k[0, 0] + k[:2, 2]
@@ -133,13 +133,13 @@ def nme(predicted: np.ndarray, target: np.ndarray) -> float:
 
 
 def _residual_and_jacobian(
-    model: FitModel, w: np.ndarray, e: np.ndarray, t: np.ndarray, target: np.ndarray, free: np.ndarray
+    model: FitModel, w: np.ndarray, e: np.ndarray, t: np.ndarray, target: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Residuals ``(2V [+ 2P],)`` (projected minus target px, then the openings) and their
-    Jacobian ``(rows, 6 + F)`` in (rotation, translation, free weights)."""
+    Jacobian ``(rows, 6 + F)`` in (rotation, translation, the model's F fitted weights)."""
     kmat = intrinsics(CROP_SIZE)
     f, c = kmat[0, 0], kmat[:2, 2]
-    x = model.shape(w) if len(w) else model.neutral
+    x = model.shape(w)
     r = BLENDER_TO_CAMERA @ euler_xyz_to_matrix(e)
     p = x @ r.T + t
     z = p[:, 2:3]
@@ -154,13 +154,10 @@ def _residual_and_jacobian(
     for axis in range(3):
         columns.append(dproj[:, :, axis].reshape(-1))
     pose_jac = np.stack(columns, axis=1)  # (2V, 6)
-    if free is model.fitted or np.array_equal(free, model.fitted):
-        rotated = np.matmul(r, model.vertex_major_fitted)  # (V, 3, F)
-    else:
-        rotated = np.matmul(r, np.ascontiguousarray(model.deltas[free].transpose(1, 2, 0)))
+    rotated = np.matmul(r, model.vertex_major_fitted)  # (V, 3, F)
     dw = np.matmul(dproj, rotated).reshape(len(p) * 2, -1)
     jac = np.concatenate([pose_jac, dw], axis=1)
-    return with_openings(residual, jac) if free.any() else (residual, jac)
+    return with_openings(residual, jac) if model.fitted.any() else (residual, jac)
 
 
 def with_openings(residual: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -208,7 +205,7 @@ def fit_frame(
     def cost_of(res: np.ndarray, w_now: np.ndarray) -> float:
         return float(res @ res + np.sum(strength * (w_now[free] - prior[free]) ** 2))
 
-    residual, jac = _residual_and_jacobian(model, w, e, t, target_px, free)
+    residual, jac = _residual_and_jacobian(model, w, e, t, target_px)
     cost = cost_of(residual, w)
     damping = INITIAL_DAMPING
     for _ in range(iterations):
@@ -227,7 +224,7 @@ def fit_frame(
             if t_new[2] <= 0.1:
                 damping *= 10.0
                 continue
-            res_new, jac_new = _residual_and_jacobian(model, w_new, e_new, t_new, target_px, free)
+            res_new, jac_new = _residual_and_jacobian(model, w_new, e_new, t_new, target_px)
             new_cost = cost_of(res_new, w_new)
             if new_cost < cost:
                 gain = (cost - new_cost) / max(cost, 1e-12)
