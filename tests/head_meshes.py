@@ -28,13 +28,19 @@ OFFSET = np.array([0.5, -1.0, 2.0])
 class Retopologised:
     """``vertices (V, 3)``, ``faces (F, 3)``, ``shapes (K, V, 3)`` the template's blendshapes on
     it (exact: midpoints of linear shapes), ``uv (V, 2)`` the template's UVs carried the same way,
-    and the similarity's ``scale``."""
+    the similarity's ``scale``, and ``template_vertex (V_template,)`` where each template vertex
+    went in the shuffle."""
 
     vertices: np.ndarray
     faces: np.ndarray
     shapes: np.ndarray
     scale: float
     uv: np.ndarray
+    template_vertex: np.ndarray
+
+    def landmarks(self, landmarks468: np.ndarray) -> np.ndarray:
+        """``(468, 3)`` the true positions of the template's landmark vertices on this mesh."""
+        return self.vertices[self.template_vertex[np.asarray(landmarks468)]]
 
 
 def _turn(points: np.ndarray) -> np.ndarray:
@@ -63,7 +69,14 @@ def retopologised_template(seed: int = 0) -> Retopologised:
     uv = with_midpoints(np.asarray(face.uv, np.float64))
     order = np.random.default_rng(seed).permutation(len(vertices))
     position = np.argsort(order)
-    return Retopologised(_turn(vertices[order]), position[split], _turn(shapes[:, order]), SCALE, uv[order])
+    return Retopologised(
+        _turn(vertices[order]),
+        position[split],
+        _turn(shapes[:, order]),
+        SCALE,
+        uv[order],
+        position[: len(face.neutral)],
+    )
 
 
 def stylized(

@@ -40,8 +40,7 @@ def _subset(face, names=KEYS):
 def test_landmarks_land_on_the_features_of_another_topology(face, retopologised, detected) -> None:
     """Every landmark is placed; the median is within 5 % of the eye distance of the true vertex
     (the detector's own error on renders is 3-4.5 %)."""
-    order = np.argsort(np.random.default_rng(0).permutation(len(retopologised.vertices)))
-    truth = retopologised.vertices[order[np.asarray(face.landmarks468)]]
+    truth = retopologised.landmarks(face.landmarks468)
     error = np.linalg.norm(detected.points - truth, axis=1)
     eye = np.linalg.norm(truth[33] - truth[263])
     assert detected.found.all()

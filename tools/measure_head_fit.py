@@ -44,14 +44,13 @@ def _meshes(face) -> list[dict]:
 
     out = []
     retopo = retopologised_template()
-    order = np.argsort(np.random.default_rng(0).permutation(len(retopo.vertices)))
     out.append(
         {
             "name": "template re-topologised (x8, turned)",
             "vertices": retopo.vertices,
             "faces": retopo.faces,
             "scale": retopo.scale,
-            "landmarks": retopo.vertices[order[np.asarray(face.landmarks468)]],
+            "landmarks": retopo.landmarks(face.landmarks468),
             "truth": {n: retopo.shapes[face.names.index(n)] for n in KEYS},
         }
     )

@@ -40,7 +40,7 @@ def _to_world(target: bpy.types.Object, local: np.ndarray) -> np.ndarray:
 def read_landmark_object(target: bpy.types.Object) -> Any | None:
     """The :class:`HeadLandmarks` held by ``<mesh>_FP_Landmarks`` (target's frame), or None."""
     from ml_backend.errors import InputError
-    from ml_backend.transfer.head_landmarks import EYE_CORNERS, HeadLandmarks
+    from ml_backend.transfer.head_landmarks import HeadLandmarks
 
     obj = bpy.data.objects.get(landmarks_name(target))
     if obj is None:
@@ -54,8 +54,7 @@ def read_landmark_object(target: bpy.types.Object) -> Any | None:
     obj.data.vertices.foreach_get("co", local)
     world = _to_world(obj, local.reshape(-1, 3).astype(np.float64))
     points = _to_local(target, world)
-    eye = float(np.linalg.norm(points[EYE_CORNERS[0]] - points[EYE_CORNERS[1]]))
-    return HeadLandmarks(points, np.ones(LANDMARK_COUNT), 0.0, (), eye, [f"landmarks read from {obj.name!r}"])
+    return HeadLandmarks(points, np.ones(LANDMARK_COUNT), 0.0, (), [f"landmarks read from {obj.name!r}"])
 
 
 def write_landmark_object(context: bpy.types.Context, target: bpy.types.Object, landmarks: Any) -> str:
@@ -84,13 +83,12 @@ def detect(target: bpy.types.Object, mesh_data: scene_io.MeshData) -> Any:
     in the target's object frame."""
     from dataclasses import replace
 
-    from ml_backend.transfer.head_landmarks import EYE_CORNERS, find_head_landmarks
+    from ml_backend.transfer.head_landmarks import find_head_landmarks
 
     world = _to_world(target, mesh_data.vertices)
     found = find_head_landmarks(world, mesh_data.triangles, name=target.name)
     points = np.where(np.isfinite(found.points), _to_local(target, np.nan_to_num(found.points)), np.nan)
-    eye = float(np.linalg.norm(points[EYE_CORNERS[0]] - points[EYE_CORNERS[1]]))
-    return replace(found, points=points, eye_distance=eye)
+    return replace(found, points=points)
 
 
 def fit_alignment(

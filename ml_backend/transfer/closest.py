@@ -1,6 +1,6 @@
 """Closest points on a triangle mesh (bpy-free): a KD-tree over triangle centroids proposes
 candidates, exact point-triangle projection (plane projection when inside, else the nearest of the three edges)
-picks the nearest; :func:`closest_facing` prefers candidates whose normal agrees with the query's.
+picks the nearest; :meth:`TriangleMeshQuery.query_facing` prefers candidates whose normal agrees with the query's.
 
 Exactness: the true closest triangle is found whenever it is among the :data:`CANDIDATES`
 triangles with the nearest centroids, which holds for meshes whose triangles are of similar
@@ -20,7 +20,7 @@ DEGENERATE_DET = 1e-12
 """A triangle whose Gram determinant is below this fraction of ``|ab|^2 |ac|^2`` is treated as its edges."""
 CHUNK_POINTS = 1 << 16
 FACING_CANDIDATES = 16
-"""Persona triangles tested per query (nearest centroids) by :func:`closest_facing`."""
+"""Triangles tested per point (nearest centroids) by :meth:`TriangleMeshQuery.query_facing`."""
 NORMAL_PENALTY_M = 0.01
 """Distance added per unit of ``1 - cos`` between the query's and a candidate's normals: the
 lower lip's top (normal up) takes the lower lip, not the upper lip's underside 0.3 mm above it."""
@@ -113,33 +113,38 @@ class TriangleMeshQuery:
             face=face, bary=bary, point=point, distance=np.linalg.norm(point - points, axis=1)
         )
 
-
-def closest_facing(
-    points: np.ndarray, normals: np.ndarray, source_vertices: np.ndarray, source_faces: np.ndarray
-) -> tuple[ClosestPoints, np.ndarray]:
-    """The persona point each of ``points (N, 3)`` corresponds to, preferring triangles whose
-    normal agrees with ``normals (N, 3)`` (cost: distance + :data:`NORMAL_PENALTY_M` (1 - cos)),
-    and that cosine ``(N,)``."""
-    query = TriangleMeshQuery(source_vertices, source_faces)
-    k = min(FACING_CANDIDATES, len(query.faces))
-    _, candidates = query.tree.query(points, k=k)
-    candidates = np.asarray(candidates).reshape(len(points), k)
-    tri = query.corners[candidates.ravel()]
-    repeated = np.repeat(points, k, axis=0)
-    bary = closest_on_triangles(repeated, tri[:, 0], tri[:, 1], tri[:, 2])
-    nearest = np.einsum("mk,mkd->md", bary, tri)
-    distance = np.linalg.norm(nearest - repeated, axis=1).reshape(len(points), k)
-    face_normal = _unit_rows(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).reshape(
-        len(points), k, 3
-    )
-    cosine = np.einsum("nkc,nc->nk", face_normal, _unit_rows(normals))
-    best = np.argmin(distance + NORMAL_PENALTY_M * (1.0 - cosine), axis=1)
-    rows = np.arange(len(points))
-    picked = bary.reshape(len(points), k, 3)[rows, best]
-    face = candidates[rows, best]
-    point = np.einsum("nk,nkd->nd", picked, query.corners[face])
-    found = ClosestPoints(face=face, bary=picked, point=point, distance=distance[rows, best])
-    return found, cosine[rows, best]
+    def query_facing(self, points: np.ndarray, normals: np.ndarray) -> tuple[ClosestPoints, np.ndarray]:
+        """The surface point each of ``points (N, 3)`` corresponds to, preferring triangles whose
+        normal agrees with ``normals (N, 3)`` (cost: distance + :data:`NORMAL_PENALTY_M` (1 - cos)
+        over the :data:`FACING_CANDIDATES` nearest centroids), and that cosine ``(N,)``."""
+        points = np.asarray(points, dtype=np.float64)
+        unit_normals = _unit_rows(np.asarray(normals, dtype=np.float64))
+        n = len(points)
+        k = min(FACING_CANDIDATES, len(self.faces))
+        face = np.zeros(n, dtype=np.int64)
+        bary = np.zeros((n, 3))
+        distance = np.zeros(n)
+        cosine = np.zeros(n)
+        for start in range(0, n, CHUNK_POINTS):
+            chunk = points[start : start + CHUNK_POINTS]
+            m = len(chunk)
+            _, candidates = self.tree.query(chunk, k=k)
+            candidates = np.asarray(candidates).reshape(m, k)
+            tri = self.corners[candidates.ravel()]
+            repeated = np.repeat(chunk, k, axis=0)
+            weights = closest_on_triangles(repeated, tri[:, 0], tri[:, 1], tri[:, 2])
+            nearest = np.einsum("mk,mkd->md", weights, tri)
+            dist = np.linalg.norm(nearest - repeated, axis=1).reshape(m, k)
+            face_normal = _unit_rows(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).reshape(m, k, 3)
+            cos = np.einsum("nkc,nc->nk", face_normal, unit_normals[start : start + m])
+            best = np.argmin(dist + NORMAL_PENALTY_M * (1.0 - cos), axis=1)
+            rows = np.arange(m)
+            face[start : start + m] = candidates[rows, best]
+            bary[start : start + m] = weights.reshape(m, k, 3)[rows, best]
+            distance[start : start + m] = dist[rows, best]
+            cosine[start : start + m] = cos[rows, best]
+        point = np.einsum("nk,nkd->nd", bary, self.corners[face])
+        return ClosestPoints(face=face, bary=bary, point=point, distance=distance), cosine
 
 
 def _unit_rows(v: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .alignment import Alignment
-from .closest import closest_facing
+from .closest import TriangleMeshQuery
 from .sampling import Falloff, smoothstep
 
 MIN_NORMAL_AGREEMENT = (0.2, 0.6)
@@ -65,28 +65,27 @@ def correspond_triangles(
     target_vertices: np.ndarray,
     target_faces: np.ndarray,
     alignment: Alignment,
-    source_vertices: np.ndarray,
-    source_faces: np.ndarray,
+    persona: TriangleMeshQuery,
     falloff: Falloff | None = None,
 ) -> TriangleCorrespondence:
-    """Each target triangle's persona triangle (:func:`closest_facing` to its mapped centroid)
-    and weight: the falloff of that distance times the agreement of the two normals."""
+    """Each target triangle's persona triangle (:meth:`~.closest.TriangleMeshQuery.query_facing`
+    of its mapped centroid on the ``persona`` surface) and weight: the falloff of that distance
+    times the agreement of the two normals."""
     falloff = falloff or Falloff()
-    source_vertices = np.asarray(source_vertices, np.float64)
+    source_vertices = persona.vertices
     corners = np.asarray(target_vertices, np.float64)[target_faces]
     centroid = corners.mean(axis=1)
     source = np.zeros(len(target_faces), np.int64)
     weight = np.zeros(len(target_faces))
     # Only triangles whose centroid maps near the persona's bounding box can be on its face.
     lo, hi = source_vertices.min(axis=0) - falloff.outer_m, source_vertices.max(axis=0) + falloff.outer_m
-    near_box = np.all(
-        (alignment.point_map.apply(centroid) >= lo) & (alignment.point_map.apply(centroid) <= hi), axis=1
-    )
+    mapped_centroid = alignment.point_map.apply(centroid)
+    near_box = np.all((mapped_centroid >= lo) & (mapped_centroid <= hi), axis=1)
     if not near_box.any():
         return TriangleCorrespondence(source, weight)
     mapped = alignment.point_map.apply(corners[near_box].reshape(-1, 3)).reshape(-1, 3, 3)
     normal = np.cross(mapped[:, 1] - mapped[:, 0], mapped[:, 2] - mapped[:, 0])
-    closest, agreement = closest_facing(mapped.mean(axis=1), normal, source_vertices, source_faces)
+    closest, agreement = persona.query_facing(mapped.mean(axis=1), normal)
     near = 1.0 - smoothstep(falloff.inner_m, falloff.outer_m, closest.distance)
     facing = smoothstep(MIN_NORMAL_AGREEMENT[0], MIN_NORMAL_AGREEMENT[1], agreement)
     source[near_box], weight[near_box] = closest.face, near * facing
@@ -110,20 +109,21 @@ def direct_displacements(
     target_vertices: np.ndarray,
     target_faces: np.ndarray,
     alignment: Alignment,
-    source_vertices: np.ndarray,
+    persona: TriangleMeshQuery,
     source_shapes: np.ndarray,
-    source_faces: np.ndarray,
     wanted: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``(K, V_t, 3)`` each target vertex's corresponding persona point's blendshape offset
-    (:func:`closest_facing`; the very vertex where the topology is shared), carried back into the
+    """``(K, V_t, 3)`` each target vertex's corresponding point on the ``persona`` surface (its
+    neutral), that point's offset in ``source_shapes (K, V_s, 3)``
+    (:meth:`~.closest.TriangleMeshQuery.query_facing`; the very vertex where the topology is
+    shared), carried back into the
     target's frame by the alignment's similarity (the translation the gradients miss); only for
     the ``wanted (V_t,)`` vertices (zero elsewhere; None: all)."""
     from ..template.mesh_ops import vertex_normals
 
     target_vertices = np.asarray(target_vertices, np.float64)
     wanted = np.ones(len(target_vertices), bool) if wanted is None else np.asarray(wanted, bool)
-    offsets = np.asarray(source_shapes, np.float64) - np.asarray(source_vertices, np.float64)[None]
+    offsets = np.asarray(source_shapes, np.float64) - persona.vertices[None]
     out = np.zeros((len(offsets), len(target_vertices), 3))
     if not wanted.any():
         return out
@@ -132,10 +132,8 @@ def direct_displacements(
     else:
         normals = vertex_normals(target_vertices, np.asarray(target_faces))[wanted]
         mapped = alignment.point_map.apply(target_vertices[wanted])
-        closest, _ = closest_facing(
-            mapped, normals @ alignment.similarity.rotation.T, source_vertices, source_faces
-        )
-        corners = np.asarray(source_faces)[closest.face]
+        closest, _ = persona.query_facing(mapped, normals @ alignment.similarity.rotation.T)
+        corners = persona.faces[closest.face]
         at_point = np.einsum("vc,kvcd->kvd", closest.bary, offsets[:, corners])
     similarity = alignment.similarity
     out[:, wanted] = at_point @ similarity.rotation / similarity.scale

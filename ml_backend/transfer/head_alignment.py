@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import NoFaceError
 from ..template.mesh_ops import vertex_normals
 from .alignment import MIN_POINTS, Alignment, Similarity, fit_similarity, residual_warp
-from .closest import closest_facing
+from .closest import TriangleMeshQuery
 from .head_landmarks import EYE_CORNERS, HeadLandmarks
 
 DETECTED = "detected landmarks"
@@ -60,22 +60,16 @@ def robust_similarity(source: np.ndarray, target: np.ndarray) -> tuple[Similarit
 
 
 def refine_by_closest_points(
-    similarity: Similarity,
-    target_vertices: np.ndarray,
-    target_faces: np.ndarray,
-    persona_vertices: np.ndarray,
-    persona_faces: np.ndarray,
+    similarity: Similarity, target_vertices: np.ndarray, target_faces: np.ndarray, persona: TriangleMeshQuery
 ) -> tuple[Similarity, float, int]:
-    """ICP from ``similarity``: returns the refined similarity, the RMS distance of the last
-    pairs (persona m) and how many target vertices were paired."""
+    """ICP from ``similarity`` against the ``persona`` surface: returns the refined similarity,
+    the RMS distance of the last pairs (persona m) and how many target vertices were paired."""
     rms, count = float("nan"), 0
     normals = vertex_normals(np.asarray(target_vertices, np.float64), target_faces)
     stride = max(1, len(target_vertices) // ICP_MAX_POINTS)
     points, normals = np.asarray(target_vertices, np.float64)[::stride], normals[::stride]
     for max_distance in ICP_MAX_DISTANCE_M:
-        closest, cosine = closest_facing(
-            similarity.apply(points), normals @ similarity.rotation.T, persona_vertices, persona_faces
-        )
+        closest, cosine = persona.query_facing(similarity.apply(points), normals @ similarity.rotation.T)
         pair = (closest.distance < max_distance) & (cosine > ICP_MIN_COSINE)
         if pair.sum() < MIN_POINTS:
             break
@@ -105,7 +99,7 @@ def align_detected(
     persona_points = np.asarray(persona_vertices, np.float64)[np.asarray(landmarks468)[found]]
     similarity, keep = robust_similarity(source, persona_points)
     similarity, rms, paired = refine_by_closest_points(
-        similarity, target_vertices, target_faces, persona_vertices, persona_faces
+        similarity, target_vertices, target_faces, TriangleMeshQuery(persona_vertices, persona_faces)
     )
     eye = _eye_distance(persona_vertices, landmarks468)
     residual = np.linalg.norm(similarity.apply(source[keep]) - persona_points[keep], axis=1)

@@ -37,19 +37,23 @@ EYE_CORNERS = (33, 263)
 class HeadLandmarks:
     """``points (468, 3)`` on the mesh (its frame; NaN where no view saw the landmark),
     ``confidence (468,)`` in [0, 1] (the best view's facing), the ``turn_deg`` the mesh was
-    rendered at, the views used, the eye distance in mesh units, and notes for the report."""
+    rendered at, the views used, and notes for the report."""
 
     points: np.ndarray
     confidence: np.ndarray
     turn_deg: float
     views: tuple[float, ...]
-    eye_distance: float
     notes: list[str] = field(default_factory=list)
 
     @property
     def found(self) -> np.ndarray:
         """``(468,)`` bool: landmarks placed on the surface."""
         return np.all(np.isfinite(self.points), axis=1)
+
+    @property
+    def eye_distance(self) -> float:
+        """Distance between the outer eye corners, in mesh units (NaN when one is unseen)."""
+        return float(np.linalg.norm(self.points[EYE_CORNERS[0]] - self.points[EYE_CORNERS[1]]))
 
 
 class _Detector:
@@ -199,5 +203,4 @@ def find_head_landmarks(
     missing = int(np.isnan(points[:, 0]).sum())
     if missing:
         notes.append(f"{missing} of 468 landmarks were not seen on the surface")
-    eye = float(np.linalg.norm(points[EYE_CORNERS[0]] - points[EYE_CORNERS[1]]))
-    return HeadLandmarks(points, np.sqrt(confidence), turn, tuple(used), eye, notes)
+    return HeadLandmarks(points, np.sqrt(confidence), turn, tuple(used), notes)

@@ -36,7 +36,7 @@ from ..errors import InputError
 from ..model.uvmap import bilinear_stencil, texel_uv
 from ..progress import ProgressCallback, check_cancel, null_progress
 from .alignment import PointMap
-from .closest import closest_facing
+from .closest import TriangleMeshQuery
 from .mesh_checks import check_triangles
 from .raster import check_corner_uv, rasterize_uv
 
@@ -316,10 +316,11 @@ def _texel_sources(
         # on the lower lip reads the lower lip even where the upper lip lies closer.
         mapped = mapping.apply(target_vertices[triangles].reshape(-1, 3)).reshape(-1, 3, 3)
         normals = np.cross(mapped[:, 1] - mapped[:, 0], mapped[:, 2] - mapped[:, 0])
-        closest, _ = closest_facing(mapping.apply(points), normals[face], source_vertices, source_faces)
+        query = TriangleMeshQuery(source_vertices, source_faces)
+        closest, _ = query.query_facing(mapping.apply(points), normals[face])
         corners, weights, distance = source_faces[closest.face], closest.bary, closest.distance
         # Triangles smaller than a texel still get a weight, from their centroid.
-        at_centroids, _ = closest_facing(mapped.mean(axis=1), normals, source_vertices, source_faces)
+        at_centroids, _ = query.query_facing(mapped.mean(axis=1), normals)
         centroid_weight = region(source_faces[at_centroids.face], at_centroids.bary, at_centroids.distance)
     return corners, weights, distance, centroid_weight
 

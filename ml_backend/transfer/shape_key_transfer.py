@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from .alignment import Alignment
+from .closest import TriangleMeshQuery
 from .deformation import (
     correspond_triangles,
     deformation_gradients,
@@ -64,16 +65,15 @@ def generate_shape_keys(
         region = np.zeros(len(target_vertices))
         return GeneratedKeys((), np.zeros((0, *target_vertices.shape)), skipped, region)
     shapes = np.asarray(source_shapes, np.float64)[wanted]
-    correspondence = correspond_triangles(
-        target_vertices, target_faces, alignment, source_neutral, source_faces, falloff
-    )
+    persona = TriangleMeshQuery(source_neutral, source_faces)
+    correspondence = correspond_triangles(target_vertices, target_faces, alignment, persona, falloff)
     region = np.zeros(len(target_vertices))
     np.maximum.at(region, target_faces.ravel(), np.repeat(correspondence.weight, 3))
     gradients = target_gradients(
         deformation_gradients(source_neutral, shapes, source_faces), correspondence, alignment
     )
     anchor = direct_displacements(
-        target_vertices, target_faces, alignment, source_neutral, shapes, source_faces, wanted=region > 0
+        target_vertices, target_faces, alignment, persona, shapes, wanted=region > 0
     )
     displacement = solve_displacements(
         target_vertices, target_faces, gradients, correspondence.weight, anchor * region[None, :, None]
