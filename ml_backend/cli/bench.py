@@ -229,6 +229,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     expressions.add_argument(
         "--no-sample", action="store_true", help="skip the embedded sample's correlations"
     )
+    expressions.add_argument(
+        "--peer",
+        type=Path,
+        default=None,
+        help="peer weights of the same frames (tools/peer_mediapipe.py): scored beside FacePersona's",
+    )
     expressions.set_defaults(func=_run_expressions)
     real = which.add_parser(
         "real",
@@ -241,6 +247,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--labels", type=Path, default=Path("docs/real_clip_labels.json"), help="the labels file"
     )
     real.add_argument("--work", type=Path, default=Path("out/real_work"), help="analysis cache folder")
+    real.add_argument(
+        "--peer",
+        type=Path,
+        default=None,
+        help="peer weights of the same frames (tools/peer_mediapipe.py): scored beside FacePersona's",
+    )
     real.set_defaults(func=_run_real)
     texture = which.add_parser(
         "texture",
@@ -283,9 +295,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run_expressions(args: argparse.Namespace) -> int:
     import json
 
+    from ..formats import peer_weights
     from ..track import expression_bench
 
-    results, summary = expression_bench.run(args.set, args.mesh_model, args.identities)
+    peer = peer_weights.load(args.peer) if args.peer else None
+    results, summary = expression_bench.run(args.set, args.mesh_model, args.identities, peer)
     sample = None if args.no_sample else expression_bench.sample_correlations()
     if sample is not None:
         summary["sample_r"] = sample
@@ -300,9 +314,11 @@ def _run_expressions(args: argparse.Namespace) -> int:
 
 
 def _run_real(args: argparse.Namespace) -> int:
+    from ..formats import peer_weights
     from ..track import real_clip_bench
 
-    results = real_clip_bench.run(args.clips, args.labels, args.work)
+    peer = peer_weights.load(args.peer) if args.peer else None
+    results = real_clip_bench.run(args.clips, args.labels, args.work, peer=peer)
     print(f"{len(results)} real clips; {machine()}")
     print(real_clip_bench.format_table(results))
     return 0

@@ -18,6 +18,10 @@ the mean distance between the tracked deformation (the persona's blendshape offs
 tracked weights) and the true one (the frame's mesh minus the identity's neutral), beside the
 zero-motion baseline (the true deformation's mean length).  The embedded sample's scripted
 channels are correlated with the full pipeline as ``facepersona demo`` tracks them.
+
+With a peer's weights (``--peer``: MediaPipe's Face Landmarker on the same frames,
+``tools/peer_mediapipe.py``) one more row scores the peer's blendshape scores the same way (its
+3D error on the front-end persona's blendshapes).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError, InputError
+from ..formats.peer_weights import PeerWeights, identity_key
 from ..runtime.face_models import DEFAULT_MESH_MODEL
 from ..template import load as load_template
 from .pipeline import TrackOptions, track
@@ -82,6 +87,9 @@ ROWS: dict[str, TrackOptions] = {
     "final": TrackOptions(smooth=False),
 }
 LANDMARK_SOURCES = ("front end", "truth")
+PEER_SOURCE = "own mesh"
+"""The landmarks column of the peer's row: it runs its own detector and mesh."""
+PEER_ROW = "MediaPipe"
 
 
 @dataclass(frozen=True)
@@ -165,38 +173,61 @@ def pearson(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
+def score_row(collected: list[dict], truths: list[dict], source: str, row: str) -> RowResult:
+    """Per channel r and MAE and the strong frames' 3D errors of one row over every identity."""
+    names = [str(n) for n in collected[0][source]["names"]]
+    tracked = np.concatenate([c[source][row] for c in collected])
+    true = np.concatenate([t["weights"] for t in truths])
+    columns = [names.index(c) for c in CHANNELS]
+    r = {c: pearson(tracked[:, j], true[:, j]) for c, j in zip(CHANNELS, columns, strict=True)}
+    mae = {
+        c: float(np.abs(tracked[:, j] - true[:, j]).mean()) for c, j in zip(CHANNELS, columns, strict=True)
+    }
+    errors, baseline = [], []
+    for c, t in zip(collected, truths, strict=True):
+        strong = t["weights"].max(axis=1) >= STRONG_WEIGHT
+        deform_true = t["vertices"][strong] - t["neutral"][None]
+        deform = np.einsum("tk,kvc->tvc", c[source][row][strong], c[source]["deltas"])
+        errors.append(np.linalg.norm(deform - deform_true, axis=-1).mean(axis=1))
+        baseline.append(np.linalg.norm(deform_true, axis=-1).mean(axis=1))
+    return RowResult(
+        row,
+        source,
+        r,
+        mae,
+        1000 * float(np.concatenate(errors).mean()),
+        1000 * float(np.concatenate(baseline).mean()),
+    )
+
+
 def score_rows(collected: list[dict], truths: list[dict]) -> list[RowResult]:
-    """:class:`RowResult` per landmark source and row over every identity's frames."""
-    results = []
-    for source in LANDMARK_SOURCES:
-        for row in ROWS:
-            names = [str(n) for n in collected[0][source]["names"]]
-            tracked = np.concatenate([c[source][row] for c in collected])
-            true = np.concatenate([t["weights"] for t in truths])
-            columns = [names.index(c) for c in CHANNELS]
-            r = {c: pearson(tracked[:, j], true[:, j]) for c, j in zip(CHANNELS, columns, strict=True)}
-            mae = {
-                c: float(np.abs(tracked[:, j] - true[:, j]).mean())
-                for c, j in zip(CHANNELS, columns, strict=True)
-            }
-            errors, baseline = [], []
-            for c, t in zip(collected, truths, strict=True):
-                strong = t["weights"].max(axis=1) >= STRONG_WEIGHT
-                deform_true = t["vertices"][strong] - t["neutral"][None]
-                deform = np.einsum("tk,kvc->tvc", c[source][row][strong], c[source]["deltas"])
-                errors.append(np.linalg.norm(deform - deform_true, axis=-1).mean(axis=1))
-                baseline.append(np.linalg.norm(deform_true, axis=-1).mean(axis=1))
-            results.append(
-                RowResult(
-                    row,
-                    source,
-                    r,
-                    mae,
-                    1000 * float(np.concatenate(errors).mean()),
-                    1000 * float(np.concatenate(baseline).mean()),
-                )
-            )
-    return results
+    """:class:`RowResult` per landmark source and row over every identity's frames, and the
+    peer's row where ``collected`` holds one (:func:`add_peer`)."""
+    pairs = [(source, row) for source in LANDMARK_SOURCES for row in ROWS]
+    if PEER_SOURCE in collected[0]:
+        pairs.append((PEER_SOURCE, PEER_ROW))
+    return [score_row(collected, truths, source, row) for source, row in pairs]
+
+
+def add_peer(tracked: dict[str, dict[str, np.ndarray]], peer: PeerWeights, seed: str) -> None:
+    """Put the peer's weights of identity ``seed`` into ``tracked`` (one identity's
+    :func:`track_identity` result) as the row ``PEER_SOURCE`` / ``PEER_ROW``, in the persona's
+    channel order and on the front-end persona's blendshapes (for the 3D error).  Frames where
+    the peer found no face count as no expression."""
+    own = tracked["front end"]
+    names = tuple(str(n) for n in own["names"])
+    weights = np.nan_to_num(peer.for_channels(identity_key(seed), names), nan=0.0)
+    frames = len(own["final"])
+    if len(weights) != frames:
+        raise InputError(
+            f"the peer weights have {len(weights)} frames of identity {seed}, the set {frames}; "
+            "rerun tools/peer_mediapipe.py on this set"
+        )
+    tracked[PEER_SOURCE] = {
+        "deltas": own["deltas"],
+        "names": own["names"],
+        PEER_ROW: weights.astype(np.float32),
+    }
 
 
 def sample_correlations(options: TrackOptions | None = None) -> dict[str, float]:
@@ -217,10 +248,13 @@ def sample_correlations(options: TrackOptions | None = None) -> dict[str, float]
 
 
 def run(
-    root: Path, mesh_model: str = DEFAULT_MESH_MODEL, identities: int | None = None
+    root: Path,
+    mesh_model: str = DEFAULT_MESH_MODEL,
+    identities: int | None = None,
+    peer: PeerWeights | None = None,
 ) -> tuple[list[RowResult], dict]:
-    """Every row on the set at ``root`` (the first ``identities`` of it); returns the rows and
-    a summary dict (also the JSON ``--json`` writes)."""
+    """Every row on the set at ``root`` (the first ``identities`` of it; with the ``peer``'s
+    row); returns the rows and a summary dict (also the JSON ``--json`` writes)."""
     load_template()
     meta, folders = load_set(root)
     folders = folders[:identities] if identities else folders
@@ -228,6 +262,8 @@ def run(
     for folder in folders:
         with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp:
             collected.append(track_identity(folder, Path(tmp), mesh_model))
+        if peer is not None:
+            add_peer(collected[-1], peer, folder.name)
         with np.load(folder / "truth.npz", allow_pickle=False) as data:
             truths.append({k: data[k] for k in ("weights", "vertices", "neutral")})
     results = score_rows(collected, truths)

@@ -10,6 +10,9 @@ closed (``blink``), clearly open (``open``), the mouth clearly open or closed.  
 * blinks: the share of labelled blink frames where both ``eyeBlink`` channels reach
   :data:`BLINK_ON`, and of open-eye frames where both stay at or below :data:`BLINK_OFF`;
 * mouth: median ``jawOpen`` on open-mouth and on closed-mouth frames.
+
+With a peer's weights (``--peer``, :mod:`ml_backend.formats.peer_weights`) each clip also gets
+the peer's row, scored the same way on the same frames against the same lip opening.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError, InputError
+from ..formats.peer_weights import PeerWeights, clip_key
 from .pipeline import TrackOptions, track
 from .refine import EYE_CORNERS, INNER_LIPS
 
@@ -37,6 +41,7 @@ class ClipResult:
     """One clip's figures (module docstring)."""
 
     clip: str
+    tracker: str
     frames: int
     jaw_r: float
     jaw_p95: float
@@ -66,6 +71,12 @@ def lip_opening(landmarks_px: np.ndarray) -> np.ndarray:
     return gap / np.maximum(eye, 1e-6)
 
 
+TRACKER = "FacePersona"
+"""The tracker column of FacePersona's own rows."""
+PEER_TRACKER = "MediaPipe"
+"""The tracker column of a peer's rows."""
+
+
 def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) -> ClipResult:
     """Track the analyzed clip in ``workdir`` and score it against its ``labels`` entry."""
     from ..personalize.feedforward import personalize
@@ -73,23 +84,66 @@ def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) ->
 
     analysis = load_analysis(workdir)
     motion = track(workdir, personalize(workdir, texture="model"), options)
-    rows = {int(f): i for i, f in enumerate(motion.frames)}
+    return score_weights(
+        name, TRACKER, analysis, np.asarray(motion.frames), list(motion.names), motion.weights, labels
+    )
+
+
+def score_peer(name: str, workdir: Path, labels: dict, peer: PeerWeights) -> ClipResult:
+    """The peer's weights of the clip, scored as :func:`score_clip` scores FacePersona's; frames
+    where the peer found no face hold its last weights, as the tracker holds its own."""
+    from ..video import load_analysis
+
+    analysis = load_analysis(workdir)
+    names = ["jawOpen", "eyeBlinkLeft", "eyeBlinkRight"]
+    weights = _held(peer.for_channels(clip_key(name), names))
+    return score_weights(name, PEER_TRACKER, analysis, np.arange(len(weights)), names, weights, labels)
+
+
+def _held(weights: np.ndarray) -> np.ndarray:
+    """NaN rows replaced by the last finite row (0 before the first)."""
+    out = np.array(weights, np.float64)
+    last = np.zeros(out.shape[1])
+    for row in out:
+        if np.isfinite(row).all():
+            last = row.copy()
+        else:
+            row[:] = last
+    return out
+
+
+def score_weights(
+    name: str,
+    tracker: str,
+    analysis,
+    frames: np.ndarray,
+    names: list[str],
+    weights: np.ndarray,
+    labels: dict,
+) -> ClipResult:
+    """Figures of ``weights (T, K)`` at source ``frames (T,)`` against the clip's labels and the
+    lip opening the front end saw (module docstring)."""
+    rows = {int(f): i for i, f in enumerate(frames)}
     found = np.flatnonzero(analysis.found)
-    opening = lip_opening(np.asarray(analysis.landmarks)[found])
+    found_frames = [int(f) for f in analysis.frame_indices[found] if int(f) in rows]
+    opening = lip_opening(np.asarray(analysis.landmarks)[found])[
+        [i for i, f in enumerate(analysis.frame_indices[found]) if int(f) in rows]
+    ]
     # Frames without a face are held in the motion; speech is scored on the tracked ones.
-    jaw_all = motion.weights[:, motion.names.index("jawOpen")]
-    jaw = jaw_all[[rows[int(f)] for f in analysis.frame_indices[found]]]
-    lids = motion.weights[:, [motion.names.index("eyeBlinkLeft"), motion.names.index("eyeBlinkRight")]]
+    jaw_all = weights[:, names.index("jawOpen")]
+    jaw = jaw_all[[rows[f] for f in found_frames]]
+    lids = weights[:, [names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")]]
     blink, worst_open = lids.min(axis=1), lids.max(axis=1)
 
-    def at(frames: list[int], values: np.ndarray) -> np.ndarray:
-        return np.array([values[rows[f]] for f in frames if f in rows])
+    def at(frame_list: list[int], values: np.ndarray) -> np.ndarray:
+        return np.array([values[rows[f]] for f in frame_list if f in rows])
 
     blinks, opens = at(labels.get("blink", []), blink), at(labels.get("open", []), worst_open)
     mouth_open = at(labels.get("mouth_open", []), jaw_all)
     mouth_closed = at(labels.get("mouth_closed", []), jaw_all)
     return ClipResult(
         clip=name,
+        tracker=tracker,
         frames=len(jaw),
         jaw_r=float(np.corrcoef(jaw, opening)[0, 1]) if np.std(jaw) > 1e-9 else float("nan"),
         jaw_p95=float(np.percentile(jaw, 95)),
@@ -103,9 +157,14 @@ def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) ->
 
 
 def run(
-    clips_dir: Path, labels_path: Path, work: Path, options: TrackOptions | None = None
+    clips_dir: Path,
+    labels_path: Path,
+    work: Path,
+    options: TrackOptions | None = None,
+    peer: PeerWeights | None = None,
 ) -> list[ClipResult]:
-    """Analyze (cached in ``work/<clip>``) and score every labelled clip found in ``clips_dir``."""
+    """Analyze (cached in ``work/<clip>``) and score every labelled clip found in ``clips_dir``
+    (and the ``peer``'s weights of it)."""
     from ..video import analyze
 
     labels = load_labels(labels_path)
@@ -116,6 +175,8 @@ def run(
             continue
         analyze(matches[0], Path(work) / name, select=16)
         results.append(score_clip(name, Path(work) / name, entry, options or TrackOptions()))
+        if peer is not None:
+            results.append(score_peer(name, Path(work) / name, entry, peer))
     if not results:
         raise InputError(
             f"{clips_dir}: none of the labelled clips is there; see docs/real_clips.md to get them"
@@ -126,13 +187,13 @@ def run(
 def format_table(results: list[ClipResult]) -> str:
     """One markdown row per clip."""
     lines = [
-        "| clip | frames | jawOpen r vs lip gap | jawOpen p95 | blinks >= 0.7 | open eyes <= 0.2 "
+        "| clip | tracker | frames | jawOpen r vs lip gap | jawOpen p95 | blinks >= 0.7 | open eyes <= 0.2 "
         "| jawOpen mouth open / closed |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
-            f"| {r.clip} | {r.frames} | {r.jaw_r:.2f} | {r.jaw_p95:.2f} | {100 * r.blinks_caught:.0f} % of "
+            f"| {r.clip} | {r.tracker} | {r.frames} | {r.jaw_r:.2f} | {r.jaw_p95:.2f} | {100 * r.blinks_caught:.0f} % of "
             f"{r.blink_frames} | {100 * r.open_kept:.0f} % of {r.open_frames} | "
             f"{r.jaw_mouth_open:.2f} / {r.jaw_mouth_closed:.2f} |"
         )
