@@ -152,7 +152,10 @@ def _add_track(subparsers: argparse._SubParsersAction) -> None:
         help="landmark solve: every frame (always, default), where TrackNet is unsure (auto), or TrackNet alone",
     )
     t.add_argument(
-        "--photometric-blink", action="store_true", help="also read blinks from the eyes' image contrast"
+        "--photometric-blink",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="let the eyes' image contrast finish blinks the landmarks began (default on)",
     )
     t.add_argument("--no-gaze", action="store_true", help="do not estimate eyeLook channels")
     t.add_argument(

@@ -1,6 +1,12 @@
-"""Both eyes blink together: a weaker lid reading is drawn toward the stronger one.
+"""Blinks the landmarks begin and the image confirms; both eyes blink together.
 
-People blink with both eyes; the detector often reads one lid of a real blink as less closed
+:func:`confirm_blinks`: on real footage the attention mesh often keeps a closed lid partly open
+(Katie Hill's blinks read 0.25-0.60), while the eye's image contrast (sclera and iris against
+lid skin, :func:`.gaze.blink_from_contrast`) drops clearly.  Where the landmark solve already
+reads the lid as closing, the photometric reading may raise it; where the landmarks see an open
+eye it is ignored (a squint, glasses or a downward look also lower the contrast).
+
+:func:`couple_blinks`: people blink with both eyes; the detector often reads one lid of a real blink as less closed
 (a head turned a little, a glint, glasses).  :func:`couple_blinks` moves each ``eyeBlink``
 weight a share :data:`COUPLING` of the way toward the larger of the two, but only where the
 smaller one already reads as closing (a smoothstep from :data:`CLOSING` to :data:`CLOSED`), so
@@ -17,6 +23,24 @@ COUPLING = 0.5
 CLOSING = 0.3
 CLOSED = 0.5
 """The weaker eye's weight from which the coupling starts, and at which it is full."""
+
+
+CONFIRM_START = 0.15
+CONFIRM_FULL = 0.35
+"""Landmark eyeBlink weight from which the photometric blink may raise it, and at which it may
+raise it fully (linear between).  Labelled real blinks reaching 0.7 (``bench real``): Katie
+Hill 56 -> 89 %, AOC 86 -> 100 %, the others unchanged, every labelled open-eye frame still
+<= 0.2; the same with 0.10-0.30 and 0.20-0.40.  Ungated, open eyes fell to 78-95 % on three
+clips."""
+
+
+def confirm_blinks(landmark_blink: np.ndarray, photometric_blink: np.ndarray) -> np.ndarray:
+    """``(T, 2)`` eyeBlink weights: the landmark solve's ``landmark_blink (T, 2)``, raised toward
+    ``photometric_blink (T, 2)`` in proportion to how closed the landmarks already read the lid
+    (:data:`CONFIRM_START` to :data:`CONFIRM_FULL`)."""
+    landmark = np.asarray(landmark_blink, np.float64)
+    gate = np.clip((landmark - CONFIRM_START) / (CONFIRM_FULL - CONFIRM_START), 0.0, 1.0)
+    return np.maximum(landmark, gate * np.asarray(photometric_blink, np.float64))
 
 
 def _smoothstep(low: float, high: float, x: np.ndarray) -> np.ndarray:

@@ -52,10 +52,10 @@ class TrackOptions:
     read as expressions (:func:`.refine.neutral_residual`)."""
     gaze: bool = True
     """Estimate eyeLook* channels and eye rotations from the iris."""
-    photometric_blink: bool = False
-    """Also read blinks from the eye's image contrast (:func:`.gaze.blink_from_contrast`).  Off
-    by default: with the attention mesh's lids it fired on open eyes (blink r 0.69 / 0.97 ->
-    0.28 / 0.23 with true landmarks, ``bench expressions``)."""
+    photometric_blink: bool = True
+    """Let the eye's image contrast (:func:`.gaze.blink_from_contrast`) finish a blink the
+    landmarks began (:func:`.blinks.confirm_blinks`): real blinks the attention mesh reads half
+    closed reach closed, open eyes stay open (``bench real``)."""
     response: bool = True
     """Re-read the solved weights through the detector's measured response
     (:mod:`.response`, ``ml_backend/assets/expression_response.npz``)."""

@@ -87,16 +87,18 @@ def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.
 def _add_photometric_blinks(
     analysis: Any, positions: np.ndarray, targets: np.ndarray, weights: np.ndarray, names: tuple[str, ...]
 ) -> None:
-    """Raise the eyeBlink columns of ``weights (T, K)`` to the blinks read from the eyes' image
-    contrast (:func:`.gaze.blink_from_contrast`), in place."""
+    """Raise the eyeBlink columns of ``weights (T, K)`` where the eyes' image contrast
+    (:func:`.gaze.blink_from_contrast`) confirms a closure the landmarks began
+    (:func:`.blinks.confirm_blinks`), in place."""
+    if not all(name in names for name in blinks.BLINK_CHANNELS):
+        return
     crops = [np.asarray(analysis.crops[p]) for p in positions]
     contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
     sharpness = np.array([gaze.sharpness_outside_eyes(c, targets[j]) for j, c in enumerate(crops)])
-    blinks = gaze.blink_from_contrast(contrast, sharpness)
-    for eye, name in enumerate(("eyeBlinkLeft", "eyeBlinkRight")):
-        if name in names:
-            column = names.index(name)
-            weights[:, column] = np.maximum(weights[:, column], blinks[:, eye])
+    columns = [names.index(name) for name in blinks.BLINK_CHANNELS]
+    weights[:, columns] = blinks.confirm_blinks(
+        weights[:, columns], gaze.blink_from_contrast(contrast, sharpness)
+    )
 
 
 def _source_nme(
