@@ -170,3 +170,40 @@ def test_frames_without_a_face_hold_the_last_tracked_values(tmp_path):
     for held in (4, 5):
         np.testing.assert_array_equal(motion.weights[held], motion.weights[3])
         np.testing.assert_array_equal(motion.rotation[held], motion.rotation[3])
+
+
+def test_dark_and_faceless_frames_are_flagged_one_by_one(tmp_path):
+    from video_synth import astronaut_rgb, jitter_matrix, render_frame, write_video
+
+    from ml_backend.track import frame_flags, track_with_report
+    from ml_backend.video import analyze
+
+    rng = np.random.default_rng(6)
+    photo = astronaut_rgb()
+    frames = [render_frame(photo, jitter_matrix(rng, 5.0)) for _ in range(10)]
+    frames[2] = np.full_like(frames[2], 90)
+    for t in (6, 7):
+        frames[t] = (frames[t].astype(np.float32) * 0.1).astype(np.uint8)
+    analyze(write_video(tmp_path / "dim.mp4", frames), tmp_path / "work", select=3)
+    _, report = track_with_report(tmp_path / "work")
+    assert report.flags == {2: (frame_flags.NO_FACE,), 6: (frame_flags.DARK,), 7: (frame_flags.DARK,)}
+    assert any("2 dark frames (6-7)" in w for w in report.frame_warnings)
+    assert any("hold the last tracked" in w for w in report.frame_warnings)
+    assert set(report.frame_warnings) <= set(report.notes)
+
+
+def test_frame_flags_read_the_crop_and_the_yaw():
+    from types import SimpleNamespace
+
+    from ml_backend.track import frame_flags
+
+    crops = np.full((3, 224, 224, 3), 120, np.uint8)
+    crops[1] = 20
+    analysis = SimpleNamespace(crops=crops, frame_indices=np.array([10, 11, 12]))
+    yaw = np.radians([0.0, 10.0, frame_flags.TURNED_DEG + 5.0])
+    flags = frame_flags.frame_flags(analysis, np.arange(3), yaw, [13])
+    assert flags == {11: (frame_flags.DARK,), 12: (frame_flags.TURNED,), 13: (frame_flags.NO_FACE,)}
+    assert frame_flags.describe(flags) == [
+        "1 dark frames (11): their expressions are doubtful",
+        "1 turned frames (12): their expressions are doubtful",
+    ]

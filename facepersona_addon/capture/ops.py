@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -177,6 +178,14 @@ class FACEPERSONA_OT_train_personalization(BackgroundJobOperator, bpy.types.Oper
         return []
 
 
+@dataclass(frozen=True)
+class TrackedMotion:
+    """What the track job hands back: the motion file and the frames it doubts."""
+
+    path: Path
+    warnings: list[str]
+
+
 class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
     """Track the analyzed video into shape-key animation (and head rotation) on the target"""
 
@@ -194,7 +203,7 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         from ml_backend.errors import InputError
         from ml_backend.formats import motion as motion_format
         from ml_backend.formats import persona as persona_format
-        from ml_backend.track import TrackOptions, track
+        from ml_backend.track import TrackOptions, track_with_report
 
         workdir = sources.existing_workdir(context)
         target = bpy.data.objects.get(self.target_name) if self.target_name else context.active_object
@@ -218,28 +227,37 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
             TrackOptions(models_dir=Path(models)) if models and os.path.isdir(models) else TrackOptions()
         )
 
-        def work(progress: Any, cancel: Any) -> Path:
-            motion = track(workdir, persona=persona, options=options, progress=progress, cancel=cancel)
+        def work(progress: Any, cancel: Any) -> TrackedMotion:
+            motion, report = track_with_report(
+                workdir, persona=persona, options=options, progress=progress, cancel=cancel
+            )
             path = workdir / sources.MOTION_FILE
             motion_format.save(motion, path)
-            return path
+            return TrackedMotion(path, report.frame_warnings)
 
         return ThreadJob("track", work)
 
-    def finish(self, context: bpy.types.Context, result: Path) -> list[str]:
+    def finish(self, context: bpy.types.Context, result: TrackedMotion) -> list[str]:
         from ml_backend.formats import motion as motion_format
 
         target = bpy.data.objects.get(self.target_name)
         if target is None:
             from ml_backend.errors import InputError
 
-            raise InputError(f"{self.target_name!r} was removed while tracking; the motion is in {result}")
-        motion = motion_format.load(result)
+            raise InputError(
+                f"{self.target_name!r} was removed while tracking; the motion is in {result.path}"
+            )
+        motion = motion_format.load(result.path)
         applied = motion_io.apply_motion(
             context, target, motion, self.action_name, head_bone=self.head_bone or None
         )
-        self.report({"INFO"}, f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result})")
-        return [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
+        self.report(
+            {"INFO"}, f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result.path})"
+        )
+        unmatched = (
+            [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
+        )
+        return [*result.warnings, *unmatched]
 
 
 class FACEPERSONA_OT_preview_tracking(BackgroundJobOperator, bpy.types.Operator):

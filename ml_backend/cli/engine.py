@@ -268,6 +268,7 @@ def run_track(args: argparse.Namespace) -> int:
         "nme": round(float(report.nme_source.mean()), 4),
         "refined_frames": int(report.refined.sum()),
         "notes": report.notes,
+        "flags": {str(frame): list(reasons) for frame, reasons in report.flags.items()},
     }
     if args.csv:
         payload["warnings"] = livelink.write_csv(motion, args.csv)

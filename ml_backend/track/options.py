@@ -83,7 +83,8 @@ class TrackOptions:
 class TrackReport:
     """Diagnostics of one run: per tracked frame ``nme_tracknet``, ``nme_final`` (crop space,
     after refinement), ``nme_source`` (the smoothed motion, before calibration, projected into the source frames),
-    ``refined`` flags; ``skipped`` source frames without a face; ``notes`` for the user."""
+    ``refined`` flags; ``skipped`` source frames without a face; ``flags`` source frame ->
+    reasons its tracking is doubtful (:mod:`.frame_flags`); ``notes`` for the user."""
 
     frames: np.ndarray
     nme_tracknet: np.ndarray
@@ -92,3 +93,6 @@ class TrackReport:
     refined: np.ndarray
     skipped: list[int]
     notes: list[str]
+    flags: dict[int, tuple[str, ...]] = field(default_factory=dict)
+    frame_warnings: list[str] = field(default_factory=list)
+    """The ``notes`` about held and flagged frames (what a user should be warned of)."""

@@ -37,7 +37,7 @@ from ..formats.persona import Persona
 from ..formats.persona import load as load_persona
 from ..progress import ProgressCallback, null_progress, sub_progress
 from ..template import load as load_template
-from . import blinks, calibration, gaze, pose, response, smoothing, solve
+from . import blinks, calibration, frame_flags, gaze, pose, response, smoothing, solve
 from . import refine as fitting
 from .options import TrackOptions, TrackReport
 from .tracknet_estimate import tracknet_estimate
@@ -47,6 +47,8 @@ __all__ = ["TrackOptions", "TrackReport", "hold_missing_frames", "track", "track
 LOG = logging.getLogger(__name__)
 
 DEFAULT_FPS = 30.0
+YAW_AXIS = 2
+"""The head rotation's yaw: Blender 'XYZ' Euler, the turn about the up (Z) axis."""
 """Frame rate given to motions tracked from image folders (which have none)."""
 
 
@@ -93,8 +95,8 @@ def _add_photometric_blinks(
     if not all(name in names for name in blinks.BLINK_CHANNELS):
         return
     crops = [np.asarray(analysis.crops[p]) for p in positions]
-    contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
     sharpness = np.array([gaze.sharpness_outside_eyes(c, targets[j]) for j, c in enumerate(crops)])
+    contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
     columns = [names.index(name) for name in blinks.BLINK_CHANNELS]
     weights[:, columns] = blinks.confirm_blinks(
         weights[:, columns], gaze.blink_from_contrast(contrast, sharpness)
@@ -355,6 +357,7 @@ def track_with_report(
         options, frames / fps, names, weights, euler, translation, eye_angles
     )
     rotation, location = _source_pose(analysis, positions, model, euler, translation)
+    flags = frame_flags.frame_flags(analysis, positions, rotation[:, YAW_AXIS], skipped)
 
     # Tracking accuracy: the smoothed (not yet calibrated) model projected into the source frames.
     nme_source = _source_nme(
@@ -363,11 +366,13 @@ def track_with_report(
     weights, eye_angles, rotation = _calibrate_neutral(options, frames, weights, eye_angles, rotation, notes)
 
     motion = _motion_with_gaze(names, weights, rotation, location, sh, fps, frames, eye_angles)
+    warnings = frame_flags.describe(flags)
     if skipped and not subset:
         motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
-        notes.append(f"{len(skipped)} frames without a face hold the last tracked pose and weights")
+        warnings.insert(0, f"{len(skipped)} frames without a face hold the last tracked pose and weights")
+    notes += warnings
     progress(1.0, f"{t} frames tracked")
-    report = TrackReport(frames, nme[0], nme[1], nme_source, refined, skipped, notes)
+    report = TrackReport(frames, nme[0], nme[1], nme_source, refined, skipped, notes, flags, warnings)
     return motion, report
 
 

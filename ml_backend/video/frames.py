@@ -12,7 +12,7 @@ Indices are 0-based source frame numbers; ranges are half-open like Python slice
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from ..errors import InputError
@@ -122,3 +122,20 @@ def marker_frames_to_indices(
     ratio = video_fps / scene_fps
     indices = {round((int(f) - clip_start_frame) * ratio) for f in marker_frames}
     return sorted(i for i in indices if i >= 0)
+
+
+MAX_LISTED_RANGES = 5
+"""Frame ranges spelled out in a message before the rest are summarized."""
+
+
+def frame_ranges(frames: Sequence[int]) -> str:
+    """'3-7, 12, 20-21 (+2 more)' for sorted frame numbers."""
+    runs: list[list[int]] = []
+    for f in frames:
+        if runs and f == runs[-1][1] + 1:
+            runs[-1][1] = f
+        else:
+            runs.append([f, f])
+    text = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:MAX_LISTED_RANGES])
+    more = len(runs) - MAX_LISTED_RANGES
+    return text + (f" (+{more} more ranges)" if more > 0 else "")

@@ -25,7 +25,7 @@ from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
 from . import cache
 from .background import BackgroundConsumer
 from .crops import apply_crop, compose, crop_transform, face_frame, mirror_matrix, transform_points
-from .frames import FrameSpec, parse_frame_spec
+from .frames import FrameSpec, frame_ranges, parse_frame_spec
 from .parsing import parsing_map
 from .quality import laplacian_variance, quality_score
 from .selection import DEFAULT_SELECT, select_frames
@@ -36,23 +36,8 @@ log = logging.getLogger(__name__)
 
 TINY_FACE_PX = 48.0
 """Face extent (crops.face_frame, px) below which crops are heavily upsampled: warn."""
-MAX_LISTED_RANGES = 5
-"""Frame ranges spelled out in a warning before the rest are summarized."""
 PROGRESS_EVERY = 8
 """Report progress every this many frames."""
-
-
-def _ranges(frames: Sequence[int]) -> str:
-    """'3-7, 12, 20-21 (+2 more)' for sorted frame numbers."""
-    runs: list[list[int]] = []
-    for f in frames:
-        if runs and f == runs[-1][1] + 1:
-            runs[-1][1] = f
-        else:
-            runs.append([f, f])
-    text = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:MAX_LISTED_RANGES])
-    more = len(runs) - MAX_LISTED_RANGES
-    return text + (f" (+{more} more ranges)" if more > 0 else "")
 
 
 class _Collector:
@@ -184,11 +169,11 @@ def _choose(
     notes = []
     if dropped:
         notes.append(
-            f"{where}: requested frames {_ranges(dropped)} were not analyzed or show no face; skipped"
+            f"{where}: requested frames {frame_ranges(dropped)} were not analyzed or show no face; skipped"
         )
     if not kept:
         raise InputError(
-            f"{where}: none of the requested personalization frames ({_ranges(wanted)}) has a face; "
+            f"{where}: none of the requested personalization frames ({frame_ranges(wanted)}) has a face; "
             "pick frames where the face is visible or use automatic selection"
         )
     return np.array(kept, dtype=np.int64), notes
@@ -348,19 +333,21 @@ def _run(
         )
     if len(missing) == count:
         raise NoFaceError(
-            f"{where}: no face found in any of the {count} analyzed frames ({_ranges(missing)}); "
+            f"{where}: no face found in any of the {count} analyzed frames ({frame_ranges(missing)}); "
             "use footage where the face is visible and spans at least ~1/30 of the frame width"
         )
     warnings = []
     if missing:
         warnings.append(
-            f"{where}: no face in {len(missing)} of {count} frames: {_ranges(missing)}; they are marked"
+            f"{where}: no face in {len(missing)} of {count} frames: {frame_ranges(missing)}; they are marked"
         )
     if several:
-        warnings.append(f"{where}: several faces in frames {_ranges(several)}; the largest face was used")
+        warnings.append(
+            f"{where}: several faces in frames {frame_ranges(several)}; the largest face was used"
+        )
     if tiny:
         warnings.append(
-            f"{where}: the face is smaller than {TINY_FACE_PX:.0f} px in frames {_ranges(tiny)}; "
+            f"{where}: the face is smaller than {TINY_FACE_PX:.0f} px in frames {frame_ranges(tiny)}; "
             "crops are upsampled and blurry, move closer or use a higher resolution"
         )
     for message in warnings:
