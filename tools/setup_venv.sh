@@ -56,6 +56,16 @@ MSG
     "$PY" -m venv "$VENV"
 fi
 
+# The locked dependencies take ~7.5 GB once installed (torch's CUDA libraries most of it) and pip
+# needs room to unpack them: refuse early, with the fix, instead of failing halfway.
+NEED_GB=10
+free_kb=$(df -Pk . | awk 'NR == 2 {print $4}')
+if [[ -n "$free_kb" && "$free_kb" -lt $((NEED_GB * 1024 * 1024)) ]]; then
+    echo "setup: only $((free_kb / 1024 / 1024)) GB free on $(df -P . | awk 'NR == 2 {print $6}'); installing the dependencies needs about ${NEED_GB} GB." >&2
+    echo "  Free some space (old clones, caches such as ~/.cache/pip) and run the command again." >&2
+    exit 1
+fi
+
 echo "setup: installing dependencies from $LOCK (torch brings ~5 GB of CUDA libraries; that is expected)"
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
 "$VENV/bin/python" -m pip install --quiet -r "$LOCK"
