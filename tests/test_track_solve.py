@@ -175,8 +175,9 @@ def test_frames_without_a_face_hold_the_last_tracked_values(tmp_path):
 def test_dark_and_faceless_frames_are_flagged_one_by_one(tmp_path):
     from video_synth import astronaut_rgb, jitter_matrix, render_frame, write_video
 
+    from ml_backend.cli import preview
     from ml_backend.track import frame_flags, track_with_report
-    from ml_backend.video import analyze
+    from ml_backend.video import analyze, load_analysis
 
     rng = np.random.default_rng(6)
     photo = astronaut_rgb()
@@ -185,8 +186,9 @@ def test_dark_and_faceless_frames_are_flagged_one_by_one(tmp_path):
     for t in (6, 7):
         frames[t] = (frames[t].astype(np.float32) * 0.1).astype(np.uint8)
     analyze(write_video(tmp_path / "dim.mp4", frames), tmp_path / "work", select=3)
-    _, report = track_with_report(tmp_path / "work")
+    motion, report = track_with_report(tmp_path / "work")
     assert report.flags == {2: (frame_flags.NO_FACE,), 6: (frame_flags.DARK,), 7: (frame_flags.DARK,)}
+    assert preview.motion_flags(load_analysis(tmp_path / "work"), motion) == report.flags
     assert any("2 dark frames (6-7)" in w for w in report.frame_warnings)
     assert any("hold the last tracked" in w for w in report.frame_warnings)
     assert set(report.frame_warnings) <= set(report.notes)

@@ -21,6 +21,8 @@ from ..errors import InputError
 LANDMARK_COLOR = (80, 230, 120)
 """RGB of the drawn landmarks."""
 TEXT_COLOR = (240, 240, 240)
+FLAG_COLOR = (255, 90, 70)
+"""RGB of a doubtful frame's flags (``ml_backend.track.frame_flags``) on the input panel."""
 SHOWN_CHANNELS = 3
 """How many of the frame's strongest channels are written under the render."""
 MOTION_NAME = "motion.npz"
@@ -109,6 +111,32 @@ def caption(panel: np.ndarray, motion: Any, row: int) -> np.ndarray:
     return out
 
 
+def motion_flags(analysis: Any, motion: Any) -> dict[int, tuple[str, ...]]:
+    """Source frame -> why its tracking is doubtful, for the motion's frames
+    (:func:`ml_backend.track.frame_flags.frame_flags` on the analysis and the motion's yaw)."""
+    from ..track.frame_flags import frame_flags
+    from ..track.pipeline import YAW_AXIS
+
+    position = {int(f): i for i, f in enumerate(analysis.frame_indices)}
+    rows = [r for r, f in enumerate(motion.frames) if int(f) in position and analysis.found[position[int(f)]]]
+    faceless = [int(f) for f in motion.frames if int(f) in position and not analysis.found[position[int(f)]]]
+    positions = np.array([position[int(motion.frames[r])] for r in rows], np.int64)
+    return frame_flags(analysis, positions, np.asarray(motion.rotation)[rows, YAW_AXIS], faceless)
+
+
+def flagged(panel: np.ndarray, reasons: tuple[str, ...]) -> np.ndarray:
+    """``panel`` with ``reasons`` written at its foot (unchanged without any)."""
+    import cv2
+
+    out = np.ascontiguousarray(panel)
+    if reasons:
+        text = "doubtful: " + ", ".join(reasons)
+        cv2.putText(
+            out, text, (6, out.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.42, FLAG_COLOR, 1, cv2.LINE_AA
+        )
+    return out
+
+
 def write_tracking_preview(
     workdir: str | Path, out: str | Path, motion_path: Path | None = None, step: int = 1
 ) -> Path:
@@ -139,6 +167,8 @@ def write_tracking_preview(
         for r in rows
     ]
     renders = [caption(p, motion, int(r)) for p, r in zip(renders, rows, strict=True)]
+    flags = motion_flags(analysis, motion)
+    inputs = [flagged(p, flags.get(int(motion.frames[r]), ())) for p, r in zip(inputs, rows, strict=True)]
     out.parent.mkdir(parents=True, exist_ok=True)
     return write_preview(out, [inputs, renders], ["input + tracked landmarks", "persona"], motion.fps / step)
 
