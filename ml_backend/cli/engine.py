@@ -159,6 +159,12 @@ def _add_track(subparsers: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--no-gaze", action="store_true", help="do not estimate eyeLook channels")
     t.add_argument(
+        "--no-video-neutral",
+        action="store_true",
+        help="keep the persona's neutral instead of the clip's most relaxed frames (for a person who "
+        "never relaxes the face in the clip, e.g. smiles throughout)",
+    )
+    t.add_argument(
         "--independent-blinks",
         action="store_true",
         help="do not draw the weaker eye's blink toward the stronger one's",
@@ -251,6 +257,7 @@ def run_track(args: argparse.Namespace) -> int:
         refine=args.refine,
         photometric_blink=args.photometric_blink,
         gaze=not args.no_gaze,
+        absorb_neutral=not args.no_video_neutral,
         couple_blinks=not args.independent_blinks,
         models_dir=args.models,
         threads=args.threads,
