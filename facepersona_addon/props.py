@@ -58,3 +58,9 @@ class FacePersonaScenePropertyGroup(bpy.types.PropertyGroup):
         subtype="FILE_PATH",
     )
     head_bone: bpy.props.StringProperty(name="Head Bone", description="Key head rotation on this bone")  # type: ignore[valid-type]
+    video_neutral: bpy.props.BoolProperty(
+        name="Neutral From Video",
+        description="Read expressions relative to the clip's most relaxed frames; turn off for a person who "
+        "never relaxes the face in the clip (smiles throughout), to keep the persona's own neutral",
+        default=True,
+    )  # type: ignore[valid-type]

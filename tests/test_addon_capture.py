@@ -113,6 +113,10 @@ def test_sample_video_to_an_animated_persona(scene: bpy.types.Scene, tmp_path) -
     paths = [drivers.shape_key_path(n) for n in motion.names]
     keyed = actions.sample_fcurves(anim.action, anim.action_slot, paths, frames)
     np.testing.assert_allclose(keyed, motion.weights[::5], atol=1e-5)
+    assert bpy.ops.facepersona.track(video_neutral=False, action_name="KeepPersonaNeutral") == {"FINISHED"}
+    kept = motion_format.load(tmp_path / "work" / "motion.npz")
+    assert anim.action.name == "KeepPersonaNeutral"
+    assert not np.allclose(kept.weights, motion.weights, atol=1e-3)  # the persona's own neutral
 
 
 @pytest.mark.slow

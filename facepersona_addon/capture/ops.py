@@ -198,6 +198,11 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
     )  # type: ignore[valid-type]
     head_bone: bpy.props.StringProperty(name="Head Bone")  # type: ignore[valid-type]
     action_name: bpy.props.StringProperty(name="Action", default="FacePersonaTrack")  # type: ignore[valid-type]
+    video_neutral: bpy.props.BoolProperty(
+        name="Neutral From Video",
+        description="Read expressions relative to the clip's most relaxed frames",
+        default=True,
+    )  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend.errors import InputError
@@ -223,8 +228,9 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
                 )
 
         models = target.get(sources.MODELS_PROP)
-        options = (
-            TrackOptions(models_dir=Path(models)) if models and os.path.isdir(models) else TrackOptions()
+        options = TrackOptions(
+            models_dir=Path(models) if models and os.path.isdir(models) else TrackOptions.models_dir,
+            absorb_neutral=self.video_neutral,
         )
 
         def work(progress: Any, cancel: Any) -> TrackedMotion:

@@ -82,8 +82,10 @@ class FACEPERSONA_PT_animation(_Section, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         props = settings(context)
         layout = self.layout
+        layout.prop(props, "video_neutral")
         op = layout.operator("facepersona.track", icon="TRACKER")
         op.head_bone = props.head_bone
+        op.video_neutral = props.video_neutral
         layout.operator("facepersona.preview_tracking", icon="SEQUENCE")
         layout.separator()
         layout.prop(props, "motion_path")
