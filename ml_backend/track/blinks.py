@@ -15,7 +15,11 @@ open eyes stay open and a wink (the other eye open) stays a wink.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+
+from . import gaze
 
 BLINK_CHANNELS = ("eyeBlinkLeft", "eyeBlinkRight")
 COUPLING = 0.5
@@ -23,8 +27,6 @@ COUPLING = 0.5
 CLOSING = 0.3
 CLOSED = 0.5
 """The weaker eye's weight from which the coupling starts, and at which it is full."""
-
-
 CONFIRM_START = 0.15
 CONFIRM_FULL = 0.35
 """Landmark eyeBlink weight from which the photometric blink may raise it, and at which it may
@@ -41,6 +43,22 @@ def confirm_blinks(landmark_blink: np.ndarray, photometric_blink: np.ndarray) ->
     landmark = np.asarray(landmark_blink, np.float64)
     gate = np.clip((landmark - CONFIRM_START) / (CONFIRM_FULL - CONFIRM_START), 0.0, 1.0)
     return np.maximum(landmark, gate * np.asarray(photometric_blink, np.float64))
+
+
+def confirm_with_image(
+    analysis: Any, positions: np.ndarray, targets: np.ndarray, weights: np.ndarray, names: tuple[str, ...]
+) -> None:
+    """Raise the eyeBlink columns of ``weights (T, K)`` where the eyes' image contrast
+    (:func:`.gaze.blink_from_contrast`) confirms a closure the landmarks began
+    (:func:`confirm_blinks`), in place.  ``analysis`` holds the crops at ``positions (T,)``,
+    ``targets (T, 468, 2)`` the crops' landmarks."""
+    if not all(name in names for name in BLINK_CHANNELS):
+        return
+    crops = [np.asarray(analysis.crops[p]) for p in positions]
+    sharpness = np.array([gaze.sharpness_outside_eyes(c, targets[j]) for j, c in enumerate(crops)])
+    contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
+    columns = [names.index(name) for name in BLINK_CHANNELS]
+    weights[:, columns] = confirm_blinks(weights[:, columns], gaze.blink_from_contrast(contrast, sharpness))
 
 
 def _smoothstep(low: float, high: float, x: np.ndarray) -> np.ndarray:

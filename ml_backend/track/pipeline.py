@@ -86,23 +86,6 @@ def _frame_gaze(analysis: Any, position: int, crop_landmarks: np.ndarray) -> np.
     return gaze.gaze_angles(np.asarray(analysis.crops[position]), crop_landmarks)
 
 
-def _add_photometric_blinks(
-    analysis: Any, positions: np.ndarray, targets: np.ndarray, weights: np.ndarray, names: tuple[str, ...]
-) -> None:
-    """Raise the eyeBlink columns of ``weights (T, K)`` where the eyes' image contrast
-    (:func:`.gaze.blink_from_contrast`) confirms a closure the landmarks began
-    (:func:`.blinks.confirm_blinks`), in place."""
-    if not all(name in names for name in blinks.BLINK_CHANNELS):
-        return
-    crops = [np.asarray(analysis.crops[p]) for p in positions]
-    sharpness = np.array([gaze.sharpness_outside_eyes(c, targets[j]) for j, c in enumerate(crops)])
-    contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
-    columns = [names.index(name) for name in blinks.BLINK_CHANNELS]
-    weights[:, columns] = blinks.confirm_blinks(
-        weights[:, columns], gaze.blink_from_contrast(contrast, sharpness)
-    )
-
-
 def _source_nme(
     model: fitting.FitModel,
     weights: np.ndarray,
@@ -346,7 +329,7 @@ def track_with_report(
         angles = np.stack([_frame_gaze(analysis, p, targets[j]) for j, p in enumerate(positions)])
         eye_angles = gaze.fill_gaps(angles)
     if options.photometric_blink and t >= 3:
-        _add_photometric_blinks(analysis, positions, targets, weights, names)
+        blinks.confirm_with_image(analysis, positions, targets, weights, names)
     if options.response:
         weights = _apply_response(weights, names, notes)
     if options.couple_blinks:
