@@ -130,3 +130,30 @@ def test_train_personalization_runs_in_the_backend_python(
     obj = bpy.context.active_object
     assert obj["facepersona_models_dir"].endswith("models")
     assert (tmp_path / "work" / "finetune").is_dir()
+
+
+def test_doubtful_frames_become_timeline_markers_that_analyze_ignores(
+    scene: bpy.types.Scene, tmp_path
+) -> None:
+    from facepersona_addon.animation import markers
+
+    scene.frame_start = 1
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    scene.timeline_markers.new("artist", frame=40)
+    flags = {3: ("dark",), 4: ("dark",), 5: ("no face",), 9: ("turned",), 10: ("dark", "turned")}
+    assert markers.mark_doubtful_frames(scene, flags, first_frame=0, fps=24.0) == 4
+    assert markers.mark_doubtful_frames(scene, flags, first_frame=0, fps=24.0) == 4  # replaced, not doubled
+    placed = {m.name: m.frame for m in scene.timeline_markers}
+    assert placed == {
+        "artist": 40,
+        "FP doubtful: dark": 4,
+        "FP doubtful: no face": 6,
+        "FP doubtful: turned": 10,
+        "FP doubtful: dark, turned": 11,
+    }
+    from facepersona_addon.capture import sources
+
+    scene.facepersona.frame_mode = "MARKERS"
+    assert sources.frame_selection(bpy.context) == [39]  # only the artist's marker chooses frames
+    assert markers.mark_doubtful_frames(scene, {}, first_frame=0, fps=24.0) == 0
+    assert [m.name for m in scene.timeline_markers] == ["artist"]

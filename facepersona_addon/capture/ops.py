@@ -13,7 +13,7 @@ from typing import Any
 import bpy
 
 from .. import preferences
-from ..animation import motion_io
+from ..animation import markers, motion_io
 from ..jobs import BackgroundJobOperator, Job, ProcessJob, ThreadJob
 from ..persona import build
 from . import sources
@@ -184,6 +184,7 @@ class TrackedMotion:
 
     path: Path
     warnings: list[str]
+    flags: dict[int, tuple[str, ...]]
 
 
 class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
@@ -239,7 +240,7 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
             )
             path = workdir / sources.MOTION_FILE
             motion_format.save(motion, path)
-            return TrackedMotion(path, report.frame_warnings)
+            return TrackedMotion(path, report.frame_warnings, report.flags)
 
         return ThreadJob("track", work)
 
@@ -257,8 +258,11 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         applied = motion_io.apply_motion(
             context, target, motion, self.action_name, head_bone=self.head_bone or None
         )
+        marked = markers.mark_doubtful_frames(context.scene, result.flags, int(motion.frames[0]), motion.fps)
         self.report(
-            {"INFO"}, f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result.path})"
+            {"INFO"},
+            f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result.path})"
+            + (f"; {marked} timeline markers show doubtful frames" if marked else ""),
         )
         unmatched = (
             [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []

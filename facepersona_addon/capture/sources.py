@@ -11,6 +11,7 @@ from pathlib import Path
 import bpy
 
 from .. import preferences
+from ..animation.markers import MARKER_PREFIX as DOUBTFUL_MARKER_PREFIX
 
 WORKDIR_PREFIX = "facepersona_"
 PERSONA_FILE = "persona.persona"
@@ -70,15 +71,14 @@ def frame_selection(context: bpy.types.Context) -> str | list[int]:
             )
         return f"{props.frame_start}:{props.frame_end}:{props.frame_step}"
     if props.frame_mode == "MARKERS":
-        if not scene.timeline_markers:
+        chosen = [m.frame for m in scene.timeline_markers if not m.name.startswith(DOUBTFUL_MARKER_PREFIX)]
+        if not chosen:
             raise InputError("no timeline markers: add markers (M in the timeline) on the frames to use")
         scene_fps = scene.render.fps / scene.render.fps_base
         clip = props.source_clip if props.source_kind == "CLIP" else None
         video_fps = clip.fps if clip is not None and clip.fps > 0 else scene_fps
         start = clip.frame_start if clip is not None else scene.frame_start
-        indices = marker_frames_to_indices(
-            [m.frame for m in scene.timeline_markers], start, scene_fps, video_fps
-        )
+        indices = marker_frames_to_indices(chosen, start, scene_fps, video_fps)
         if not indices:
             raise InputError("every timeline marker lies before the clip starts; move them onto the clip")
         return indices
