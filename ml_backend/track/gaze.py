@@ -151,8 +151,11 @@ def eye_rotation(angles: np.ndarray) -> np.ndarray:
     return out
 
 
-OPEN_PERCENTILE = 90.0
-"""The video's open-eye contrast: this percentile of each eye's contrast over the tracked frames."""
+OPEN_PERCENTILE = 50.0
+"""The video's open-eye contrast: this percentile of each eye's contrast over the tracked frames
+(the median: eyes are open in most frames).  The 90th percentile let a few wide-eyed frames set
+the level, and a heavy-lidded open look then read as closing (LivePortrait d10: 53 -> 23 % of
+open frames under 0.2 once the image confirmed blinks; with the median 53 %, as without it)."""
 BLINK_START = 0.75
 """Contrast / open contrast at which a blink starts to count (head turns and light vary it ~20 %)."""
 BLINK_FULL = 0.5

@@ -175,13 +175,18 @@ def run(
             continue
         analyze(matches[0], Path(work) / name, select=16)
         results.append(score_clip(name, Path(work) / name, entry, options or TrackOptions()))
-        if peer is not None:
+        if peer is not None and clip_key(name) in peer.items:  # a peer run before the clip was added
             results.append(score_peer(name, Path(work) / name, entry, peer))
     if not results:
         raise InputError(
             f"{clips_dir}: none of the labelled clips is there; see docs/real_clips.md to get them"
         )
     return results
+
+
+def _figure(value: float) -> str:
+    """Two decimals, or "-" where the clip has no such label."""
+    return "-" if np.isnan(value) else f"{value:.2f}"
 
 
 def format_table(results: list[ClipResult]) -> str:
@@ -195,6 +200,6 @@ def format_table(results: list[ClipResult]) -> str:
         lines.append(
             f"| {r.clip} | {r.tracker} | {r.frames} | {r.jaw_r:.2f} | {r.jaw_p95:.2f} | {100 * r.blinks_caught:.0f} % of "
             f"{r.blink_frames} | {100 * r.open_kept:.0f} % of {r.open_frames} | "
-            f"{r.jaw_mouth_open:.2f} / {r.jaw_mouth_closed:.2f} |"
+            f"{_figure(r.jaw_mouth_open)} / {_figure(r.jaw_mouth_closed)} |"
         )
     return "\n".join(lines)
