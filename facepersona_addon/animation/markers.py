@@ -38,8 +38,6 @@ def mark_doubtful_frames(
     for marker in [m for m in scene.timeline_markers if m.name.startswith(MARKER_PREFIX)]:
         scene.timeline_markers.remove(marker)
     runs = flag_runs(flags)
-    if not runs:
-        return 0
     frames = scene_frames(scene, np.array([first_frame, *(f for f, _ in runs)]), fps)[1:]
     for (_, reasons), frame in zip(runs, frames, strict=True):
         scene.timeline_markers.new(MARKER_PREFIX + ", ".join(reasons), frame=round(float(frame)))

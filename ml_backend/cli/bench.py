@@ -212,13 +212,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "alone and the final pipeline, each with the front end's and with the true landmarks "
         "(ml_backend/track/expression_bench.py); the set comes from tools/make_expression_set.py.",
     )
-    expressions.add_argument(
-        "--set",
-        type=Path,
-        default=Path("out/expressions"),
-        help="the expression set folder (default out/expressions)",
-    )
-    expressions.add_argument("--identities", type=int, default=None, help="only the first N identities")
+    _add_set_arguments(expressions)
     expressions.add_argument(
         "--mesh-model",
         choices=sorted(MESH_MODELS),
@@ -229,12 +223,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     expressions.add_argument(
         "--no-sample", action="store_true", help="skip the embedded sample's correlations"
     )
-    expressions.add_argument(
-        "--peer",
-        type=Path,
-        default=None,
-        help="peer weights of the same frames (tools/peer_mediapipe.py): scored beside FacePersona's",
-    )
+    _add_peer_argument(expressions)
     expressions.set_defaults(func=_run_expressions)
     real = which.add_parser(
         "real",
@@ -247,12 +236,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--labels", type=Path, default=Path("docs/real_clip_labels.json"), help="the labels file"
     )
     real.add_argument("--work", type=Path, default=Path("out/real_work"), help="analysis cache folder")
-    real.add_argument(
-        "--peer",
-        type=Path,
-        default=None,
-        help="peer weights of the same frames (tools/peer_mediapipe.py): scored beside FacePersona's",
-    )
+    _add_peer_argument(real)
     real.set_defaults(func=_run_real)
     texture = which.add_parser(
         "texture",
@@ -260,10 +244,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="On the Cycles expression set (made from frames 0-5, measured at 6-9) and on analyzed real "
         "clips (ml_backend/texture/texture_bench.py); also the skin tone against the truth on the set.",
     )
-    texture.add_argument(
-        "--set", type=Path, default=Path("out/expressions"), help="the expression set folder"
-    )
-    texture.add_argument("--identities", type=int, default=None, help="only the first N identities")
+    _add_set_arguments(texture)
     texture.add_argument(
         "--real-work",
         type=Path,
@@ -277,11 +258,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Analyze and personalize each identity of the set; the neutral's skin error after "
         "rigid alignment beside the template's (ml_backend/personalize/neutral_bench.py).",
     )
-    neutral.add_argument(
-        "--set", type=Path, default=Path("out/expressions"), help="the expression set folder"
-    )
+    _add_set_arguments(neutral)
     neutral.add_argument("--work", type=Path, default=Path("out/neutral_work"), help="analysis cache folder")
-    neutral.add_argument("--identities", type=int, default=None, help="only the first N identities")
     neutral.add_argument(
         "--gain-factors",
         type=float,
@@ -292,14 +270,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     neutral.set_defaults(func=_run_neutral)
 
 
+def _add_set_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--set`` (the Cycles expression set, ``tools/make_expression_set.py``) and ``--identities``."""
+    parser.add_argument(
+        "--set",
+        type=Path,
+        default=Path("out/expressions"),
+        help="the expression set folder (default out/expressions)",
+    )
+    parser.add_argument("--identities", type=int, default=None, help="only the first N identities")
+
+
+def _add_peer_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--peer",
+        type=Path,
+        default=None,
+        help="peer weights of the same frames (tools/peer_mediapipe.py): scored beside FacePersona's",
+    )
+
+
+def _peer(args: argparse.Namespace):
+    """The ``--peer`` file, loaded and validated, or None."""
+    from ..formats import peer_weights
+
+    return peer_weights.load(args.peer) if args.peer else None
+
+
 def _run_expressions(args: argparse.Namespace) -> int:
     import json
 
-    from ..formats import peer_weights
     from ..track import expression_bench
 
-    peer = peer_weights.load(args.peer) if args.peer else None
-    results, summary = expression_bench.run(args.set, args.mesh_model, args.identities, peer)
+    results, summary = expression_bench.run(args.set, args.mesh_model, args.identities, _peer(args))
     sample = None if args.no_sample else expression_bench.sample_correlations()
     if sample is not None:
         summary["sample_r"] = sample
@@ -314,11 +317,9 @@ def _run_expressions(args: argparse.Namespace) -> int:
 
 
 def _run_real(args: argparse.Namespace) -> int:
-    from ..formats import peer_weights
     from ..track import real_clip_bench
 
-    peer = peer_weights.load(args.peer) if args.peer else None
-    results = real_clip_bench.run(args.clips, args.labels, args.work, peer=peer)
+    results = real_clip_bench.run(args.clips, args.labels, args.work, peer=_peer(args))
     print(f"{len(results)} real clips; {machine()}")
     print(real_clip_bench.format_table(results))
     return 0

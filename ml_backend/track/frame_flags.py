@@ -54,8 +54,6 @@ def frame_flags(
         skipped: source frames without a face.
     """
     flags: dict[int, list[str]] = {int(f): [NO_FACE] for f in skipped}
-    if len(positions) == 0:
-        return {f: tuple(r) for f, r in flags.items()}
     for i, position in enumerate(positions):
         reasons = []
         if crop_level(analysis.crops[position]) < DARK_LEVEL:

@@ -47,9 +47,9 @@ __all__ = ["TrackOptions", "TrackReport", "hold_missing_frames", "track", "track
 LOG = logging.getLogger(__name__)
 
 DEFAULT_FPS = 30.0
+"""Frame rate given to motions tracked from image folders (which have none)."""
 YAW_AXIS = 2
 """The head rotation's yaw: Blender 'XYZ' Euler, the turn about the up (Z) axis."""
-"""Frame rate given to motions tracked from image folders (which have none)."""
 
 
 def _persona_for(workdir: Path, persona: Persona | None) -> Persona:

@@ -124,14 +124,11 @@ def score_weights(
     """Figures of ``weights (T, K)`` at source ``frames (T,)`` against the clip's labels and the
     lip opening the front end saw (module docstring)."""
     rows = {int(f): i for i, f in enumerate(frames)}
-    found = np.flatnonzero(analysis.found)
-    found_frames = [int(f) for f in analysis.frame_indices[found] if int(f) in rows]
-    opening = lip_opening(np.asarray(analysis.landmarks)[found])[
-        [i for i, f in enumerate(analysis.frame_indices[found]) if int(f) in rows]
-    ]
-    # Frames without a face are held in the motion; speech is scored on the tracked ones.
+    # Frames without a face are held in the motion; speech is scored on those with one.
+    with_face = [int(p) for p in np.flatnonzero(analysis.found) if int(analysis.frame_indices[p]) in rows]
+    opening = lip_opening(np.asarray(analysis.landmarks)[with_face])
     jaw_all = weights[:, names.index("jawOpen")]
-    jaw = jaw_all[[rows[f] for f in found_frames]]
+    jaw = jaw_all[[rows[int(analysis.frame_indices[p])] for p in with_face]]
     lids = weights[:, [names.index("eyeBlinkLeft"), names.index("eyeBlinkRight")]]
     blink, worst_open = lids.min(axis=1), lids.max(axis=1)
 

@@ -58,8 +58,9 @@ def generate_shape_keys(
     target_faces = np.asarray(target_faces, np.int64)
     if len(source_shapes) != len(names):
         raise InputError(f"{len(source_shapes)} blendshapes but {len(names)} names")
-    wanted = [i for i, n in enumerate(names) if n not in set(existing)]
-    skipped = tuple(n for n in names if n in set(existing))
+    have = set(existing)
+    wanted = [i for i, n in enumerate(names) if n not in have]
+    skipped = tuple(n for n in names if n in have)
     made = tuple(names[i] for i in wanted)
     if not wanted:
         region = np.zeros(len(target_vertices))
