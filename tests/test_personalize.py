@@ -12,6 +12,7 @@ from ml_backend.errors import FormatError, InputError, NoFaceError
 from ml_backend.model.uvmap import sample_uv_map
 from ml_backend.personalize.feedforward import personalize
 from ml_backend.template import load as load_template
+from ml_backend.video import load_analysis
 
 IDENTITY_SHIFT_M = (0.005, 0.0, -0.002)
 JAW_CORRECTION_M = (0.0, 0.0, -0.004)
@@ -87,7 +88,7 @@ def test_personalize_applies_eq1_and_eq2_to_the_decoder_maps(workdir: Path, bias
     other = template.index("browInnerUp")
     np.testing.assert_allclose(persona.blendshapes[other], template.blendshapes[other] + shift, atol=1e-6)
     np.testing.assert_allclose(persona.albedo, np.clip(template.albedo + ALBEDO_GAIN, 0, 1), atol=1e-5)
-    assert persona.metadata["frames_used"] == [int(f) for f in np.load(workdir / "analysis.npz")["selected"]]
+    assert persona.metadata["frames_used"] == [int(f) for f in load_analysis(workdir).selected]
     assert "UNTRAINED" in persona.metadata["model"]
     assert persona.template_id == template.template_id
 
@@ -119,15 +120,15 @@ def test_personalize_textures_the_persona_from_its_frames(workdir: Path, biased_
 def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_path: Path) -> None:
     with pytest.raises(InputError, match="not analyzed"):
         personalize(workdir, frames=[999], models_dir=biased_models)
-    found = np.load(workdir / "analysis.npz")["found"]
-    assert found.all()  # every astronaut frame has a face; a faceless selection:
+    assert load_analysis(workdir).found.all()  # every astronaut frame has a face; a faceless selection:
     import shutil
 
     copy = tmp_path / "work"
     shutil.copytree(workdir, copy)
-    arrays = dict(np.load(copy / "analysis.npz"))
+    data_dir = load_analysis(copy).data_dir
+    arrays = dict(np.load(data_dir / "analysis.npz"))
     arrays["found"] = np.zeros_like(arrays["found"])
-    np.savez(copy / "analysis.npz", **arrays)
+    np.savez(data_dir / "analysis.npz", **arrays)
     with pytest.raises(NoFaceError):
         personalize(copy, models_dir=biased_models)
 

@@ -151,7 +151,7 @@ def test_bench_expressions_on_fresh_cycles_renders(tmp_path):
     assert rows[("final", "front end")].r["jawOpen"] > 0.5
 
 
-def test_frames_without_a_face_hold_the_last_tracked_values(tmp_path):
+def test_frames_without_a_face_hold_the_last_tracked_values_and_say_which(tmp_path):
     from video_synth import astronaut_rgb, jitter_matrix, render_frame, write_video
 
     from ml_backend.track import track_with_report
@@ -160,16 +160,18 @@ def test_frames_without_a_face_hold_the_last_tracked_values(tmp_path):
     rng = np.random.default_rng(5)
     photo = astronaut_rgb()
     frames = [render_frame(photo, jitter_matrix(rng, 5.0)) for _ in range(10)]
-    for t in (4, 5):
+    for t in (0, 4, 5):
         frames[t] = np.full_like(frames[t], 90)
     analyze(write_video(tmp_path / "lost.mp4", frames), tmp_path / "work", select=3)
     motion, report = track_with_report(tmp_path / "work")
-    assert report.skipped == [4, 5]
-    assert any("hold the last tracked" in note for note in report.notes)
+    assert report.skipped == [0, 4, 5]
+    assert any(
+        "0 (before the first face) take frame 1's; 4-5 hold frame 3's" in note for note in report.notes
+    ), report.notes
     assert motion.frames.tolist() == list(range(10))
-    for held in (4, 5):
-        np.testing.assert_array_equal(motion.weights[held], motion.weights[3])
-        np.testing.assert_array_equal(motion.rotation[held], motion.rotation[3])
+    for held, source in ((0, 1), (4, 3), (5, 3)):
+        np.testing.assert_array_equal(motion.weights[held], motion.weights[source])
+        np.testing.assert_array_equal(motion.rotation[held], motion.rotation[source])
 
 
 def test_dark_and_faceless_frames_are_flagged_one_by_one(tmp_path):
@@ -190,22 +192,30 @@ def test_dark_and_faceless_frames_are_flagged_one_by_one(tmp_path):
     assert report.flags == {2: (frame_flags.NO_FACE,), 6: (frame_flags.DARK,), 7: (frame_flags.DARK,)}
     assert preview.motion_flags(load_analysis(tmp_path / "work"), motion) == report.flags
     assert any("2 dark frames (6-7)" in w for w in report.frame_warnings)
-    assert any("hold the last tracked" in w for w in report.frame_warnings)
+    assert any("2 hold frame 1's" in w for w in report.frame_warnings)
     assert set(report.frame_warnings) <= set(report.notes)
 
 
-def test_frame_flags_read_the_crop_and_the_yaw():
+def test_frame_flags_read_the_crop_the_yaw_and_the_face_size():
     from types import SimpleNamespace
 
     from ml_backend.track import frame_flags
+    from ml_backend.video.quality import TINY_FACE_PX
 
-    crops = np.full((3, 224, 224, 3), 120, np.uint8)
+    crops = np.full((4, 224, 224, 3), 120, np.uint8)
     crops[1] = 20
-    analysis = SimpleNamespace(crops=crops, frame_indices=np.array([10, 11, 12]))
-    yaw = np.radians([0.0, 10.0, frame_flags.TURNED_DEG + 5.0])
-    flags = frame_flags.frame_flags(analysis, np.arange(3), yaw, [13])
-    assert flags == {11: (frame_flags.DARK,), 12: (frame_flags.TURNED,), 13: (frame_flags.NO_FACE,)}
+    extent = np.array([200.0, 200.0, 200.0, TINY_FACE_PX - 1])
+    analysis = SimpleNamespace(crops=crops, frame_indices=np.array([10, 11, 12, 14]), face_extent=extent)
+    yaw = np.radians([0.0, 10.0, frame_flags.TURNED_DEG + 5.0, 0.0])
+    flags = frame_flags.frame_flags(analysis, np.arange(4), yaw, [13])
+    assert flags == {
+        11: (frame_flags.DARK,),
+        12: (frame_flags.TURNED,),
+        13: (frame_flags.NO_FACE,),
+        14: (frame_flags.SMALL,),
+    }
     assert frame_flags.describe(flags) == [
         "1 dark frames (11): their expressions are doubtful",
         "1 turned frames (12): their expressions are doubtful",
+        "1 small face frames (14): their expressions are doubtful",
     ]

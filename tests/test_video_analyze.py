@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import threading
 from pathlib import Path
 
@@ -17,7 +18,8 @@ import ml_backend.video.sources as sources
 from ml_backend.errors import CancelledError, FormatError, InputError, NoFaceError
 from ml_backend.model.regions import Region
 from ml_backend.video import analyze, load_analysis
-from ml_backend.video.cache import ANALYSIS_VERSION
+from ml_backend.video.cache import ANALYSIS_VERSION, BUILDING_NAME
+from ml_backend.video.crop_store import CROPS_NAME, JpegCrops
 from ml_backend.video.crops import invert_crop, transform_points
 from ml_backend.video.selection import MIN_QUALITY
 
@@ -67,12 +69,12 @@ def test_crops_parsing_and_crop_landmarks_agree(analysis):
     for t in range(FRAMES):
         mapped = transform_points(analysis.landmarks[t], analysis.crop_matrices[t])
         assert np.abs(mapped - analysis.crop_landmarks[t]).max() < 1e-2
-    counts = np.bincount(analysis.parsing.reshape(-1), minlength=len(Region)) / FRAMES
+    counts = np.bincount(np.asarray(analysis.parsing).reshape(-1), minlength=len(Region)) / FRAMES
     for region in (Region.SKIN, Region.BROWS, Region.EYES, Region.NOSE, Region.UPPER_LIP, Region.LOWER_LIP):
         assert counts[region] > 50, region
     assert counts[Region.SKIN] > counts[Region.NOSE] > counts[Region.EYES]
     # Skin pixels of the crop are brighter than the background of the parsing map's hair area.
-    skin = analysis.crops[analysis.parsing == Region.SKIN].mean(axis=0)
+    skin = np.asarray(analysis.crops)[np.asarray(analysis.parsing) == Region.SKIN].mean(axis=0)
     assert skin[0] > skin[2], "skin is reddish"
 
 
@@ -92,7 +94,7 @@ def test_cache_is_reused_and_invalidated(jittered, tmp_path):
     assert (tmp_path / "analysis.json").stat().st_mtime_ns == stamp
     assert np.array_equal(first.landmarks, again.landmarks, equal_nan=True)
     assert again.frame_indices.tolist() == [0, 3, 6, 9]
-    assert isinstance(again.crops, np.memmap)
+    assert isinstance(again.crops, JpegCrops) and again.data_dir == first.data_dir
     other = analyze(jittered[0], tmp_path, frames="0:12:4", select=2)
     assert other.frame_indices.tolist() == [0, 4, 8]
     os.utime(jittered[0])
@@ -183,7 +185,7 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
     with pytest.raises(NoFaceError, match=r"noface.mp4.*0-3"):
         analyze(no_face, tmp_path / "w3")
     assert not (tmp_path / "w3" / "analysis.json").exists()
-    assert not list((tmp_path / "w3").glob("*.partial"))
+    assert not (tmp_path / "w3" / BUILDING_NAME).exists()
     image = tmp_path / "astro.png"
     cv2.imwrite(str(image), cv2.cvtColor(astronaut_rgb(), cv2.COLOR_RGB2BGR))
     with pytest.raises(InputError, match="no frames"):
@@ -214,8 +216,7 @@ def test_cancel_leaves_no_manifest(jittered, tmp_path):
 def test_load_analysis_validates(analysis, tmp_path):
     with pytest.raises(FormatError, match="run `facepersona analyze` first"):
         load_analysis(tmp_path)
-    for file in analysis.workdir.iterdir():
-        (tmp_path / file.name).write_bytes(file.read_bytes())
+    shutil.copytree(analysis.workdir, tmp_path, dirs_exist_ok=True)
     assert load_analysis(tmp_path).found.all()
     manifest = json.loads((tmp_path / "analysis.json").read_text())
     manifest["version"] = 99
@@ -224,8 +225,9 @@ def test_load_analysis_validates(analysis, tmp_path):
         load_analysis(tmp_path)
     manifest["version"] = ANALYSIS_VERSION
     (tmp_path / "analysis.json").write_text(json.dumps(manifest))
-    (tmp_path / "crops.npy").write_bytes((analysis.workdir / "crops.npy").read_bytes()[:5000])
-    with pytest.raises(FormatError, match=r"crops\.npy"):
+    crops = tmp_path / analysis.data_dir.name / CROPS_NAME
+    crops.write_bytes(crops.read_bytes()[:5000])
+    with pytest.raises(FormatError, match=r"crops\.jpgs"):
         load_analysis(tmp_path)
 
 
@@ -235,7 +237,7 @@ def test_tiny_and_huge_frames(tmp_path, monkeypatch):
     tiny = render_frame(photo, np.array([[scale, 0, 320 - 225 * scale], [0, scale, 240 - 135 * scale]]))
     cv2.imwrite(str(tmp_path / "tiny.png"), cv2.cvtColor(tiny, cv2.COLOR_RGB2BGR))
     result = analyze(tmp_path / "tiny.png", tmp_path / "w_tiny", select=1)
-    assert result.found.all() and any("smaller than 48 px" in w for w in result.warnings)
+    assert result.found.all() and any("smaller than 64 px" in w for w in result.warnings)
     big = cv2.resize(photo, (3000, 3000), interpolation=cv2.INTER_CUBIC)
     cv2.imwrite(str(tmp_path / "big.jpg"), cv2.cvtColor(big, cv2.COLOR_RGB2BGR))
     result = analyze(tmp_path / "big.jpg", tmp_path / "w_big", select=1)

@@ -15,7 +15,8 @@ import sys
 from collections.abc import Sequence
 
 from .. import __version__
-from ..errors import FacePersonaError
+from ..errors import CancelledError, FacePersonaError
+from ..outputs import describe_os_error
 
 VERB_MODULES: tuple[str, ...] = (
     "ml_backend.template.cli",
@@ -73,11 +74,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USER_ERROR
     try:
         return int(args.func(args) or EXIT_OK)
-    except KeyboardInterrupt:
-        print("facepersona: cancelled", file=sys.stderr)
+    except (KeyboardInterrupt, CancelledError):
+        print(f"facepersona {args.verb}: cancelled; the last good result was kept", file=sys.stderr)
         return EXIT_CANCELLED
     except FacePersonaError as error:
         print(f"facepersona {args.verb}: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as error:
+        # Any I/O failure a check before the work could not foresee (a disk filling up, a
+        # folder removed mid-run): one line naming the path and the fix, never a traceback.
+        print(f"facepersona {args.verb}: error: {describe_os_error(error)}", file=sys.stderr)
         return EXIT_USER_ERROR
 
 

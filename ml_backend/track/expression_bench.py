@@ -137,8 +137,8 @@ def with_true_landmarks(workdir: Path, true_px: np.ndarray, out: Path) -> Path:
     shutil.copytree(workdir, out)
     analysis = load_analysis(out)
     crop = np.stack([transform_points(p, m) for p, m in zip(true_px, analysis.crop_matrices, strict=True)])
-    np.save(out / "landmarks.npy", true_px.astype(np.float32))
-    np.save(out / "crop_landmarks.npy", crop.astype(np.float32))
+    np.save(analysis.data_dir / "landmarks.npy", true_px.astype(np.float32))
+    np.save(analysis.data_dir / "crop_landmarks.npy", crop.astype(np.float32))
     return out
 
 

@@ -352,7 +352,7 @@ def track_with_report(
     warnings = frame_flags.describe(flags)
     if skipped and not subset:
         motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
-        warnings.insert(0, f"{len(skipped)} frames without a face hold the last tracked pose and weights")
+        warnings.insert(0, frame_flags.describe_held(frames, analysis.frame_indices))
     notes += warnings
     progress(1.0, f"{t} frames tracked")
     report = TrackReport(frames, nme[0], nme[1], nme_source, refined, skipped, notes, flags, warnings)

@@ -32,17 +32,24 @@ class BackgroundConsumer:
         while True:
             item = self._items.get()
             if item is _STOP:
+                self._items.task_done()
                 return
             if self._error is None:
                 try:
                     self._consume(item)
                 except BaseException as error:  # re-raised on the submitting thread
                     self._error = error
+            self._items.task_done()
 
     def submit(self, item: Any) -> None:
         """Queue one item (blocks while ``depth`` items wait); raises the worker's first error."""
         self._raise_pending()
         self._items.put(item)
+
+    def drain(self) -> None:
+        """Wait until every item submitted so far is consumed; raises the worker's first error."""
+        self._items.join()
+        self._raise_pending()
 
     def close(self) -> None:
         """Wait for every queued item to finish; raises the worker's first error."""

@@ -2,20 +2,25 @@
 
 Layout of ``WORKDIR/``::
 
-    analysis.json       manifest: format, version, cache key, source info, warnings, selection
-    analysis.npz        small per-frame arrays (allow_pickle=False), see ARRAY_SHAPES
-    landmarks.npy       (T, 468, 2) float32 source px          \
-    landmarks_z.npy     (T, 468) float32                        |  streamed, see STREAMED
-    crop_landmarks.npy  (T, 468, 2) float32 crop px             |
-    iris.npy            (T, 2, 5, 2) float32 source px          |
-    crops.npy           (T, 224, 224, 3) uint8, memory-mapped   |
-    parsing.npy         (T, 224, 224) uint8, memory-mapped     /
+    analysis.json         manifest: format, version, cache key, source info, warnings, selection,
+                          and ``data``: the name of the data folder it describes
+    analysis-<id>/        one complete analysis (a "generation"):
+        analysis.npz        small per-frame arrays (allow_pickle=False), see ARRAY_SHAPES
+        landmarks.npy       (T, 468, 2) float32 source px      \
+        landmarks_z.npy     (T, 468) float32                    |  streamed, see STREAMED
+        crop_landmarks.npy  (T, 468, 2) float32 crop px         |
+        iris.npy            (T, 2, 5, 2) float32 source px      |
+        crop_ends.npy       (T,) int64 end offsets in crops.jpgs/
+        crops.jpgs          the aligned crops as JPEG frames (crop_store)
+    .analysis-building/   an analysis in progress: the same files as ``.partial`` streams, the
+                          per-frame rows and ``checkpoint.json`` (see ml_backend.video.resume)
 
-The streamed arrays are appended frame by frame to ``.npy`` files while analyzing (a
-fixed-size header is rewritten with the final frame count), so memory does not grow with the
-video's length (about 100 bytes per frame stay in memory).  Every file
-is written under a temporary name and renamed; the manifest is renamed last, so a crash leaves
-no manifest that points at partial arrays.
+A work folder is a transaction.  An analysis is built in ``.analysis-building/``; when it is
+complete the folder is renamed to a fresh ``analysis-<id>/`` and only then does the manifest,
+written to a temporary name and renamed, point at it; the previous generation is removed last.
+An interrupt at any moment therefore leaves either the previous analysis or the new one, never
+a mixture, and ``analyze`` resumes the building folder from its last checkpoint.  Parsing maps
+are drawn from the crop landmarks on access (crop_store.ParsingMaps).
 """
 
 from __future__ import annotations
@@ -31,23 +36,27 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..errors import FormatError, InputError
-from ..model.camera import CROP_SIZE
+from ..formats.npzio import ZIP_READ_ERRORS
+from .crop_store import CROPS_NAME, JpegCrops, ParsingMaps
 
 ANALYSIS_FORMAT = "facepersona.analysis"
-ANALYSIS_VERSION = 2
+ANALYSIS_VERSION = 3
 MANIFEST_NAME = "analysis.json"
 ARRAYS_NAME = "analysis.npz"
+DATA_PREFIX = "analysis-"
+"""Name prefix of a complete analysis's data folder (a generation)."""
+BUILDING_NAME = ".analysis-building"
+"""The data folder of an analysis in progress."""
 STREAMED: dict[str, tuple[tuple[int, ...], type]] = {
     "landmarks": ((468, 2), np.float32),
     "landmarks_z": ((468,), np.float32),
     "crop_landmarks": ((468, 2), np.float32),
     "iris": ((2, 5, 2), np.float32),
-    "crops": ((CROP_SIZE, CROP_SIZE, 3), np.uint8),
-    "parsing": ((CROP_SIZE, CROP_SIZE), np.uint8),
+    "crop_ends": ((), np.int64),
 }
 """Per-frame arrays streamed to ``<name>.npy``: item shape and dtype."""
-MEMORY_MAPPED = ("crops", "parsing")
-"""Streamed arrays that load_analysis memory-maps instead of reading."""
+CROP_BYTES_PER_FRAME = 32_000
+"""Upper estimate of one stored JPEG crop (crop_store), for the free-space check."""
 NPY_HEADER_BYTES = 128
 """Fixed .npy header length so the frame count can be rewritten in place."""
 FINGERPRINT_CHUNK = 1 << 20
@@ -62,6 +71,7 @@ ARRAY_SHAPES: dict[str, tuple[str, ...]] = {
     "detector_score": ("T",),
     "blur": ("T",),
     "quality": ("T",),
+    "face_extent": ("T",),
     "selected": ("K",),
 }
 """Arrays of analysis.npz and their shapes (T frames analyzed, K selected)."""
@@ -79,12 +89,13 @@ class Analysis:
     * ``crop_landmarks (T, 468, 2)`` float32 crop px; ``crops (T, 224, 224, 3)`` uint8 and
       ``parsing (T, 224, 224)`` uint8 Region ids (memory-mapped, zeros where no face).
     * ``presence``, ``detector_score`` (NaN on tracked frames), ``blur`` (Laplacian variance),
-      ``quality`` in [0, 1], all (T,).
+      ``quality`` in [0, 1], ``face_extent`` px (crops.face_frame; NaN where no face), all (T,).
     * ``selected (K,)`` source frame numbers chosen for personalization.
     * ``fps`` (0 for image folders), ``source_size`` (width, height), ``mirrored``.
     """
 
     workdir: Path
+    data_dir: Path
     manifest: dict[str, Any]
     frame_indices: np.ndarray
     found: np.ndarray
@@ -97,9 +108,11 @@ class Analysis:
     detector_score: np.ndarray
     blur: np.ndarray
     quality: np.ndarray
+    face_extent: np.ndarray
     selected: np.ndarray
-    crops: np.ndarray
-    parsing: np.ndarray
+    crop_ends: np.ndarray
+    crops: JpegCrops
+    parsing: ParsingMaps
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -151,22 +164,40 @@ def _npy_header(shape: tuple[int, ...], dtype: np.dtype) -> bytes:
 
 
 class NpyAppender:
-    """Stream equally shaped items into ``path`` (.npy) without holding them; atomic on close."""
+    """Stream equally shaped items into ``path`` (.npy) without holding them; atomic on close.
 
-    def __init__(self, path: Path, item_shape: tuple[int, ...], dtype: np.dtype) -> None:
+    Items go to ``<path>.partial``; ``resume_count`` reopens an existing partial file and keeps
+    its first ``resume_count`` items (an interrupted analysis resumed from a checkpoint).
+    """
+
+    def __init__(
+        self, path: Path, item_shape: tuple[int, ...], dtype: np.dtype, resume_count: int = 0
+    ) -> None:
         self.path = path
         self.partial = path.with_name(path.name + ".partial")
         self.item_shape = item_shape
         self.dtype = np.dtype(dtype)
-        self.count = 0
-        self.file: BinaryIO = open(self.partial, "wb")  # noqa: SIM115 (closed in close/abort)
-        self.file.write(_npy_header((0, *item_shape), self.dtype))
+        self.item_bytes = int(np.prod(item_shape, dtype=np.int64)) * self.dtype.itemsize
+        self.count = resume_count
+        if resume_count:
+            self.file: BinaryIO = open(self.partial, "r+b")  # noqa: SIM115 (closed in close/abort)
+            self.file.truncate(NPY_HEADER_BYTES + resume_count * self.item_bytes)
+            self.file.seek(0, os.SEEK_END)
+        else:
+            self.file = open(self.partial, "wb")  # noqa: SIM115 (closed in close/abort)
+            self.file.write(_npy_header((0, *item_shape), self.dtype))
 
     def append(self, item: np.ndarray) -> None:
+        item = np.asarray(item)
         if item.shape != self.item_shape:
             raise FormatError(f"{self.path.name}: item shape {item.shape} != {self.item_shape}")
         self.file.write(np.ascontiguousarray(item, dtype=self.dtype).tobytes())
         self.count += 1
+
+    def flush(self) -> None:
+        """Push the items so far to disk (a checkpoint may then name their count)."""
+        self.file.flush()
+        os.fsync(self.file.fileno())
 
     def close(self) -> None:
         """Write the final count into the header and rename into place."""
@@ -201,30 +232,44 @@ def input_fingerprint(path: Path) -> dict[str, Any]:
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """``payload`` as JSON at ``path``: written to a temporary name, synced, renamed."""
     partial = path.with_name(path.name + ".partial")
-    partial.write_text(json.dumps(payload, indent=2) + "\n")
+    with open(partial, "w") as handle:
+        handle.write(json.dumps(payload, indent=2) + "\n")
+        handle.flush()
+        os.fsync(handle.fileno())
     os.replace(partial, path)
 
 
-def write_arrays(workdir: Path, arrays: dict[str, np.ndarray]) -> None:
+def write_arrays(data_dir: Path, arrays: dict[str, np.ndarray]) -> None:
     """analysis.npz (uncompressed; small per-frame arrays), atomically."""
     missing = set(ARRAY_SHAPES) - set(arrays)
     if missing:
         raise FormatError(f"analysis arrays missing: {sorted(missing)}")
-    partial = workdir / (ARRAYS_NAME + ".partial.npz")
+    partial = data_dir / (ARRAYS_NAME + ".partial.npz")
     np.savez(partial, **arrays)
-    os.replace(partial, workdir / ARRAYS_NAME)
+    os.replace(partial, data_dir / ARRAYS_NAME)
 
 
 def read_manifest(workdir: Path) -> dict[str, Any] | None:
     """The manifest if present and of this format/version, else None (no error)."""
     try:
         data = json.loads((workdir / MANIFEST_NAME).read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not isinstance(data, dict):
         return None
     if data.get("format") != ANALYSIS_FORMAT or data.get("version") != ANALYSIS_VERSION:
         return None
     return data
+
+
+def data_dir_name(manifest: dict[str, Any], where: Path) -> str:
+    """The data folder a manifest names, validated (a plain ``analysis-<id>`` name)."""
+    name = manifest.get("data")
+    if not isinstance(name, str) or not name.startswith(DATA_PREFIX) or Path(name).name != name:
+        raise FormatError(f"{where}: names no valid data folder ({name!r}); {RERUN_HINT}")
+    return name
 
 
 def _check_shape(name: str, array: np.ndarray, sizes: dict[str, int], where: Path) -> None:
@@ -237,9 +282,9 @@ def _check_shape(name: str, array: np.ndarray, sizes: dict[str, int], where: Pat
             raise FormatError(f"{where}: {name} shape {array.shape} != {expected}; {RERUN_HINT}")
 
 
-def _load_streamed(workdir: Path, name: str, count: int) -> np.ndarray:
+def _load_streamed(data_dir: Path, name: str, count: int) -> np.ndarray:
     item_shape, dtype = STREAMED[name]
-    path = workdir / f"{name}.npy"
+    path = data_dir / f"{name}.npy"
     try:
         array = np.load(path, mmap_mode="r", allow_pickle=False)
     except (OSError, ValueError) as error:
@@ -249,7 +294,26 @@ def _load_streamed(workdir: Path, name: str, count: int) -> np.ndarray:
         raise FormatError(
             f"{path}: shape {array.shape} {array.dtype}, expected {shape} {np.dtype(dtype)}; {RERUN_HINT}"
         )
-    return array if name in MEMORY_MAPPED else np.array(array)
+    return np.array(array)
+
+
+def _check_found_frames_finite(
+    arrays: dict[str, np.ndarray], streamed: dict[str, np.ndarray], where: Path
+) -> None:
+    """Frames marked as showing a face must have finite landmarks and crop transforms."""
+    found = arrays["found"].astype(bool)
+    for name, values in (
+        ("landmarks", streamed["landmarks"]),
+        ("crop_landmarks", streamed["crop_landmarks"]),
+        ("crop_matrices", arrays["crop_matrices"]),
+    ):
+        bad = ~np.isfinite(values[found].reshape(int(found.sum()), -1)).all(axis=1)
+        if bad.any():
+            frames = arrays["frame_indices"][found][bad]
+            raise FormatError(
+                f"{where}: {name} are NaN or infinite on {int(bad.sum())} frames with a face "
+                f"(first: frame {int(frames[0])}); the analysis is damaged, {RERUN_HINT}"
+            )
 
 
 def load_analysis(workdir: str | Path) -> Analysis:
@@ -262,30 +326,42 @@ def load_analysis(workdir: str | Path) -> Analysis:
         raise FormatError(
             f"{manifest_path}: no analysis here ({error}); run `facepersona analyze` first"
         ) from error
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise FormatError(f"{manifest_path}: not valid JSON ({error}); {RERUN_HINT}") from error
+    if not isinstance(manifest, dict):
+        raise FormatError(f"{manifest_path}: not an analysis manifest; {RERUN_HINT}")
     if manifest.get("format") != ANALYSIS_FORMAT or manifest.get("version") != ANALYSIS_VERSION:
         raise FormatError(
             f"{manifest_path}: format {manifest.get('format')!r} v{manifest.get('version')!r}, "
             f"expected {ANALYSIS_FORMAT} v{ANALYSIS_VERSION}; {RERUN_HINT}"
         )
-    for key in ("source", "options", "frames", "warnings"):
-        if key not in manifest:
-            raise FormatError(f"{manifest_path}: missing {key!r}; {RERUN_HINT}")
+    for key, kind in (("source", dict), ("options", dict), ("frames", dict), ("warnings", list)):
+        if not isinstance(manifest.get(key), kind):
+            raise FormatError(f"{manifest_path}: missing or malformed {key!r}; {RERUN_HINT}")
+    data_dir = workdir / data_dir_name(manifest, manifest_path)
     try:
-        with np.load(workdir / ARRAYS_NAME, allow_pickle=False) as data:
+        with np.load(data_dir / ARRAYS_NAME, allow_pickle=False) as data:
             arrays = {name: data[name] for name in ARRAY_SHAPES}
-    except (OSError, KeyError, ValueError) as error:
+    except ZIP_READ_ERRORS as error:
         raise FormatError(
-            f"{workdir / ARRAYS_NAME}: unreadable or incomplete ({error}); {RERUN_HINT}"
+            f"{data_dir / ARRAYS_NAME}: unreadable or incomplete ({error}); {RERUN_HINT}"
         ) from error
     sizes: dict[str, int] = {}
     for name, array in arrays.items():
-        _check_shape(name, array, sizes, workdir / ARRAYS_NAME)
+        _check_shape(name, array, sizes, data_dir / ARRAYS_NAME)
     count = sizes["T"]
-    if count != manifest["frames"]["analyzed"]:
+    if count != manifest["frames"].get("analyzed"):
         raise FormatError(f"{manifest_path}: frame count disagrees with {ARRAYS_NAME}; {RERUN_HINT}")
-    streamed = {name: _load_streamed(workdir, name, count) for name in STREAMED}
+    streamed = {name: _load_streamed(data_dir, name, count) for name in STREAMED}
+    _check_found_frames_finite(arrays, streamed, data_dir)
+    crops = JpegCrops(data_dir / CROPS_NAME, streamed["crop_ends"])
     return Analysis(
-        workdir=workdir, manifest=manifest, warnings=list(manifest["warnings"]), **arrays, **streamed
+        workdir=workdir,
+        data_dir=data_dir,
+        manifest=manifest,
+        warnings=list(manifest["warnings"]),
+        crops=crops,
+        parsing=ParsingMaps(streamed["crop_landmarks"]),
+        **arrays,
+        **streamed,
     )

@@ -53,6 +53,15 @@ class FrameSpec:
         ends = [r.start + (r.stop - r.start - 1) // r.step * r.step for r in self.ranges if r.stop > r.start]
         return max(ends) if ends else -1
 
+    def starting_at(self, first: int) -> FrameSpec:
+        """The same selection without the frames before ``first`` (a resumed analysis's rest)."""
+        ranges = []
+        for r in self.ranges:
+            start = r.start if first <= r.start else r.start + -(-(first - r.start) // r.step) * r.step
+            if r.stop is None or start < r.stop:
+                ranges.append(FrameRange(start, r.stop, r.step))
+        return FrameSpec(tuple(ranges), f"{self.text} from {first}")
+
     def indices(self, count: int) -> list[int]:
         """Selected indices below ``count``, ascending, without repeats."""
         chosen: set[int] = set()

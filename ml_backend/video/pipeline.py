@@ -16,7 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import FormatError, InputError, NoFaceError
+from ..errors import CancelledError, FacePersonaError, FormatError, InputError, NoFaceError
+from ..outputs import check_output_dir
 from ..progress import ProgressCallback, check_cancel, null_progress
 from ..runtime.face_detector import FaceDetector
 from ..runtime.face_iris import IrisModel
@@ -24,52 +25,52 @@ from ..runtime.face_mesh import DEFAULT_MESH_MODEL, MESH_MODELS, FaceMesh
 from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
 from . import cache
 from .background import BackgroundConsumer
+from .building import ROWS, Building, Counters, remove_unreferenced
+from .crop_store import CROPS_NAME
 from .crops import apply_crop, compose, crop_transform, face_frame, mirror_matrix, transform_points
 from .frames import FrameSpec, frame_ranges, parse_frame_spec
-from .parsing import parsing_map
-from .quality import laplacian_variance, quality_score
+from .quality import TINY_FACE_PX, laplacian_variance, quality_score
 from .selection import DEFAULT_SELECT, select_frames
 from .sources import FrameSource, open_source, prefetch
 from .tracking import FaceTracker, Observation
+from .workdir_lock import workdir_lock
 
 log = logging.getLogger(__name__)
 
-TINY_FACE_PX = 48.0
-"""Face extent (crops.face_frame, px) below which crops are heavily upsampled: warn."""
 PROGRESS_EVERY = 8
 """Report progress every this many frames."""
 
 
 class _Collector:
-    """Per-frame results: scalars in lists, landmarks, crops and parsing maps streamed to disk."""
+    """Per-frame results streamed into the analysis being built (building.Building)."""
 
-    def __init__(self, workdir: Path, iris: IrisModel | None = None) -> None:
+    def __init__(self, building: Building, iris: IrisModel | None = None) -> None:
+        self.building = building
         self.iris = iris
-        self.rows: dict[str, list] = {
-            name: [] for name in cache.ARRAY_SHAPES if name not in ("selected", "quality")
-        }
-        self.streams = {
-            name: cache.NpyAppender(workdir / f"{name}.npy", shape, dtype)
-            for name, (shape, dtype) in cache.STREAMED.items()
-        }
         self.missing_items = {name: np.zeros(shape, dtype) for name, (shape, dtype) in cache.STREAMED.items()}
         for name in ("landmarks", "landmarks_z", "crop_landmarks", "iris"):
             self.missing_items[name][:] = np.nan
 
-    def add(self, index: int, observation: Observation, frame: np.ndarray | None, mirrored: bool) -> None:
-        """Store one frame: with a face when ``frame`` is given, else marked as missing."""
+    def add(
+        self, index: int, observation: Observation, frame: np.ndarray | None, extent: float, mirrored: bool
+    ) -> None:
+        """Store one frame: with a face (of ``extent`` px) when ``frame`` is given, else marked missing."""
         if frame is None:
             self.add_missing(index, observation)
         else:
-            self.add_found(index, observation, frame, mirrored)
+            self.add_found(index, observation, frame, extent, mirrored)
 
     def add_missing(self, index: int, observation: Observation) -> None:
-        self._add(index, False, observation, np.full((2, 3), np.nan), 0.0)
-        for name, stream in self.streams.items():
-            stream.append(self.missing_items[name])
+        self._add(index, False, observation, np.full((2, 3), np.nan), 0.0, np.nan)
+        streams = self.building.streams
+        for name in ("landmarks", "landmarks_z", "crop_landmarks", "iris"):
+            streams[name].append(self.missing_items[name])
+        streams["crop_ends"].append(np.int64(self.building.crops.end))
 
-    def add_found(self, index: int, observation: Observation, frame: np.ndarray, mirrored: bool) -> None:
-        """Crop, parse and store one frame with a face."""
+    def add_found(
+        self, index: int, observation: Observation, frame: np.ndarray, extent: float, mirrored: bool
+    ) -> None:
+        """Crop and store one frame with a face."""
         points = observation.landmarks
         matrix = crop_transform(points[:, :2])
         crop = apply_crop(frame, matrix)
@@ -86,49 +87,37 @@ class _Collector:
             matrix = compose(matrix, flip)
             points = np.hstack([transform_points(points[:, :2], flip), points[:, 2:3]])
             iris = transform_points(iris, flip)
-        self._add(index, True, observation, matrix, laplacian_variance(crop))
-        self.streams["landmarks"].append(points[:, :2])
-        self.streams["landmarks_z"].append(points[:, 2])
-        self.streams["crop_landmarks"].append(crop_points)
-        self.streams["iris"].append(iris)
-        self.streams["crops"].append(crop)
-        self.streams["parsing"].append(parsing_map(crop_points))
+        self._add(index, True, observation, matrix, laplacian_variance(crop), extent)
+        streams = self.building.streams
+        streams["landmarks"].append(points[:, :2])
+        streams["landmarks_z"].append(points[:, 2])
+        streams["crop_landmarks"].append(crop_points)
+        streams["iris"].append(iris)
+        streams["crop_ends"].append(np.int64(self.building.crops.append(crop)))
 
     def _add(
-        self, index: int, found: bool, observation: Observation, matrix: np.ndarray, blur: float
+        self,
+        index: int,
+        found: bool,
+        observation: Observation,
+        matrix: np.ndarray,
+        blur: float,
+        extent: float,
     ) -> None:
-        self.rows["frame_indices"].append(index)
-        self.rows["found"].append(found)
-        self.rows["crop_matrices"].append(matrix)
-        self.rows["presence"].append(observation.presence)
-        self.rows["detector_score"].append(observation.detector_score)
-        self.rows["blur"].append(blur)
+        streams = self.building.streams
+        streams["frame_indices"].append(np.int64(index))
+        streams["found"].append(np.bool_(found))
+        streams["crop_matrices"].append(matrix)
+        streams["presence"].append(np.float32(observation.presence))
+        streams["detector_score"].append(np.float32(observation.detector_score))
+        streams["blur"].append(np.float32(blur))
+        streams["faces_detected"].append(np.int32(observation.faces_detected))
+        streams["face_extent"].append(np.float32(extent))
 
     def arrays(self) -> dict[str, np.ndarray]:
-        dtypes = {"frame_indices": np.int64, "found": bool, "crop_matrices": np.float64}
-        out = {}
-        for name, values in self.rows.items():
-            dtype = dtypes.get(name, np.float32)
-            shape = tuple(int(s) for s in cache.ARRAY_SHAPES[name][1:])
-            out[name] = np.array(values, dtype=dtype).reshape((len(values), *shape))
-        return out
-
-    def crop_landmarks(self) -> np.ndarray:
-        """The streamed crop landmarks so far, memory-mapped (T, 468, 2) (flushes the stream)."""
-        stream = self.streams["crop_landmarks"]
-        stream.file.flush()
-        shape = (stream.count, *stream.item_shape)
-        return np.memmap(
-            stream.partial, dtype=stream.dtype, mode="r", offset=cache.NPY_HEADER_BYTES, shape=shape
-        )
-
-    def close(self) -> None:
-        for stream in self.streams.values():
-            stream.close()
-
-    def abort(self) -> None:
-        for stream in self.streams.values():
-            stream.abort()
+        """The analysis.npz arrays but quality and selected (T, ...)."""
+        rows = self.building.rows()
+        return {name: rows[name] for name in cache.ARRAY_SHAPES if name not in ("selected", "quality")}
 
 
 def _face_extent(observation: Observation) -> float | None:
@@ -216,38 +205,83 @@ def analyze(
         "models": models_fingerprint(),
         "version": cache.ANALYSIS_VERSION,
     }
-    workdir.mkdir(parents=True, exist_ok=True)
-    previous = cache.read_manifest(workdir)
-    if not force and previous is not None and previous.get("key") == key:
+    with workdir_lock(workdir, "analyze"):
+        previous = cache.read_manifest(workdir)
+        if not force and previous is not None and previous.get("key") == key:
+            try:
+                analysis = cache.load_analysis(workdir)
+            except FormatError as error:
+                log.warning("cached analysis unusable (%s); analyzing again", error)
+            else:
+                progress(1.0, "reused cached analysis")
+                return analysis
+        remove_unreferenced(workdir)
+        check_output_dir(workdir, estimate_bytes(len(spec.indices(source.frame_count))))
+        building = Building.open(workdir, key)
         try:
-            analysis = cache.load_analysis(workdir)
-        except FormatError as error:
-            log.warning("cached analysis unusable (%s); analyzing again", error)
-        else:
-            progress(1.0, "reused cached analysis")
-            return analysis
-    (workdir / cache.MANIFEST_NAME).unlink(missing_ok=True)
-    progress(0.0, "loading face models")
-    tracker = FaceTracker(FaceDetector(threads), FaceMesh(threads, mesh_model))
-    collector = _Collector(workdir, IrisModel(threads) if iris else None)
-    try:
-        stats = _run(source, spec, tracker, collector, mirrored, progress, cancel)
-        arrays = collector.arrays()
-        arrays["quality"] = quality_score(arrays["presence"], arrays["blur"]).astype(np.float32)
-        selected, notes = _choose(arrays, collector.crop_landmarks(), select, input_path)
-    except BaseException:
-        collector.abort()
-        raise
-    arrays["selected"] = selected
-    warnings = list(source.warnings) + stats.pop("warnings") + notes
-    cache.write_arrays(workdir, arrays)
-    collector.close()
-    manifest = _manifest(key, source, input_path, arrays, warnings, stats)
-    cache.write_json_atomic(workdir / cache.MANIFEST_NAME, manifest)
+            collector = _Collector(building, IrisModel(threads) if iris else None)
+            result = _analyze_into(
+                collector, source, spec, select, mirrored, progress, cancel, threads, mesh_model
+            )
+        except FacePersonaError as error:
+            if isinstance(error, CancelledError):
+                building.close_files()
+            else:
+                building.discard()
+            raise
+        except BaseException:
+            building.close_files()  # an interrupt or a crash: resumable from the last checkpoint
+            raise
+        arrays, warnings, notes, stats = result
+        manifest = _manifest(key, source, input_path, arrays, warnings, stats)
+        building.commit(arrays, manifest)
     for message in notes:
         log.warning("%s", message)
     progress(1.0, f"{manifest['frames']['with_face']}/{manifest['frames']['analyzed']} frames with a face")
     return cache.load_analysis(workdir)
+
+
+def estimate_bytes(frames: int) -> int:
+    """Disk an analysis of ``frames`` frames needs while it is built (streams, crops, arrays)."""
+    streamed = sum(
+        int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+        for shape, dtype in cache.STREAMED.values()
+    )
+    rows = sum(
+        int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize for shape, dtype in ROWS.values()
+    )
+    return frames * (streamed + 2 * rows + cache.CROP_BYTES_PER_FRAME)
+
+
+def _analyze_into(
+    collector: _Collector,
+    source: FrameSource,
+    spec: FrameSpec,
+    select: int | Sequence[int],
+    mirrored: bool,
+    progress: ProgressCallback,
+    cancel: threading.Event | None,
+    threads: int,
+    mesh_model: str,
+) -> tuple[dict[str, np.ndarray], list[str], list[str], dict[str, object]]:
+    """Run the frame loop into ``collector`` and choose frames: (arrays, warnings, notes, stats)."""
+    building = collector.building
+    if building.resumed_frames:
+        progress(0.0, f"resuming after frame {building.last_frame()} ({building.resumed_frames} frames kept)")
+    else:
+        progress(0.0, "loading face models")
+    tracker = FaceTracker(FaceDetector(threads), FaceMesh(threads, mesh_model))
+    _run(source, spec, tracker, collector, mirrored, progress, cancel)
+    rows = building.rows()
+    stats, warnings = _frame_report(rows, building.counters, source.path, spec)
+    arrays = collector.arrays()
+    arrays["quality"] = quality_score(arrays["presence"], arrays["blur"]).astype(np.float32)
+    arrays["selected"], notes = _choose(arrays, building.crop_landmarks(), select, source.path)
+    return arrays, _unique(building.counters.source_warnings + warnings + notes), notes, stats
+
+
+def _unique(messages: list[str]) -> list[str]:
+    return list(dict.fromkeys(messages))
 
 
 def _manifest(
@@ -275,7 +309,7 @@ def _manifest(
         "selected": arrays["selected"].tolist(),
         "warnings": warnings,
         "stats": stats,
-        "files": [cache.ARRAYS_NAME, *(f"{name}.npy" for name in cache.STREAMED)],
+        "files": [cache.ARRAYS_NAME, CROPS_NAME, *(f"{name}.npy" for name in cache.STREAMED)],
     }
 
 
@@ -287,55 +321,87 @@ def _run(
     mirrored: bool,
     progress: ProgressCallback,
     cancel: threading.Event | None,
-) -> dict[str, object]:
-    """The frame loop; returns stats (and the warnings it raised under 'warnings')."""
+) -> None:
+    """The frame loop, from the building's last checkpoint to the end of ``spec``.
+
+    Every ``building.every`` frames the results are synced and checkpointed and the tracker
+    re-detects, so an interrupted and resumed run gives the same arrays as an uninterrupted one.
+    """
+    building = collector.building
+    counters = building.counters
+    last = building.last_frame()
+    frames = source.frames(spec if last is None else spec.starting_at(last + 1))
     expected = max(len(spec.indices(source.frame_count)), 1)
-    missing: list[int] = []
-    several: list[int] = []
-    tiny: list[int] = []
-    detections = 0
-    count = 0
+    count = building.count
+    base_seconds, base_runs, base_warnings = (
+        counters.seconds,
+        counters.mesh_runs,
+        list(counters.source_warnings),
+    )
     start = time.perf_counter()
     finisher = BackgroundConsumer(lambda item: collector.add(*item, mirrored=mirrored), name="crop")
     try:
-        for index, frame in prefetch(source.frames(spec)):
+        for index, frame in prefetch(frames):
             check_cancel(cancel)
             count += 1
-            if frame is None:
+            observation, kept, extent = _observe(tracker, frame, mirrored, source.kind)
+            counters.detections += observation.detected
+            finisher.submit((index, observation, kept, extent))
+            if count % building.every == 0:
+                finisher.drain()
+                counters.seconds = base_seconds + time.perf_counter() - start
+                counters.mesh_runs = base_runs + tracker.mesh.runs
+                counters.source_warnings = _unique(base_warnings + source.warnings)
+                building.checkpoint()
                 tracker.reset()
-                finisher.submit((index, Observation(None, 0.0, float("nan"), 0, False), None))
-                missing.append(index)
-                continue
-            if mirrored:
-                frame = cv2.flip(frame, 1)
-            if source.kind != "video":
-                tracker.reset()  # images in a folder may be unrelated photos: detect each one
-            observation = tracker.observe(frame)
-            detections += observation.detected
-            if observation.faces_detected > 1:
-                several.append(index)
-            extent = _face_extent(observation)
-            if extent is None:
-                tracker.reset()
-                missing.append(index)
-            elif extent < TINY_FACE_PX:
-                tiny.append(index)
-            finisher.submit((index, observation, frame if extent is not None else None))
             if count % PROGRESS_EVERY == 0:
                 progress(min(count / expected, 0.99), f"frame {index}")
     finally:
         finisher.close()
-    seconds = time.perf_counter() - start
-    where = source.path
+    counters.seconds = base_seconds + time.perf_counter() - start
+    counters.mesh_runs = base_runs + tracker.mesh.runs
+    counters.source_warnings = _unique(base_warnings + source.warnings)
+
+
+def _observe(
+    tracker: FaceTracker, frame: np.ndarray | None, mirrored: bool, kind: str
+) -> tuple[Observation, np.ndarray | None, float]:
+    """Track one frame: (observation, the frame to crop or None when it shows no usable face,
+    the face's extent in px or NaN)."""
+    if frame is None:
+        tracker.reset()
+        return Observation(None, 0.0, float("nan"), 0, False), None, float("nan")
+    if mirrored:
+        frame = cv2.flip(frame, 1)
+    if kind != "video":
+        tracker.reset()  # images in a folder may be unrelated photos: detect each one
+    observation = tracker.observe(frame)
+    extent = _face_extent(observation)
+    if extent is None:
+        tracker.reset()
+        return observation, None, float("nan")
+    return observation, frame, extent
+
+
+def _frame_report(
+    rows: dict[str, np.ndarray], counters: Counters, where: Path, spec: FrameSpec
+) -> tuple[dict[str, object], list[str]]:
+    """Run statistics and the per-frame warnings from every analyzed frame's rows."""
+    indices = rows["frame_indices"].tolist()
+    count = len(indices)
     if count == 0:
         raise InputError(
             f"{where}: no frames to analyze (--frames {spec.text!r} selects none of them); check --frames"
         )
+    found = rows["found"]
+    missing = [i for i, f in zip(indices, found, strict=True) if not f]
     if len(missing) == count:
         raise NoFaceError(
             f"{where}: no face found in any of the {count} analyzed frames ({frame_ranges(missing)}); "
             "use footage where the face is visible and spans at least ~1/30 of the frame width"
         )
+    several = [i for i, n in zip(indices, rows["faces_detected"], strict=True) if n > 1]
+    tiny = [i for i, e in zip(indices, rows["face_extent"], strict=True) if e < TINY_FACE_PX]
     warnings = []
     if missing:
         warnings.append(
@@ -348,14 +414,17 @@ def _run(
     if tiny:
         warnings.append(
             f"{where}: the face is smaller than {TINY_FACE_PX:.0f} px in frames {frame_ranges(tiny)}; "
-            "crops are upsampled and blurry, move closer or use a higher resolution"
+            "landmarks are unreliable there (flagged 'small face' when tracked), move closer or use a "
+            "higher resolution"
         )
     for message in warnings:
         log.warning("%s", message)
-    return {
+    seconds = counters.seconds
+    stats = {
         "seconds": round(seconds, 3),
         "frames_per_second": round(count / seconds, 2) if seconds > 0 else None,
-        "detector_runs": detections,
-        "mesh_runs": tracker.mesh.runs,
-        "warnings": warnings,
+        "detector_runs": counters.detections,
+        "mesh_runs": counters.mesh_runs,
+        "small_face_frames": len(tiny),
     }
+    return stats, warnings

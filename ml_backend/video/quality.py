@@ -13,6 +13,12 @@ import numpy as np
 SHARPNESS_HALF = 60.0
 """Laplacian variance (8-bit gray levels squared) at which sharpness is 0.5."""
 
+TINY_FACE_PX = 64.0
+"""Face extent (crops.face_frame, px) under which the landmark error is at least twice that of
+a face the mesh model sees at its own resolution (128 px): measured on real clips shrunk step by
+step, 2.4x at 64 px, 1.8x at 80 px (tools/measure_small_faces.py, docs/video.md).  Such frames
+are warned about by analyze and flagged ``small face`` when tracked."""
+
 
 def laplacian_variance(crop_u8: np.ndarray) -> float:
     """Variance of the 3x3 Laplacian of an RGB uint8 crop (H, W, 3); higher = sharper."""
