@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import bpy
 
+from .animation import timeline
+
 
 def _is_mesh(_self: bpy.types.PropertyGroup, obj: bpy.types.Object) -> bool:
     return obj.type == "MESH"
@@ -64,3 +66,10 @@ class FacePersonaScenePropertyGroup(bpy.types.PropertyGroup):
         "never relaxes the face in the clip (smiles throughout), to keep the persona's own neutral",
         default=True,
     )  # type: ignore[valid-type]
+    timeline_fit: bpy.props.EnumProperty(  # type: ignore[valid-type]
+        name="Timeline",
+        description="How a tracked or imported take fits the timeline; the last choice made in an "
+        "operator is remembered here",
+        items=timeline.FIT_ITEMS,
+        default=timeline.DEFAULT_FIT,
+    )

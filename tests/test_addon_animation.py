@@ -129,3 +129,21 @@ def test_live_link_export_round_trips(scene: bpy.types.Scene, tmp_path) -> None:
     assert back.names == ARKIT_52 and back.num_frames == motion.num_frames
     np.testing.assert_allclose(back.weights, motion.weights, atol=1e-4)
     np.testing.assert_allclose(back.rotation, motion.rotation, atol=1e-4)
+
+
+@pytest.mark.parametrize("where", ["/sys/out.csv", "/sys/facepersona_test/out.csv", "parent-is-a-file"])
+def test_live_link_export_into_an_unwritable_folder_is_a_one_line_error(
+    scene: bpy.types.Scene, tmp_path, where: str
+) -> None:
+    obj = rig("Persona", list(ARKIT_52))
+    path = tmp_path / "take.npz"
+    motion_format.save(sample_motion(), path)
+    bpy.ops.facepersona.apply_motion(filepath=str(path), target_name=obj.name)
+    if where == "parent-is-a-file":
+        (tmp_path / "plain").write_text("not a folder")
+        where = str(tmp_path / "plain" / "out.csv")
+    with pytest.raises(RuntimeError) as raised:
+        bpy.ops.facepersona.export_livelink(filepath=where, source_name=obj.name)
+    message = str(raised.value)
+    assert "Traceback" not in message and "cannot write" in message
+    assert len(message.strip().splitlines()) == 1

@@ -157,3 +157,18 @@ def test_doubtful_frames_become_timeline_markers_that_analyze_ignores(
     assert sources.frame_selection(bpy.context) == [39]  # only the artist's marker chooses frames
     assert markers.mark_doubtful_frames(scene, {}, first_frame=0, fps=24.0) == 0
     assert [m.name for m in scene.timeline_markers] == ["artist"]
+
+
+@pytest.mark.parametrize("workdir", ["/sys/facepersona_test/work", "/sys"])
+def test_analyze_into_an_unwritable_folder_is_a_one_line_error(
+    scene: bpy.types.Scene, tmp_path, workdir: str
+) -> None:
+    image = tmp_path / "astronaut.png"
+    cv2.imwrite(str(image), cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR))
+    scene.facepersona.source_path = str(image)
+    scene.facepersona.workdir = workdir
+    with pytest.raises(RuntimeError) as raised:
+        bpy.ops.facepersona.analyze()
+    message = str(raised.value)
+    assert "Traceback" not in message and "cannot" in message and "/sys" in message
+    assert len(message.strip().splitlines()) == 1

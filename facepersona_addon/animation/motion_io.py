@@ -10,6 +10,7 @@ import bpy
 import numpy as np
 
 from ..blender_io import actions, drivers
+from . import head_rotation, timeline
 
 LIVE_LINK_SUFFIX = ".csv"
 
@@ -24,6 +25,8 @@ class AppliedMotion:
     matched: tuple[str, ...]
     unmatched_sources: tuple[str, ...]
     unmatched_targets: tuple[str, ...]
+    timeline: str = ""
+    """What fitting the take to the timeline changed (:func:`timeline.fit_take`)."""
 
 
 def load_motion(path: str) -> tuple[object, list[str]]:
@@ -63,11 +66,15 @@ def apply_motion(
     preset: str | None = None,
     head_bone: str | None = None,
     head: bool = True,
+    timeline_fit: str | None = None,
 ) -> AppliedMotion:
     """Key ``motion`` onto ``target``'s shape keys (matched by name) as new actions.
 
-    Head rotation goes on the object, or on pose bone ``head_bone`` of ``target``'s armature parent.
-    Never overwrites: a new action is created each time; the previous one keeps a fake user.
+    Head rotation goes on the object, or on pose bone ``head_bone`` of ``target``'s armature parent,
+    in its own rotation mode.  Never overwrites: a new action is created each time, carrying the
+    channels of the current one that the motion does not key; the previous one keeps a fake user.
+    The take is fitted to the scene's timeline by ``timeline_fit`` (remembered in the scene's
+    settings; None: the scene's choice), after every check passed.
     """
     from ml_backend.errors import InputError
     from ml_backend.retarget import match_channels
@@ -81,12 +88,13 @@ def apply_motion(
             f"no channel of the motion matches a shape key of {target.name!r}:\n{result.report()}\n"
             "Add a mapping preset (JSON) to name the pairs"
         )
-    frames = scene_frames(context.scene, motion.frames, motion.fps)
+    owner, bone = head_owner(target, head_bone) if head else (None, None)
+    fitted = timeline.fit_take(context.scene, motion, timeline.chosen_fit(context.scene, timeline_fit))
+    motion, frames = fitted.motion, fitted.frames
     channels = result.apply(motion.weights)
     shape_action = actions.write_shape_key_action(target.data.shape_keys, channels, frames, action_name)
     head_action = None
-    if head:
-        owner, bone = head_owner(target, head_bone)
+    if owner is not None:
         head_action = actions.write_rotation_action(
             owner, np.asarray(motion.rotation), frames, f"{action_name}_head", bone=bone
         ).name
@@ -97,6 +105,7 @@ def apply_motion(
         result.matched_targets,
         result.unmatched_sources,
         result.unmatched_targets,
+        fitted.summary,
     )
 
 
@@ -129,7 +138,7 @@ def motion_from_object(obj: bpy.types.Object, fps: float | None = None) -> objec
     rotation = np.zeros((len(frames), 3), np.float32)
     obj_anim = obj.animation_data
     if obj_anim is not None and obj_anim.action is not None and obj_anim.action_slot is not None:
-        rotation = _rotation(obj_anim.action, obj_anim.action_slot, frames)
+        rotation = object_rotation(obj, obj_anim.action, obj_anim.action_slot, frames)
     scene = bpy.context.scene
     rate = fps or scene.render.fps / scene.render.fps_base
     return Motion(
@@ -143,8 +152,28 @@ def motion_from_object(obj: bpy.types.Object, fps: float | None = None) -> objec
     )
 
 
-def _rotation(action: bpy.types.Action, slot: bpy.types.ActionSlot, frames: np.ndarray) -> np.ndarray:
+def object_rotation(
+    obj: bpy.types.Object, action: bpy.types.Action, slot: bpy.types.ActionSlot, frames: np.ndarray
+) -> np.ndarray:
+    """(T, 3) Euler XYZ radians of ``obj``'s keyed rotation at ``frames``, read in its rotation mode
+    (zeros when the action keys no rotation; components it does not key hold the current value)."""
+    mode = obj.rotation_mode
+    path = head_rotation.data_path(mode)
+    current = np.asarray(getattr(obj, path), dtype=np.float32)
+    keyed = [_has_fcurve(action, slot, path, axis) for axis in range(len(current))]
+    if not any(keyed):
+        return np.zeros((len(frames), 3), np.float32)
     columns = [
-        actions.sample_fcurves(action, slot, ["rotation_euler"], frames, index=axis) for axis in range(3)
+        actions.sample_fcurves(action, slot, [path], frames, index=axis)[:, 0]
+        if keyed[axis]
+        else np.full(len(frames), current[axis], np.float32)
+        for axis in range(len(current))
     ]
-    return np.concatenate(columns, axis=1)
+    return head_rotation.euler_xyz_from_mode(np.stack(columns, axis=1), mode).astype(np.float32)
+
+
+def _has_fcurve(action: bpy.types.Action, slot: bpy.types.ActionSlot, path: str, index: int) -> bool:
+    if not action.layers or not action.layers[0].strips:
+        return False
+    channelbag = action.layers[0].strips[0].channelbag(slot)
+    return channelbag is not None and channelbag.fcurves.find(path, index=index) is not None

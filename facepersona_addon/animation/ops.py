@@ -6,7 +6,10 @@ from __future__ import annotations
 import bpy
 
 from ..reporting import invoke_file_browser, lookup, run_operator
-from . import motion_io
+from . import motion_io, timeline
+
+LIVE_LINK_BYTES_PER_FRAME = 1_000
+"""Upper estimate of one Live Link Face CSV row (timecode, 52 ARKit channels, head and eyes)."""
 
 
 def _target(context: bpy.types.Context, name: str) -> bpy.types.Object:
@@ -25,7 +28,8 @@ def _report_result(op: bpy.types.Operator, applied: motion_io.AppliedMotion) -> 
     op.report(
         {"INFO"},
         f"Wrote action {applied.shape_action!r}: {len(applied.matched)} shape keys matched, "
-        f"{len(applied.unmatched_sources)} motion channels unmatched (see the console / Info log for the list)",
+        f"{len(applied.unmatched_sources)} motion channels unmatched (see the console / Info log for the list); "
+        f"{applied.timeline}",
     )
     return [f"unmatched: {', '.join(applied.unmatched_sources)}"] if applied.unmatched_sources else []
 
@@ -35,7 +39,14 @@ def _apply(
 ) -> motion_io.AppliedMotion:
     """Key ``motion`` onto ``target`` with the operator's action, preset and head settings."""
     return motion_io.apply_motion(
-        context, target, motion, op.action_name, op.preset_path or None, op.head_bone or None, op.use_head
+        context,
+        target,
+        motion,
+        op.action_name,
+        op.preset_path or None,
+        op.head_bone or None,
+        op.use_head,
+        timeline.operator_fit(op),
     )
 
 
@@ -53,6 +64,7 @@ class FACEPERSONA_OT_apply_motion(bpy.types.Operator):
     head_bone: bpy.props.StringProperty(name="Head Bone", description="Key head rotation on this bone")  # type: ignore[valid-type]
     use_head: bpy.props.BoolProperty(name="Head Rotation", default=True)  # type: ignore[valid-type]
     action_name: bpy.props.StringProperty(name="Action", default="FacePersonaMotion")  # type: ignore[valid-type]
+    timeline_fit: timeline.fit_property()  # type: ignore[valid-type]
 
     def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         return invoke_file_browser(self, context)
@@ -80,6 +92,7 @@ class FACEPERSONA_OT_retarget(bpy.types.Operator):
     head_bone: bpy.props.StringProperty(name="Head Bone")  # type: ignore[valid-type]
     use_head: bpy.props.BoolProperty(name="Head Rotation", default=True)  # type: ignore[valid-type]
     action_name: bpy.props.StringProperty(name="Action", default="FacePersonaRetarget")  # type: ignore[valid-type]
+    timeline_fit: timeline.fit_property()  # type: ignore[valid-type]
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> list[str]:
@@ -112,11 +125,18 @@ class FACEPERSONA_OT_export_livelink(bpy.types.Operator):
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         def body() -> list[str]:
+            from ml_backend.errors import InputError
             from ml_backend.formats import livelink
+            from ml_backend.outputs import check_output_file, describe_os_error
 
             source = _target(context, self.source_name)
             motion = motion_io.motion_from_object(source)
-            dropped = livelink.write_csv(motion, bpy.path.abspath(self.filepath))
+            path = bpy.path.abspath(self.filepath)
+            check_output_file(path, motion.num_frames * LIVE_LINK_BYTES_PER_FRAME)
+            try:
+                dropped = livelink.write_csv(motion, path)
+            except OSError as error:
+                raise InputError(describe_os_error(error, "cannot write")) from None
             self.report({"INFO"}, f"Wrote {motion.num_frames} frames to {self.filepath}")
             return [f"not ARKit channels, left out: {', '.join(dropped)}"] if dropped else []
 

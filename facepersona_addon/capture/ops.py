@@ -13,13 +13,43 @@ from typing import Any
 import bpy
 
 from .. import preferences
-from ..animation import markers, motion_io
-from ..jobs import BackgroundJobOperator, Job, ProcessJob, ThreadJob
+from ..animation import markers, motion_io, timeline
+from ..jobs import BackgroundJobOperator, Job, ProcessJob, ThreadJob, Work
 from ..persona import build
 from . import sources
 
 DEFAULT_TRAIN_SECONDS = 180
 BACKEND_PROBE_S = 120
+ANALYSIS_BYTES_PER_FRAME = 40_000
+"""Upper estimate of what Analyze stores per frame (a JPEG crop, landmarks, irises, flags)."""
+PERSONA_BYTES = 60_000_000
+"""Upper estimate of a persona file (56 blendshapes, the baked albedo and its dynamic maps)."""
+MOTION_BYTES_PER_FRAME = 1_000
+"""Upper estimate of one tracked frame in a motion file (weights, pose, lighting)."""
+PREVIEW_BYTES_PER_FRAME = 200_000
+"""Upper estimate of one frame of the side-by-side tracking preview video."""
+
+
+def _io_reported(work: Work) -> Work:
+    """``work`` with any OSError turned into a one-line InputError (path, reason, fix) for the report."""
+
+    def guarded(progress: Any, cancel: Any) -> Any:
+        from ml_backend.errors import InputError
+        from ml_backend.outputs import describe_os_error
+
+        try:
+            return work(progress, cancel)
+        except OSError as error:
+            raise InputError(describe_os_error(error)) from None
+
+    return guarded
+
+
+def _source_frames(path: Path) -> int:
+    """The source's frame count as its container states it (one frame per image of a folder)."""
+    from ml_backend.video.sources import open_source
+
+    return open_source(path).frame_count
 
 
 def _select_only(context: bpy.types.Context, obj: bpy.types.Object) -> None:
@@ -50,8 +80,10 @@ class FACEPERSONA_OT_analyze(BackgroundJobOperator, bpy.types.Operator):
 
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend import video
+        from ml_backend.outputs import check_output_dir
 
         settings = sources.capture_settings(context)
+        check_output_dir(settings.workdir, _source_frames(settings.source) * ANALYSIS_BYTES_PER_FRAME)
         force = self.force
 
         def work(progress: Any, cancel: Any) -> Any:
@@ -67,7 +99,7 @@ class FACEPERSONA_OT_analyze(BackgroundJobOperator, bpy.types.Operator):
             )
 
         self.report({"INFO"}, f"Analyzing {settings.source.name} into {settings.workdir}")
-        return ThreadJob("analyze", work)
+        return ThreadJob("analyze", _io_reported(work))
 
     def finish(self, context: bpy.types.Context, result: Any) -> list[str]:
         found = int(result.found.sum())
@@ -88,9 +120,11 @@ class FACEPERSONA_OT_personalize(BackgroundJobOperator, bpy.types.Operator):
 
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend.formats import persona as persona_format
+        from ml_backend.outputs import check_output_file
         from ml_backend.personalize.feedforward import personalize
 
         workdir = sources.existing_workdir(context)
+        check_output_file(workdir / sources.PERSONA_FILE, PERSONA_BYTES)
 
         def work(progress: Any, cancel: Any) -> Path:
             persona = personalize(workdir, progress=progress)
@@ -98,7 +132,7 @@ class FACEPERSONA_OT_personalize(BackgroundJobOperator, bpy.types.Operator):
             persona_format.save(persona, path)
             return path
 
-        return ThreadJob("personalize", work)
+        return ThreadJob("personalize", _io_reported(work))
 
     def finish(self, context: bpy.types.Context, result: Path) -> list[str]:
         obj = _build_from_file(context, result, self.object_name)
@@ -146,7 +180,10 @@ class FACEPERSONA_OT_train_personalization(BackgroundJobOperator, bpy.types.Oper
     object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
+        from ml_backend.outputs import check_output_dir
+
         workdir = sources.existing_workdir(context)
+        check_output_dir(workdir / sources.FINETUNE_DIR, PERSONA_BYTES)
         python = backend_python(context)
         prefs = preferences.get(context)
         command = [
@@ -204,14 +241,18 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         description="Read expressions relative to the clip's most relaxed frames",
         default=True,
     )  # type: ignore[valid-type]
+    timeline_fit: timeline.fit_property()  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend.errors import InputError
         from ml_backend.formats import motion as motion_format
         from ml_backend.formats import persona as persona_format
+        from ml_backend.outputs import check_output_file
         from ml_backend.track import TrackOptions, track_with_report
 
         workdir = sources.existing_workdir(context)
+        frame_count = _source_frames(sources.source_path(context))
+        check_output_file(workdir / sources.MOTION_FILE, frame_count * MOTION_BYTES_PER_FRAME)
         target = bpy.data.objects.get(self.target_name) if self.target_name else context.active_object
         if target is None or not motion_io.shape_key_names(target):
             raise InputError("no target with shape keys: select the persona (or a rig) to animate")
@@ -242,7 +283,7 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
             motion_format.save(motion, path)
             return TrackedMotion(path, report.frame_warnings, report.flags)
 
-        return ThreadJob("track", work)
+        return ThreadJob("track", _io_reported(work))
 
     def finish(self, context: bpy.types.Context, result: TrackedMotion) -> list[str]:
         from ml_backend.formats import motion as motion_format
@@ -256,12 +297,17 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
             )
         motion = motion_format.load(result.path)
         applied = motion_io.apply_motion(
-            context, target, motion, self.action_name, head_bone=self.head_bone or None
+            context,
+            target,
+            motion,
+            self.action_name,
+            head_bone=self.head_bone or None,
+            timeline_fit=timeline.operator_fit(self),
         )
         marked = markers.mark_doubtful_frames(context.scene, result.flags, int(motion.frames[0]), motion.fps)
         self.report(
             {"INFO"},
-            f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result.path})"
+            f"Tracked {motion.num_frames} frames into {applied.shape_action!r} ({result.path}); {applied.timeline}"
             + (f"; {marked} timeline markers show doubtful frames" if marked else ""),
         )
         unmatched = (
@@ -280,9 +326,12 @@ class FACEPERSONA_OT_preview_tracking(BackgroundJobOperator, bpy.types.Operator)
     step: bpy.props.IntProperty(name="Every n-th Frame", default=1, min=1, max=30)  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
+        from ml_backend.outputs import check_output_file
+
         workdir = sources.existing_workdir(context)
-        python = backend_python(context)
         out = workdir / PREVIEW_FILE
+        check_output_file(out, _source_frames(sources.source_path(context)) * PREVIEW_BYTES_PER_FRAME)
+        python = backend_python(context)
         command = [
             python, "-m", "ml_backend.cli", "preview", str(workdir), "--out", str(out),
             "--step", str(self.step), "--progress-json",

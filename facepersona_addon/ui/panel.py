@@ -83,6 +83,7 @@ class FACEPERSONA_PT_animation(_Section, bpy.types.Panel):
         props = settings(context)
         layout = self.layout
         layout.prop(props, "video_neutral")
+        layout.prop(props, "timeline_fit")
         op = layout.operator("facepersona.track", icon="TRACKER")
         op.head_bone = props.head_bone
         op.video_neutral = props.video_neutral
