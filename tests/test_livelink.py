@@ -240,3 +240,63 @@ def test_subframes_of_a_slower_timecode_give_the_capture_rate(tmp_path: Path):
     assert motion.fps == 60.0
     np.testing.assert_array_equal(motion.frames, np.arange(150))
     assert any("sub-frames" in w for w in warnings)
+
+
+def test_thousands_of_unknown_columns_are_counted_not_listed(tmp_path: Path, caplog):
+    extra = [f"Junk{i}" for i in range(9_937)]
+    path = tmp_path / "wide.csv"
+    path.write_text(
+        ",".join(["Timecode", "JawOpen", *extra]) + "\n" + ",".join(["1", "0.5"] + ["0"] * len(extra)) + "\n"
+    )
+    warnings: list[str] = []
+    livelink.read_csv(path, warnings_out=warnings)
+    (unknown,) = [w for w in warnings if "unknown column" in w]
+    assert "9,937 unknown column(s), e.g. Junk0, Junk1" in unknown and "Junk9, ..." in unknown
+    assert "Junk10," not in unknown and len(unknown) < 300
+    with caplog.at_level("WARNING", logger="ml_backend.formats.livelink"):
+        livelink.read_csv(path)
+    assert sum("unknown column" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_warnings_are_either_returned_or_logged_never_both(tmp_path: Path, caplog):
+    path = tmp_path / "take.csv"
+    path.write_text("Timecode,JawOpen\n00:00:00:01,0.1\n")
+    warnings: list[str] = []
+    with caplog.at_level("WARNING", logger="ml_backend.formats.livelink"):
+        livelink.read_csv(path, warnings_out=warnings)
+    assert warnings and not caplog.records
+    with caplog.at_level("WARNING", logger="ml_backend.formats.livelink"):
+        livelink.read_csv(path)
+    assert len(caplog.records) == len(warnings)
+
+
+def test_out_of_range_weights_are_clamped_and_counted(tmp_path: Path):
+    path = tmp_path / "take.csv"
+    rows = [
+        f"00:00:00:{i:02d},{jaw},{blink}"
+        for i, (jaw, blink) in enumerate([(-0.2, 0.5), (1.3, 1.0), (0.4, 1.05)])
+    ]
+    path.write_text("Timecode,JawOpen,EyeBlinkLeft\n" + "\n".join(rows) + "\n")
+    warnings: list[str] = []
+    motion = livelink.read_csv(path, fps=30, warnings_out=warnings)
+    np.testing.assert_allclose(motion.weights[:, list(motion.names).index("jawOpen")], [0.0, 1.0, 0.4])
+    np.testing.assert_allclose(motion.weights[:, list(motion.names).index("eyeBlinkLeft")], [0.5, 1.0, 1.0])
+    assert "3 value(s) outside 0..1 in take.csv were clamped" in "\n".join(warnings)
+    assert "-0.2..1.3" in "\n".join(warnings)
+    in_range = tmp_path / "fine.csv"
+    in_range.write_text("Timecode,JawOpen\n00:00:00:01,1\n00:00:00:02,0\n")
+    warnings.clear()
+    livelink.read_csv(in_range, fps=30, warnings_out=warnings)
+    assert not any("clamped" in w for w in warnings)
+
+
+def test_a_last_row_without_line_end_is_reported(tmp_path: Path):
+    path = tmp_path / "cut.csv"
+    path.write_text("Timecode,JawOpen\n00:00:00:01,0.1\n00:00:00:02,0.2")
+    warnings: list[str] = []
+    livelink.read_csv(path, fps=30, warnings_out=warnings)
+    assert any("row 3) has no line end" in w for w in warnings)
+    path.write_text("Timecode,JawOpen\r\n00:00:00:01,0.1\r\n")
+    warnings.clear()
+    livelink.read_csv(path, fps=30, warnings_out=warnings)
+    assert not any("line end" in w for w in warnings)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from damage import Damage, problem_with
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -220,24 +221,21 @@ FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCh
 
 
 def _load_bytes(data: bytes) -> None:
+    """M.load on ``data`` returns a Motion or raises a one-line error naming the file
+    (truncations and bit flips: test_damaged_inputs.py)."""
     path = _WORK / "fuzz.npz"
     path.write_bytes(data)
-    try:
-        assert isinstance(M.load(path), M.Motion)
-    except FormatError as error:
-        assert str(error)
+    damage = Damage("fuzz", 0, data)
+    problem = problem_with(
+        lambda: M.load(path), damage, path.name, lambda _d, result: isinstance(result, M.Motion)
+    )
+    assert problem is None, problem
 
 
 @FUZZ
 @given(st.binary(max_size=1024))
 def test_fuzz_random_bytes(data: bytes):
     _load_bytes(data)
-
-
-@FUZZ
-@given(st.integers(0, len(_GOOD) - 1))
-def test_fuzz_truncations(cut: int):
-    _load_bytes(_GOOD[:cut])
 
 
 @FUZZ

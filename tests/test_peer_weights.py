@@ -121,3 +121,28 @@ def test_the_expression_bench_adds_the_peer_row() -> None:
     assert row.mae["jawOpen"] == pytest.approx(0.3 / frames)  # the missed frame reads no expression
     with pytest.raises(InputError, match="frames of identity 8"):
         bench.add_peer(tracked, PeerWeights("p", NAMES, {identity_key(8): peer_rows[:2]}), "8")
+
+
+@pytest.mark.parametrize(
+    ("member", "value"),
+    [
+        ("version.npy", np.array("one")),
+        ("format.npy", np.array(3)),
+        ("names.npy", np.arange(4)),
+        ("keys.npy", np.array([[1, 2]])),
+        ("item_0.npy", np.zeros((2, 4), np.float64)),
+    ],
+)
+def test_members_of_the_wrong_kind_are_format_errors(tmp_path: Path, member: str, value: np.ndarray) -> None:
+    good = peer_weights.save(
+        PeerWeights("p", NAMES, {clip_key("a"): np.zeros((2, 4), np.float32)}), tmp_path / "g.npz"
+    )
+    bad = tmp_path / "odd.npz"
+    with zipfile.ZipFile(good) as source, zipfile.ZipFile(bad, "w") as target:
+        for name in source.namelist():
+            if name == member:
+                write_npy_member(target, name, value)
+            else:
+                target.writestr(name, source.read(name))
+    with pytest.raises(FormatError, match=r"odd\.npz"):
+        peer_weights.load(bad)

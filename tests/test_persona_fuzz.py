@@ -1,4 +1,8 @@
-"""Fuzzed persona loading: whatever the bytes, load() raises FormatError or returns a valid Persona."""
+"""Fuzzed persona loading: whatever the bytes, load() raises FormatError or returns a valid Persona.
+
+Truncations and bit flips of every format, personas included, are in test_damaged_inputs.py;
+here hypothesis mutates the persona's own structure (bytes, manifest fields, members).
+"""
 
 from __future__ import annotations
 
@@ -8,11 +12,11 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from damage import Damage, problem_with
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_persona import make_persona
 
-from ml_backend.errors import FormatError
 from ml_backend.formats import persona as P
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -30,26 +34,20 @@ json_values = st.recursive(
 
 
 def _load_bytes(data: bytes) -> None:
+    """P.load on ``data`` returns a Persona or raises a one-line error naming the file."""
     path = _WORK / "fuzz.persona"
     path.write_bytes(data)
-    try:
-        persona = P.load(path)
-    except FormatError as error:
-        assert str(error)
-    else:
-        assert isinstance(persona, P.Persona)
+    damage = Damage("fuzz", 0, data)
+    problem = problem_with(
+        lambda: P.load(path), damage, path.name, lambda _d, result: isinstance(result, P.Persona)
+    )
+    assert problem is None, problem
 
 
 @FUZZ
 @given(st.binary(max_size=2048))
 def test_random_bytes(data: bytes):
     _load_bytes(data)
-
-
-@FUZZ
-@given(st.integers(0, len(_GOOD) - 1))
-def test_truncations(cut: int):
-    _load_bytes(_GOOD[:cut])
 
 
 @FUZZ

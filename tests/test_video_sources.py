@@ -93,3 +93,22 @@ def test_background_consumer_keeps_order_and_reraises():
         for i in range(100):
             worker.submit(i)
         worker.close()
+
+
+@pytest.mark.parametrize("name", ["clip.mp4", "clip.mov", "photo.png", "noextension"])
+def test_an_empty_file_is_called_empty_not_unencodable(tmp_path, name):
+    path = tmp_path / name
+    path.write_bytes(b"")
+    with pytest.raises(InputError, match=r"is empty \(0 bytes\)") as info:
+        open_source(path)
+    assert "re-encode" not in str(info.value) and name in str(info.value)
+
+
+def test_an_empty_image_in_a_folder_is_reported_as_empty(tmp_path):
+    frame = np.full((20, 30, 3), 90, np.uint8)
+    cv2.imwrite(str(tmp_path / "0001.png"), frame)
+    (tmp_path / "0002.png").write_bytes(b"")
+    source = open_source(tmp_path)
+    frames = list(source.frames(parse_frame_spec("all")))
+    assert frames[1] == (1, None)
+    assert any("0002.png: the file is empty (0 bytes)" in w for w in source.warnings)

@@ -18,7 +18,8 @@ several open importers, e.g. the PyLiveLinkFace-based Blender add-ons)::
 
 Reading is tolerant: columns in any order and any letter case, the fractional
 timecode part optional, unknown columns ignored (reported), missing ARKit columns
-reported and left out of the motion, missing head columns read as zero.
+reported and left out of the motion, missing head columns read as zero, shape-key
+weights outside [0, 1] clamped (reported).  Timecodes: :mod:`.livelink_timecode`.
 """
 
 from __future__ import annotations
@@ -26,9 +27,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
-import math
 import os
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import BinaryIO
@@ -37,7 +36,8 @@ import numpy as np
 
 from ..errors import FacePersonaError, FormatError, InputError
 from ..model.arkit import ARKIT_52, LIVE_LINK_HEAD_EYE_CHANNELS, pascal_case
-from .motion import SH_COEFFS, Motion
+from .livelink_timecode import DEFAULT_FPS, STANDARD_RATES, format_timecode, frames_and_rate
+from .motion import SH_COEFFS, WEIGHT_MAX, WEIGHT_MIN, Motion
 from .npzio import atomic_write
 
 logger = logging.getLogger(__name__)
@@ -62,14 +62,34 @@ HEADER: tuple[str, ...] = (
 """The header :func:`write_csv` writes (63 columns; 61 channels)."""
 
 CHANNEL_COUNT = len(LIVE_LINK_BLENDSHAPES) + len(LIVE_LINK_HEAD_EYE_CHANNELS)
-DEFAULT_FPS = 60.0
-"""Live Link Face's default capture rate, assumed when a take is too short to infer it."""
 
-STANDARD_RATES = (24, 25, 30, 48, 50, 60, 72, 90, 100, 120)
-"""Timecode rates considered when inferring the fps of a take."""
+LISTED_NAMES = 10
+"""Longest list of column or channel names a warning spells out; more are counted, not listed."""
 
-_TIMECODE = re.compile(r"^\s*(\d{1,3}):(\d{1,2}):(\d{1,2})[:;](\d{1,3})(?:\.(\d+))?\s*$")
-_FRAME_NUMBER = re.compile(r"^\s*\d+\s*$")
+WEIGHT_LOW = 0.0
+WEIGHT_HIGH = 1.0
+"""Shape-key weights are clamped to [WEIGHT_LOW, WEIGHT_HIGH] on import (with a warning); values
+beyond Motion's [WEIGHT_MIN, WEIGHT_MAX] are refused as corrupt data."""
+
+__all__ = [
+    "CHANNEL_COUNT",
+    "DEFAULT_FPS",
+    "HEADER",
+    "LIVE_LINK_BLENDSHAPES",
+    "STANDARD_RATES",
+    "format_timecode",
+    "livelink_from_rotation",
+    "read_csv",
+    "rotation_from_livelink",
+    "write_csv",
+]
+
+
+def name_list(names: Sequence[str], limit: int = LISTED_NAMES) -> str:
+    """``names`` joined by commas, at most ``limit`` of them: ``"A, B, C"`` or ``"A, B, ... (9,937 in all)"``."""
+    if len(names) <= limit:
+        return ", ".join(names)
+    return f"{', '.join(names[:limit])}, ... ({len(names):,} in all)"
 
 
 def rotation_from_livelink(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
@@ -98,83 +118,8 @@ def _format_value(value: float) -> str:
     return "0" if text == "-0" else text
 
 
-def format_timecode(frame: int, rate: int) -> str:
-    """``frame`` (count since 00:00:00:00) at an integer timecode ``rate`` -> ``HH:MM:SS:FF.000``."""
-    seconds, ff = divmod(int(frame), rate)
-    minutes, ss = divmod(seconds, 60)
-    hh, mm = divmod(minutes, 60)
-    return f"{hh:02d}:{mm:02d}:{ss:02d}:{ff:02d}.000"
-
-
-def _parse_timecodes(cells: Sequence[str], label: str) -> tuple[np.ndarray, np.ndarray, bool]:
-    """-> (whole seconds (T,), frames-in-second + sub-frame (T,), is_plain_frame_number)."""
-    if all(_FRAME_NUMBER.match(c) for c in cells):
-        return np.zeros(len(cells)), np.array([float(c) for c in cells]), True
-    seconds = np.empty(len(cells))
-    frames = np.empty(len(cells))
-    for row, cell in enumerate(cells):
-        match = _TIMECODE.match(cell)
-        if not match:
-            raise FormatError(
-                f"{label}: row {row + 2}: timecode {cell!r} is not HH:MM:SS:FF[.fff]; fix the Timecode column"
-            )
-        hh, mm, ss, ff, frac = match.groups()
-        if int(mm) > 59 or int(ss) > 59:
-            raise FormatError(f"{label}: row {row + 2}: timecode {cell!r} has minutes/seconds above 59")
-        seconds[row] = (int(hh) * 60 + int(mm)) * 60 + int(ss)
-        frames[row] = int(ff) + (float("0." + frac) if frac else 0.0)
-    return seconds, frames, False
-
-
-def _infer_rate(seconds: np.ndarray, frames: np.ndarray, warnings: list[str]) -> float:
-    top = int(np.floor(frames.max())) if frames.size else 0
-    if len(np.unique(seconds)) < 2:
-        rate = (
-            DEFAULT_FPS if top < DEFAULT_FPS else float(next((r for r in STANDARD_RATES if r > top), top + 1))
-        )
-        warnings.append(
-            f"take spans less than one timecode second; assuming {rate:g} fps (pass fps= to override)"
-        )
-        return rate
-    candidates = [r for r in STANDARD_RATES if r > top]
-    return float(candidates[0]) if candidates else float(top + 1)
-
-
-def _strictly_increasing(values: np.ndarray) -> bool:
-    return bool(np.all(np.diff(values) > 0))
-
-
-def _frames_from_timecode(
-    seconds: np.ndarray, in_second: np.ndarray, rate: float, infer: bool, warnings: list[str]
-) -> tuple[np.ndarray, float]:
-    """Frame indices relative to the first row, and the capture rate.
-
-    Whole timecode frames are used first (sub-frames ignored, so writers that put other
-    things after the dot cannot shift frames).  When whole frames repeat, the timecode runs
-    slower than the capture and the sub-frames tell the rows apart: the capture rate is then
-    ``rate * m`` with ``m = round(1 / sub-frame step)`` (when inferring the rate).
-    """
-    timecode_rate = round(rate)
-    whole = seconds * timecode_rate + np.floor(in_second)
-    if _strictly_increasing(whole):
-        return (whole - whole[0]).astype(np.int64), rate
-    exact = seconds * timecode_rate + in_second
-    steps = np.diff(exact)
-    positive = steps[steps > 1e-6]
-    if infer and positive.size and np.any(in_second % 1.0 > 0):
-        multiplier = round(1.0 / float(np.median(positive)))
-        scaled = np.round((exact - exact[0]) * multiplier)
-        if multiplier >= 2 and _strictly_increasing(scaled):
-            warnings.append(
-                f"timecode runs at {timecode_rate} fps with sub-frames; reading the take as "
-                f"{timecode_rate * multiplier} fps (pass fps= to override)"
-            )
-            return scaled.astype(np.int64), float(timecode_rate * multiplier)
-    warnings.append("timecodes are not strictly increasing at this rate; frames numbered by row instead")
-    return np.arange(len(seconds), dtype=np.int64), rate
-
-
-def _read_rows(path: Path) -> list[list[str]]:
+def _read_rows(path: Path, warnings: list[str]) -> list[list[str]]:
+    """The CSV's non-blank rows; warns when the last row has no line end (the file may be cut short)."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as error:
@@ -187,15 +132,20 @@ def _read_rows(path: Path) -> list[list[str]]:
         raise FormatError(f"{path}: malformed CSV ({error})") from None
     if not rows:
         raise FormatError(f"{path}: the file is empty; expected a Live Link Face CSV with a header row")
+    if len(rows) > 1 and not text.endswith(("\n", "\r")):
+        warnings.append(
+            f"the last row (row {len(rows)}) has no line end, so the file may be cut short; check its "
+            "values or export the take again"
+        )
     return rows
 
 
 class _Table:
     """A Live Link CSV's cells: ``header``, ``body`` rows, lower-cased column index, checked shape."""
 
-    def __init__(self, target: Path) -> None:
+    def __init__(self, target: Path, warnings: list[str]) -> None:
         self.label = str(target)
-        rows = _read_rows(target)
+        rows = _read_rows(target, warnings)
         self.header = [cell.strip() for cell in rows[0]]
         self.body = rows[1:]
         if not self.body:
@@ -244,9 +194,27 @@ def _blendshapes(table: _Table, warnings: list[str]) -> tuple[list[str], np.ndar
     known |= {TIMECODE_COLUMN.lower(), COUNT_COLUMN.lower()}
     extra = [h for h in table.header if h.lower() not in known]
     if extra:
-        warnings.append(f"ignored {len(extra)} unknown column(s): {', '.join(extra)}")
+        warnings.append(f"ignored {len(extra):,} unknown column(s), e.g. {name_list(extra)}")
     weights = np.stack([table.column(n) for n in names], axis=1) if names else np.zeros((len(table.body), 0))
-    return names, weights
+    return names, _clamped(weights, table.label, warnings)
+
+
+def _clamped(weights: np.ndarray, label: str, warnings: list[str]) -> np.ndarray:
+    """``weights`` clamped to [WEIGHT_LOW, WEIGHT_HIGH], with a warning that counts the values moved.
+
+    Values beyond Motion's [WEIGHT_MIN, WEIGHT_MAX] are left for Motion to refuse as corrupt.
+    """
+    sane = (weights >= WEIGHT_MIN) & (weights <= WEIGHT_MAX)
+    outside = sane & ((weights < WEIGHT_LOW) | (weights > WEIGHT_HIGH))
+    count = int(outside.sum())
+    if not count:
+        return weights
+    low, high = float(weights[outside].min()), float(weights[outside].max())
+    warnings.append(
+        f"{count:,} value(s) outside {WEIGHT_LOW:g}..{WEIGHT_HIGH:g} in {Path(label).name} were clamped "
+        f"(they ranged over {low:.3g}..{high:.3g})"
+    )
+    return np.where(sane, np.clip(weights, WEIGHT_LOW, WEIGHT_HIGH), weights)
 
 
 def _head_and_eyes(table: _Table, warnings: list[str]) -> tuple[np.ndarray, np.ndarray | None]:
@@ -271,28 +239,6 @@ def _head_and_eyes(table: _Table, warnings: list[str]) -> tuple[np.ndarray, np.n
     return rotation, np.stack(eyes, axis=1)
 
 
-def _timing(table: _Table, fps: float | None, warnings: list[str]) -> tuple[np.ndarray, float]:
-    """Frame numbers ``(T,)`` from the timecodes and the capture rate (given or inferred)."""
-    seconds, in_second, plain = _parse_timecodes(
-        [row[table.columns["timecode"]] for row in table.body], table.label
-    )
-    if fps is not None:
-        if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and fps > 0):
-            raise InputError(f"fps must be a finite number > 0, got {fps!r}")
-        rate = float(fps)
-    elif plain:
-        rate = DEFAULT_FPS
-        warnings.append(f"Timecode holds plain frame numbers; assuming {rate:g} fps (pass fps= to override)")
-    else:
-        rate = _infer_rate(seconds, in_second, warnings)
-    if not plain and in_second.size and in_second.max() >= round(rate):
-        raise FormatError(
-            f"{table.label}: timecode frame {int(in_second.max())} does not exist at {rate:g} fps; "
-            "pass the take's real capture rate as fps"
-        )
-    return _frames_from_timecode(seconds, in_second, rate, fps is None, warnings)
-
-
 def read_csv(
     path: str | os.PathLike[str], fps: float | None = None, warnings_out: list[str] | None = None
 ) -> Motion:
@@ -300,26 +246,24 @@ def read_csv(
 
     ``fps``: capture rate; when None it is inferred from the timecodes (the smallest
     standard rate above the largest FF seen; 60 for takes under a second).  Warnings
-    (ignored/missing columns, assumptions) are logged and appended to ``warnings_out``.
-    The motion holds only the ARKit channels present, in ARKit order; ``frames`` count
-    from the first row's timecode; translation and SH are zero; ``eye_rotation`` is
-    filled when any eye column is present.
+    (ignored/missing columns, clamped weights, assumptions) are appended to ``warnings_out``
+    when it is given (the caller shows them), and logged otherwise, so each is shown once.
+    Shape-key weights are clamped to [0, 1].  The motion holds only the ARKit channels
+    present, in ARKit order; ``frames`` count from the first row's timecode; translation
+    and SH are zero; ``eye_rotation`` is filled when any eye column is present.
     """
     target = Path(path)
     if not target.is_file():
         raise InputError(f"Live Link CSV {target} does not exist; check the path")
     warnings: list[str] = []
-    table = _Table(target)
+    table = _Table(target, warnings)
     names, weights = _blendshapes(table, warnings)
     rotation, eye_rotation = _head_and_eyes(table, warnings)
-    frames, rate = _timing(table, fps, warnings)
-    for message in warnings:
-        logger.warning("%s: %s", table.label, message)
-    if warnings_out is not None:
-        warnings_out.extend(warnings)
+    cells = [row[table.columns[TIMECODE_COLUMN.lower()]] for row in table.body]
+    frames, rate = frames_and_rate(cells, table.label, fps, warnings)
     frame_count = len(table.body)
     try:
-        return Motion(
+        motion = Motion(
             names=tuple(names),
             weights=weights,
             rotation=rotation,
@@ -331,6 +275,12 @@ def read_csv(
         )
     except FacePersonaError as error:
         raise FormatError(f"{table.label}: invalid take: {error}") from None
+    if warnings_out is not None:
+        warnings_out.extend(warnings)
+    else:
+        for message in warnings:
+            logger.warning("%s: %s", table.label, message)
+    return motion
 
 
 def write_csv(motion: Motion, path: str | os.PathLike[str], start_frame: int = 0) -> list[str]:
@@ -359,7 +309,7 @@ def write_csv(motion: Motion, path: str | os.PathLike[str], start_frame: int = 0
             source[arkit] = index
     if dropped:
         warnings.append(
-            f"dropped {len(dropped)} channel(s) that are not ARKit blendshapes: {', '.join(dropped)}"
+            f"dropped {len(dropped):,} channel(s) that are not ARKit blendshapes: {name_list(dropped)}"
         )
     absent = [n for n in ARKIT_52 if n not in source]
     if absent:

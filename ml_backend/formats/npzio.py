@@ -16,6 +16,7 @@ import contextlib
 import io
 import os
 import tempfile
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Callable, Sequence
@@ -50,6 +51,8 @@ ZIP_READ_ERRORS: tuple[type[BaseException], ...] = (
     NotImplementedError,  # zipfile: unsupported compression method
     RuntimeError,  # zipfile: encrypted member (FacePersonaError is re-raised before this)
     UnicodeDecodeError,
+    SyntaxError,  # a damaged .npy header dict
+    tokenize.TokenError,  # numpy's fallback header filter on a damaged .npy header
 )
 """Exceptions a damaged zip/npy can raise from the standard library and numpy."""
 

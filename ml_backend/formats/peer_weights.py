@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError, InputError
+from ..errors import FacePersonaError, FormatError, InputError
 from .npzio import ZIP_READ_ERRORS, atomic_write, read_npy_member, write_npy_member
 
 PEER_FORMAT = "facepersona.peer_weights"
@@ -58,10 +58,12 @@ class PeerWeights:
 
 
 def identity_key(seed: int | str) -> str:
+    """The item key of the expression set's identity ``seed``."""
     return f"{IDENTITY_PREFIX}{seed}"
 
 
 def clip_key(stem: str) -> str:
+    """The item key of the real clip named ``stem``."""
     return f"{CLIP_PREFIX}{stem}"
 
 
@@ -82,6 +84,41 @@ def save(peer: PeerWeights, path: str | Path) -> Path:
     return atomic_write(path, write)
 
 
+def _text(archive: zipfile.ZipFile, key: str, label: str) -> str:
+    """The 0-d string member ``<key>.npy``."""
+    value = read_npy_member(archive, f"{key}.npy", None, (), label)
+    if value.dtype.kind != "U":
+        raise FormatError(
+            f"{label}: {key!r} is not a string; the file is damaged, rerun tools/peer_mediapipe.py"
+        )
+    return str(value)
+
+
+def _strings(archive: zipfile.ZipFile, key: str, label: str) -> list[str]:
+    """The 1-d string member ``<key>.npy``."""
+    values = read_npy_member(archive, f"{key}.npy", None, (None,), label)
+    if values.dtype.kind != "U" and values.size:
+        raise FormatError(
+            f"{label}: {key!r} is not a list of names; the file is damaged, rerun tools/peer_mediapipe.py"
+        )
+    return [str(v) for v in values]
+
+
+def _read(archive: zipfile.ZipFile, label: str) -> PeerWeights:
+    kind = _text(archive, "format", label)
+    version = read_npy_member(archive, "version.npy", None, (), label)
+    if kind != PEER_FORMAT or version.dtype.kind not in "iu" or int(version) != PEER_VERSION:
+        raise FormatError(f"{label}: expected {PEER_FORMAT} v{PEER_VERSION}, found {kind} v{version}")
+    source = _text(archive, "source", label)
+    names = tuple(_strings(archive, "names", label))
+    keys = _strings(archive, "keys", label)
+    items = {
+        key: read_npy_member(archive, f"item_{i}.npy", np.float32, (None, len(names)), label)
+        for i, key in enumerate(keys)
+    }
+    return PeerWeights(source, names, items)
+
+
 def load(path: str | Path) -> PeerWeights:
     """Read and validate a peer weights file (:class:`FormatError` names what is wrong)."""
     label = str(path)
@@ -91,16 +128,14 @@ def load(path: str | Path) -> PeerWeights:
         raise InputError(
             f"{label}: cannot read the peer weights ({error}); run tools/peer_mediapipe.py"
         ) from None
-    with archive:
-        kind = str(read_npy_member(archive, "format.npy", None, (), label))
-        version = int(read_npy_member(archive, "version.npy", None, (), label))
-        if kind != PEER_FORMAT or version != PEER_VERSION:
-            raise FormatError(f"{label}: expected {PEER_FORMAT} v{PEER_VERSION}, found {kind} v{version}")
-        source = str(read_npy_member(archive, "source.npy", None, (), label))
-        names = tuple(str(n) for n in read_npy_member(archive, "names.npy", None, (None,), label))
-        keys = [str(k) for k in read_npy_member(archive, "keys.npy", None, (None,), label)]
-        items = {
-            key: read_npy_member(archive, f"item_{i}.npy", np.float32, (None, len(names)), label)
-            for i, key in enumerate(keys)
-        }
-    return PeerWeights(source, names, items)
+    try:
+        with archive:
+            return _read(archive, label)
+    except FormatError:
+        raise
+    except FacePersonaError as error:
+        raise FormatError(f"{label}: invalid peer weights: {error}") from None
+    except ZIP_READ_ERRORS as error:
+        raise FormatError(
+            f"{label}: not readable peer weights ({type(error).__name__}: {error}); rerun tools/peer_mediapipe.py"
+        ) from None

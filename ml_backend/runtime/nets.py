@@ -99,7 +99,7 @@ def read_info(models_dir: Path | str = MODELS_DIR) -> NetsInfo:
         raise FormatError(
             f"{path} is missing: no ModelNet / TrackNet in {models_dir}; {EXPORT_HINT}"
         ) from error
-    except (OSError, json.JSONDecodeError) as error:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
         raise FormatError(f"{path} cannot be read ({error}); {EXPORT_HINT}") from error
     if not isinstance(data, dict) or data.get("format") != NETS_FORMAT or data.get("version") != NETS_VERSION:
         raise FormatError(f"{path}: expected {NETS_FORMAT} version {NETS_VERSION}; {EXPORT_HINT}")
@@ -123,7 +123,7 @@ def read_info(models_dir: Path | str = MODELS_DIR) -> NetsInfo:
             training=dict(data.get("training") or {}),
             landmark_lift=bool(config["dims"]["landmark_lift"]),
         )
-    except (KeyError, TypeError, ValueError, FormatError) as error:
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError, FormatError) as error:
         raise FormatError(f"{path}: missing or malformed field ({error}); {EXPORT_HINT}") from error
 
 

@@ -54,6 +54,15 @@ def _natural_key(path: Path) -> list[object]:
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
 
 
+def _check_not_empty(path: Path) -> None:
+    """Raise InputError when ``path`` is a 0-byte file (an interrupted copy or download)."""
+    if path.stat().st_size == 0:
+        raise InputError(
+            f"{path}: the file is empty (0 bytes); copy or export it again (an interrupted copy or "
+            "download leaves an empty file)"
+        )
+
+
 def _check_size(width: int, height: int, where: str) -> None:
     if width <= 0 or height <= 0:
         raise InputError(f"{where}: the frame has no pixels ({width} x {height})")
@@ -95,7 +104,10 @@ class FrameSource:
             path = self.files[index]
             raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
             if raw is None:
-                self.warn(f"{path}: cannot decode this image (frame {index}); it is marked as no face")
+                why = (
+                    "the file is empty (0 bytes)" if path.stat().st_size == 0 else "cannot decode this image"
+                )
+                self.warn(f"{path}: {why} (frame {index}); it is marked as no face")
                 yield index, None
                 continue
             _check_size(raw.shape[1], raw.shape[0], f"{path} (frame {index})")
@@ -163,6 +175,7 @@ def open_source(path: str | Path) -> FrameSource:
                 "point at a folder of frames, a video or an image"
             )
         return _image_source(path, files)
+    _check_not_empty(path)
     if path.suffix.lower() in IMAGE_EXTENSIONS:
         return _image_source(path, [path])
     return _video_source(path)
