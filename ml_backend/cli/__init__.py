@@ -29,6 +29,7 @@ VERB_MODULES: tuple[str, ...] = (
     "ml_backend.cli.demo",
     "ml_backend.cli.preview",
     "ml_backend.cli.bench",
+    "ml_backend.cli.clean",
 )
 """Modules that register verbs, in the order ``--help`` lists them."""
 

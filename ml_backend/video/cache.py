@@ -37,7 +37,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from ..formats.npzio import ZIP_READ_ERRORS
-from .crop_store import CROPS_NAME, JpegCrops, ParsingMaps
+from .crop_store import CROPS_NAME, JpegCrops, ParsingMaps, RemovedCrops
 
 ANALYSIS_FORMAT = "facepersona.analysis"
 ANALYSIS_VERSION = 3
@@ -111,7 +111,7 @@ class Analysis:
     face_extent: np.ndarray
     selected: np.ndarray
     crop_ends: np.ndarray
-    crops: JpegCrops
+    crops: JpegCrops | RemovedCrops
     parsing: ParsingMaps
     warnings: list[str] = field(default_factory=list)
 
@@ -287,7 +287,7 @@ def _load_streamed(data_dir: Path, name: str, count: int) -> np.ndarray:
     path = data_dir / f"{name}.npy"
     try:
         array = np.load(path, mmap_mode="r", allow_pickle=False)
-    except (OSError, ValueError) as error:
+    except ZIP_READ_ERRORS as error:
         raise FormatError(f"{path}: cannot read ({error}); {RERUN_HINT}") from error
     shape = (count, *item_shape)
     if array.shape != shape or array.dtype != dtype:
@@ -295,6 +295,22 @@ def _load_streamed(data_dir: Path, name: str, count: int) -> np.ndarray:
             f"{path}: shape {array.shape} {array.dtype}, expected {shape} {np.dtype(dtype)}; {RERUN_HINT}"
         )
     return np.array(array)
+
+
+def _check_manifest_fields(manifest: dict[str, Any], where: Path) -> None:
+    """The manifest fields the Analysis properties read: source fps and size, the mirrored flag."""
+    source, options = manifest["source"], manifest["options"]
+    size = source.get("size")
+    valid = (
+        isinstance(source.get("fps"), int | float)
+        and isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(v, int) and v > 0 for v in size)
+        and isinstance(options.get("mirrored"), bool)
+        and isinstance(manifest["frames"].get("analyzed"), int)
+    )
+    if not valid:
+        raise FormatError(f"{where}: source fps / size or options are malformed; {RERUN_HINT}")
 
 
 def _check_found_frames_finite(
@@ -338,7 +354,10 @@ def load_analysis(workdir: str | Path) -> Analysis:
     for key, kind in (("source", dict), ("options", dict), ("frames", dict), ("warnings", list)):
         if not isinstance(manifest.get(key), kind):
             raise FormatError(f"{manifest_path}: missing or malformed {key!r}; {RERUN_HINT}")
+    _check_manifest_fields(manifest, manifest_path)
     data_dir = workdir / data_dir_name(manifest, manifest_path)
+    if not data_dir.is_dir():
+        raise FormatError(f"{manifest_path}: its data folder {data_dir.name} is missing; {RERUN_HINT}")
     try:
         with np.load(data_dir / ARRAYS_NAME, allow_pickle=False) as data:
             arrays = {name: data[name] for name in ARRAY_SHAPES}
@@ -354,7 +373,13 @@ def load_analysis(workdir: str | Path) -> Analysis:
         raise FormatError(f"{manifest_path}: frame count disagrees with {ARRAYS_NAME}; {RERUN_HINT}")
     streamed = {name: _load_streamed(data_dir, name, count) for name in STREAMED}
     _check_found_frames_finite(arrays, streamed, data_dir)
-    crops = JpegCrops(data_dir / CROPS_NAME, streamed["crop_ends"])
+    if manifest.get("crops_removed"):
+        crops: JpegCrops | RemovedCrops = RemovedCrops(workdir, count)
+    else:
+        try:
+            crops = JpegCrops(data_dir / CROPS_NAME, streamed["crop_ends"])
+        except FormatError as error:
+            raise FormatError(f"{error}; {RERUN_HINT}") from None
     return Analysis(
         workdir=workdir,
         data_dir=data_dir,

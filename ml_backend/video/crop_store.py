@@ -20,7 +20,7 @@ from typing import BinaryIO
 import cv2
 import numpy as np
 
-from ..errors import FormatError
+from ..errors import FormatError, InputError
 from ..model.camera import CROP_SIZE
 from .parsing import parsing_map
 
@@ -100,12 +100,15 @@ class JpegCrops:
             # away from a job still reading this one.
             self._fd = os.open(path, os.O_RDONLY)
         except OSError as error:
-            raise FormatError(f"{path}: cannot read ({error.strerror}); the analysis is damaged") from None
+            raise FormatError(f"{path}: cannot read ({error.strerror})") from None
         size = os.fstat(self._fd).st_size
         if len(self.ends) and (size < self.ends[-1] or np.any(np.diff(self.ends) < 0) or self.ends[0] < 0):
             os.close(self._fd)
             self._fd = None
-            raise FormatError(f"{path}: shorter than its index says ({size} bytes); the analysis is damaged")
+            raise FormatError(
+                f"{path}: {size} bytes, shorter than crop_ends.npy beside it says ({int(self.ends[-1])}) "
+                "or that index is damaged"
+            )
         self.shape = (len(self.ends), *CROP_SHAPE)
 
     def __del__(self) -> None:
@@ -140,6 +143,36 @@ class JpegCrops:
     def astype(self, dtype: np.dtype | type) -> np.ndarray:
         """Every frame, decoded, as an array of ``dtype``."""
         return self[:].astype(dtype)
+
+
+class RemovedCrops:
+    """The crops of an analysis whose crops ``facepersona clean --crops`` removed: the shape is
+    known, reading any frame raises InputError with the fix."""
+
+    dtype = np.dtype(np.uint8)
+    ndim = 4
+
+    def __init__(self, workdir: Path, count: int) -> None:
+        self.workdir = workdir
+        self.shape = (count, *CROP_SHAPE)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _refuse(self) -> InputError:
+        return InputError(
+            f"{self.workdir}: its face crops were removed by `facepersona clean --crops`; run "
+            "`facepersona analyze` on the same input into this folder again to personalize or track"
+        )
+
+    def __getitem__(self, key: object) -> np.ndarray:
+        raise self._refuse()
+
+    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
+        raise self._refuse()
+
+    def astype(self, dtype: np.dtype | type) -> np.ndarray:
+        raise self._refuse()
 
 
 class ParsingMaps:

@@ -207,7 +207,8 @@ def analyze(
     }
     with workdir_lock(workdir, "analyze"):
         previous = cache.read_manifest(workdir)
-        if not force and previous is not None and previous.get("key") == key:
+        reusable = previous is not None and previous.get("key") == key and not previous.get("crops_removed")
+        if not force and reusable:
             try:
                 analysis = cache.load_analysis(workdir)
             except FormatError as error:

@@ -1,0 +1,51 @@
+"""``facepersona clean WORKDIR [--crops]``: what a work folder holds, and what a finished take can lose."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``clean`` verb."""
+    parser = subparsers.add_parser(
+        "clean",
+        help="show a work folder's size by part and remove what a finished take no longer needs",
+        description="Remove an interrupted analysis, superseded analyses and temporary files from WORKDIR "
+        "(with --crops also the face crops, the largest part; personalize and track then need the "
+        "analysis again).  --dry-run only prints the sizes.",
+    )
+    parser.add_argument("workdir", type=Path, help="work folder (facepersona analyze --out)")
+    parser.add_argument("--crops", action="store_true", help="also remove the analysis's face crops")
+    parser.add_argument(
+        "--dry-run", action="store_true", help="print the folder's size by part, remove nothing"
+    )
+    parser.set_defaults(func=run)
+
+
+def usage_line(usage: object) -> str:
+    """One line: the folder's total and its parts."""
+    from ..outputs import format_bytes
+
+    parts = ("analysis", "crops", "interrupted", "leftovers", "other")
+    shown = ", ".join(
+        f"{name} {format_bytes(getattr(usage, name))}" for name in parts if getattr(usage, name)
+    )
+    return f"{format_bytes(usage.total)} ({shown or 'empty'})"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``clean``; prints the sizes before and after."""
+    from ..errors import InputError
+    from ..video.clean import clean_workdir, folder_usage
+
+    if args.dry_run:
+        if not args.workdir.is_dir():
+            raise InputError(f"{args.workdir}: no such work folder")
+        print(f"{args.workdir}: {usage_line(folder_usage(args.workdir))}")
+        return 0
+    report = clean_workdir(args.workdir, crops=args.crops)
+    for path in report.removed:
+        print(f"removed {path}")
+    print(f"{args.workdir}: {usage_line(report.before)} -> {usage_line(report.after)}")
+    return 0
