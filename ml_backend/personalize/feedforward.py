@@ -32,6 +32,7 @@ from ..template import SKIN, Template
 from ..template import load as load_template
 from ..template.labels import MOUTH_INTERIOR
 from ..track.refine import refit_rigid
+from .doubts import frame_warnings, texture_warnings
 from .landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
 from .lift_calibration import RECALIBRATE_HINT, LiftCalibration
 from .lift_calibration import load as load_calibration
@@ -268,6 +269,10 @@ def personalize(
 
         bake_progress = sub_progress(progress, model_share, 1.0)
         persona = with_texture_from_frames(workdir, persona, size=texture_size, progress=bake_progress)
+        warnings = [*persona.metadata.get("warnings", []), *texture_warnings(persona.metadata["texture"])]
+        persona = replace(persona, metadata={**persona.metadata, "warnings": warnings})
+    for message in persona.metadata.get("warnings", []):
+        LOG.warning("%s", message)
     return persona
 
 
@@ -292,6 +297,7 @@ def _personalize_model(
         "frames_used": used,
         "software_version": __version__,
         "mirrored": analysis.mirrored,
+        "warnings": frame_warnings(analysis, positions),
     }
     progress(0.05, f"{len(used)} frames")
     if not has_nets(models_dir):
