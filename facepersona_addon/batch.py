@@ -7,7 +7,8 @@
   on the rig's shape keys (the input file is never overwritten).
 
 The engine's ``facepersona blend`` / ``facepersona retarget`` run this module in a
-Python that has bpy.
+Python that has bpy.  Each verb checks its ``--out`` can be written, with room for an estimate
+of the ``.blend``, before it builds anything; a problem is one line on stderr and exit 2.
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ from pathlib import Path
 import bpy
 
 EXIT_OK = 0
-EXIT_ERROR = 1
+EXIT_ERROR = 2
+"""Exit status of a problem the user can fix (as the engine's command line)."""
+EXIT_CANCELLED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,33 +63,55 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _check_out(out: Path, overwrite: bool, protected: Path | None = None) -> None:
+def _check_out(out: Path, overwrite: bool, estimate_bytes: int, protected: Path | None = None) -> None:
+    """Refuse to write over the rig or (without ``overwrite``) an existing file, and make sure
+    ``out`` can be written with room for ``estimate_bytes``; its folder is made when saving."""
     from ml_backend.errors import InputError
+    from ml_backend.outputs import check_output_file
 
     if protected is not None and out.resolve() == protected.resolve():
         raise InputError(f"--out {out} is the input rig file; write the result to another file")
     if out.exists() and not overwrite:
         raise InputError(f"{out} exists; pass --overwrite to replace it or pick another --out")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_output_file(out, estimate_bytes, create_folder=True)
 
 
 def _save(out: Path) -> None:
-    bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False, compress=True)
+    """Save the open file as ``out`` (compressed); raises InputError naming ``out`` if Blender cannot."""
+    from ml_backend.errors import InputError
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=str(out.resolve()), check_existing=False, compress=True)
+    except RuntimeError as error:
+        reason = " ".join(str(error).split())
+        raise InputError(
+            f"cannot write {out}: {reason}; check the folder is writable and has free space"
+        ) from None
+
+
+def _file_size(path: Path | None) -> int:
+    return path.stat().st_size if path is not None and path.is_file() else 0
+
+
+def _keyframes(motion: object | None) -> int:
+    return motion.num_frames * len(motion.names) if motion is not None else 0
 
 
 def run_blend(args: argparse.Namespace) -> list[str]:
     from ml_backend.formats import persona as persona_format
+    from ml_backend.outputs import blend_bytes
 
     from .animation import motion_io
     from .persona import build
 
-    _check_out(args.out, args.overwrite)
+    motion, warnings = motion_io.load_motion(str(args.motion)) if args.motion is not None else (None, [])
+    _check_out(args.out, args.overwrite, blend_bytes(_file_size(args.persona), _keyframes(motion)))
     bpy.ops.wm.read_homefile(use_empty=True)
     persona = persona_format.load(args.persona)
     obj = build.build_persona_object(bpy.context, persona, args.name)
     lines = [f"persona {obj.name}: {persona.num_vertices} vertices, {persona.num_blendshapes} shape keys"]
-    if args.motion is not None:
-        motion, warnings = motion_io.load_motion(str(args.motion))
+    if motion is not None:
         lines += warnings
         scene = bpy.context.scene
         scene.render.fps = round(motion.fps)
@@ -119,13 +144,15 @@ def _pick_rig(name: str | None) -> bpy.types.Object:
 
 def run_retarget(args: argparse.Namespace) -> list[str]:
     from ml_backend.errors import InputError
+    from ml_backend.outputs import blend_bytes
 
     from .animation import motion_io
 
-    _check_out(args.out, args.overwrite, protected=args.rig)
     if not args.rig.is_file():
         raise InputError(f"rig file {args.rig} does not exist")
     motion, warnings = motion_io.load_motion(str(args.motion))
+    estimate = blend_bytes(_file_size(args.rig), _keyframes(motion))
+    _check_out(args.out, args.overwrite, estimate, protected=args.rig)
     bpy.ops.wm.open_mainfile(filepath=str(args.rig.resolve()))
     rig = _pick_rig(args.object)
     applied = motion_io.apply_motion(
@@ -154,12 +181,13 @@ def _pick_mesh(name: str | None) -> bpy.types.Object:
 
 def run_generate_keys(args: argparse.Namespace) -> list[str]:
     from ml_backend.errors import InputError
+    from ml_backend.outputs import blend_bytes, check_output_file
 
     from .transfer import shape_keys_ops
 
-    _check_out(args.out, args.overwrite, protected=args.rig)
     if not args.rig.is_file():
         raise InputError(f"rig file {args.rig} does not exist")
+    _check_out(args.out, args.overwrite, blend_bytes(_file_size(args.rig)), protected=args.rig)
     shapes = shape_keys_ops.read_shapes(str(args.persona) if args.persona else "", "")
     bpy.ops.wm.open_mainfile(filepath=str(args.rig.resolve()))
     target = _pick_mesh(args.object)
@@ -167,6 +195,9 @@ def run_generate_keys(args: argparse.Namespace) -> list[str]:
         raise InputError(
             f"{target.name!r} is a {target.type.lower()}, not a mesh; pass --object with the head mesh"
         )
+    new_positions = len(shapes.names) * len(target.data.vertices)
+    estimate = blend_bytes(_file_size(args.rig), shape_key_vertices=new_positions)
+    check_output_file(args.out, estimate, create_folder=True)
     plan = shape_keys_ops.plan_keys(target, shapes, args.redetect)
     line, warnings = shape_keys_ops.write_keys(bpy.context, target, plan, plan.compute())
     _save(args.out)
@@ -177,15 +208,24 @@ VERBS = {"blend": run_blend, "retarget": run_retarget, "generate-keys": run_gene
 
 
 def main(argv: Sequence[str]) -> int:
-    """Run one batch verb; returns the process exit code."""
-    from ml_backend.errors import FacePersonaError
+    """Run one batch verb; returns the process exit code: 0, 2 for a problem the user can fix
+    (one line on stderr: the message, or the path and the fix of an ``OSError``), 130 when
+    interrupted."""
+    from ml_backend.errors import CancelledError, FacePersonaError
+    from ml_backend.outputs import describe_os_error
 
     args = build_parser().parse_args(list(argv))
     try:
         for line in VERBS[args.verb](args):
             print(line)
+    except (KeyboardInterrupt, CancelledError):
+        print(f"facepersona {args.verb}: cancelled; nothing was written", file=sys.stderr)
+        return EXIT_CANCELLED
     except FacePersonaError as error:
         print(f"facepersona {args.verb}: error: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as error:
+        print(f"facepersona {args.verb}: error: {describe_os_error(error)}", file=sys.stderr)
         return EXIT_ERROR
     return EXIT_OK
 

@@ -78,14 +78,14 @@ def test_blend_refuses_to_overwrite_and_reports_bad_persona(tmp_path) -> None:
     out = tmp_path / "exists.blend"
     out.write_bytes(b"artist data")
     persona_format.save(small_persona(), tmp_path / "p.fpersona")
-    assert run_in_blender("blend", ["--persona", str(tmp_path / "p.fpersona"), "--out", str(out)]) == 1
+    assert run_in_blender("blend", ["--persona", str(tmp_path / "p.fpersona"), "--out", str(out)]) == 2
     assert out.read_bytes() == b"artist data"
     (tmp_path / "bad.fpersona").write_bytes(b"not a zip")
     assert (
         run_in_blender(
             "blend", ["--persona", str(tmp_path / "bad.fpersona"), "--out", str(tmp_path / "x.blend")]
         )
-        == 1
+        == 2
     )
     assert not (tmp_path / "x.blend").exists()
 
@@ -123,7 +123,7 @@ def test_retarget_batch_writes_a_copy_of_the_rig(tmp_path) -> None:
         run_in_blender(
             "retarget", ["--motion", str(tmp_path / "m.npz"), "--rig", str(rig), "--out", str(rig)]
         )
-        == 1
+        == 2
     )
 
 
@@ -149,3 +149,23 @@ def test_cli_passes_options_first_to_the_blender_verbs(tmp_path, capfd) -> None:
     out = tmp_path / "cli.blend"
     assert cli.main(["blend", "--persona", str(tmp_path / "p.fpersona"), "--out", str(out)]) == 0
     assert out.is_file()
+
+
+def test_batch_child_refuses_an_unwritable_out_in_one_line(tmp_path) -> None:
+    """`python -m facepersona_addon.batch` (what `blender -c` runs): exit 2, one line, nothing built."""
+    motion_format.save(take(), tmp_path / "m.npz")
+    (tmp_path / "rig.blend").write_bytes(b"not read: the output is checked first")
+    out = "/sys/facepersona_test.blend"
+    result = subprocess.run(
+        [
+            *(sys.executable, "-m", "facepersona_addon.batch", "retarget"),
+            *("--motion", str(tmp_path / "m.npz"), "--rig", str(tmp_path / "rig.blend"), "--out", out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+    )
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("facepersona retarget: error: cannot write " + out)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..outputs import check_output_dir
 from ..progress import ProgressCallback, TerminalBar, sub_progress
 from ..video import SAMPLE_VIDEO
 from .preview import PANEL_PX, render_reconstruction, write_preview
@@ -40,6 +41,36 @@ SELECT_FRAMES = 16
 """Frames chosen for personalization (the issue's fine-tuning target: 16 frames)."""
 DEFAULT_FINETUNE_S = 150.0
 """Fine-tuning budget inside the demo's 10 minutes."""
+PERSONAS_WRITTEN = 4
+"""Persona files the demo writes: feed-forward, fine-tuned, the one it tracks with, the astronaut's."""
+BLENDS_WRITTEN = 3
+"""``.blend`` files the demo writes: the animated persona, the retargeted rig, the astronaut."""
+PREVIEW_COLUMNS = 3
+"""Panels side by side in the demo's preview: input, reconstruction, retargeted rig."""
+ASTRONAUT_PX = 512
+"""Side of the astronaut photo the demo writes and analyzes."""
+
+
+def demo_bytes(models_dir: Path, preview_step: int) -> int:
+    """Upper estimate of everything the demo writes into its folder (analyses, personas,
+    fine-tuned nets, motion, CSV, blends, rig frames and the preview)."""
+    from ..outputs import blend_bytes, livelink_csv_bytes, motion_bytes, persona_estimate, rgb_image_bytes
+    from ..personalize.finetune_output import nets_bytes
+    from ..template import load as load_template
+    from ..texture.persona_texture import DEFAULT_TEXTURE_SIZE
+    from ..video.pipeline import estimate_bytes
+    from ..video.sources import open_source
+    from .preview import preview_bytes
+
+    frames = open_source(SAMPLE_VIDEO).frame_count
+    channels = load_template().num_blendshapes
+    persona = persona_estimate(DEFAULT_TEXTURE_SIZE)
+    shown = -(-frames // max(1, preview_step))
+    analyses = estimate_bytes(frames) + estimate_bytes(1) + rgb_image_bytes(ASTRONAUT_PX, ASTRONAUT_PX)
+    tracked = motion_bytes(frames, channels) + livelink_csv_bytes(frames)
+    blends = BLENDS_WRITTEN * blend_bytes(persona, frames * channels)
+    preview = preview_bytes(shown, PREVIEW_COLUMNS) + shown * rgb_image_bytes(PANEL_PX, PANEL_PX)
+    return analyses + PERSONAS_WRITTEN * persona + nets_bytes(models_dir) + tracked + blends + preview
 
 
 def _say(lines: list[str], text: str) -> None:
@@ -226,7 +257,7 @@ def run_demo(
         raise InputError(
             f"the sample video {SAMPLE_VIDEO} is missing; make it with `python tools/make_sample_video.py`"
         )
-    out = Path(out)
+    out = check_output_dir(out, demo_bytes(models_dir, preview_step))
     out.mkdir(parents=True, exist_ok=True)
     log = _Log()
     begin = time.monotonic()

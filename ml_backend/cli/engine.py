@@ -14,6 +14,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+from .. import outputs
 from ..errors import InputError
 from ..progress import JsonLinesProgress, ProgressCallback, TerminalBar
 
@@ -196,7 +197,11 @@ def run_personalize(args: argparse.Namespace) -> int:
     from ..formats import persona as persona_format
     from ..formats.persona import PERSONA_NAME
     from ..personalize.feedforward import personalize
+    from ..video.cli import analysis_frames
 
+    estimate = outputs.persona_estimate(args.texture_size)
+    analyzed = analysis_frames(args.workdir) is not None
+    out = outputs.check_workdir_output(args.workdir, args.out, PERSONA_NAME, estimate, analyzed)
     progress = progress_for(args, "personalize")
     result = personalize(
         args.workdir,
@@ -207,7 +212,6 @@ def run_personalize(args: argparse.Namespace) -> int:
         texture=args.texture,
         texture_size=args.texture_size,
     )
-    out = args.out or args.workdir / PERSONA_NAME
     persona_format.save(result, out)
     frames = list(result.metadata["frames_used"])
     emit_result(
@@ -263,11 +267,11 @@ def run_track(args: argparse.Namespace) -> int:
         threads=args.threads,
     )
     persona = load_persona(args.persona) if args.persona else None
+    out = check_track_outputs(args, persona)
     with cancel_on_signals() as cancel:
         motion, report = track_with_report(
             args.workdir, persona, options, progress_for(args, "track"), cancel
         )
-    out = args.out or args.workdir / MOTION_NAME
     motion_format.save(motion, out)
     payload: dict[str, object] = {
         "motion": str(out),
@@ -290,23 +294,44 @@ def run_track(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_track_outputs(args: argparse.Namespace, persona: object | None) -> Path:
+    """The motion path ``track`` writes; it and ``--csv`` checked writable with room first."""
+    from ..template import load as load_template
+    from ..video.cli import analysis_frames
+
+    frames = analysis_frames(args.workdir)
+    channels = len(persona.blendshape_names) if persona is not None else load_template().num_blendshapes
+    estimate = outputs.motion_bytes(frames or 0, channels)
+    out = outputs.check_workdir_output(args.workdir, args.out, MOTION_NAME, estimate, frames is not None)
+    if args.csv:
+        outputs.check_output_file(args.csv, outputs.livelink_csv_bytes(frames or 0))
+    return out
+
+
 def run_export(args: argparse.Namespace) -> int:
+    from ..formats.persona import load as load_persona
+
     if not ((args.motion and args.csv) or (args.persona and args.obj)):
         raise InputError("give --motion with --csv, and/or --persona with --obj")
     if bool(args.motion) != bool(args.csv) or bool(args.persona) != bool(args.obj):
         raise InputError("--motion needs --csv and --persona needs --obj (and the other way round)")
+    motion = load_arkit_motion(args.motion) if args.motion else None
+    persona = load_persona(args.persona) if args.persona else None
+    if motion is not None:
+        outputs.check_output_file(args.csv, outputs.livelink_csv_bytes(motion.num_frames))
+    if persona is not None:
+        check_obj_outputs(persona, args.obj, args.blendshapes)
     lines: list[str] = []
-    if args.motion:
-        lines += export_csv(args.motion, args.csv, args.start_frame)
-    if args.persona:
-        lines += export_obj(args.persona, args.obj, args.blendshapes)
+    if motion is not None:
+        lines += export_csv(motion, args.csv, args.start_frame)
+    if persona is not None:
+        lines += export_obj(persona, args.persona.name, args.obj, args.blendshapes)
     print("\n".join(lines))
     return 0
 
 
-def export_csv(motion_path: Path, csv_path: Path, start_frame: int = 0) -> list[str]:
-    """Motion file -> Live Link Face CSV; raises when no channel is an ARKit name."""
-    from ..formats import livelink
+def load_arkit_motion(motion_path: Path) -> object:
+    """The motion at ``motion_path``; raises when none of its channels is an ARKit name."""
     from ..formats.motion import load as load_motion
     from ..model.arkit import ARKIT_52
 
@@ -317,26 +342,49 @@ def export_csv(motion_path: Path, csv_path: Path, start_frame: int = 0) -> list[
             f"{motion_path}: none of its {len(motion.names)} channels ({', '.join(motion.names[:5])}...) is an "
             "ARKit blendshape name, so a Live Link CSV would be empty; retarget or rename the channels first"
         )
+    return motion
+
+
+def export_csv(motion: object, csv_path: Path, start_frame: int = 0) -> list[str]:
+    """A loaded motion -> Live Link Face CSV at ``csv_path``; returns the lines to print."""
+    from ..formats import livelink
+
     warnings = livelink.write_csv(motion, csv_path, start_frame=start_frame)
     return [f"wrote {csv_path} ({motion.num_frames} frames)", *(f"  warning: {w}" for w in warnings)]
 
 
-def export_obj(persona_path: Path, obj_path: Path, blendshapes: bool) -> list[str]:
-    """Persona -> neutral OBJ + static albedo PNG (+ one OBJ per blendshape)."""
+def blendshape_folder(obj_path: Path) -> Path:
+    """Where ``export-motion --blendshapes`` writes one OBJ per blendshape: ``<obj stem>_blendshapes``."""
+    folder = obj_path.with_suffix("")
+    return folder.parent / f"{folder.name}_blendshapes"
+
+
+def check_obj_outputs(persona: object, obj_path: Path, blendshapes: bool) -> None:
+    """The OBJ, its albedo PNG and (with ``blendshapes``) the blendshape folder checked writable with room."""
+    one_obj = outputs.obj_bytes(persona.num_vertices, len(persona.faces))
+    shapes = one_obj * persona.num_blendshapes if blendshapes else 0
+    size = int(persona.albedo.shape[0])
+    outputs.check_output_file(
+        obj_path, one_obj + outputs.rgb_image_bytes(size, size) + shapes, create_folder=True
+    )
+    if blendshapes:
+        outputs.check_output_dir(blendshape_folder(obj_path), shapes)
+
+
+def export_obj(persona: object, source_name: str, obj_path: Path, blendshapes: bool) -> list[str]:
+    """A loaded persona -> neutral OBJ + static albedo PNG (+ one OBJ per blendshape)."""
     import cv2
     import numpy as np
 
-    from ..formats.persona import load as load_persona
     from ..template.obj import write_obj
     from ..video.cache import write_json_atomic
 
-    persona = load_persona(persona_path)
     write_obj(
         obj_path,
         persona.neutral,
         persona.uv,
         persona.faces,
-        comment=f"FacePersona neutral of {persona_path.name}",
+        comment=f"FacePersona neutral of {source_name}",
     )
     png = obj_path.with_suffix(".albedo.png")
     bgr = cv2.cvtColor((np.clip(persona.albedo, 0, 1) * 255 + 0.5).astype(np.uint8), cv2.COLOR_RGB2BGR)
@@ -346,8 +394,7 @@ def export_obj(persona_path: Path, obj_path: Path, blendshapes: bool) -> list[st
     tmp.replace(png)
     lines = [f"wrote {obj_path} and {png}"]
     if blendshapes:
-        folder = obj_path.with_suffix("")
-        folder = folder.parent / f"{folder.name}_blendshapes"
+        folder = blendshape_folder(obj_path)
         for name, shape in zip(persona.blendshape_names, persona.blendshapes, strict=True):
             write_obj(folder / f"{name}.obj", shape, persona.uv, persona.faces, comment=name)
         write_json_atomic(folder / "names.json", {"blendshapes": list(persona.blendshape_names)})

@@ -44,6 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..personalize.finetune_output import check_outputs
+
+    check_outputs(args.out, args.models)  # before torch is imported and the nets are built
     from ..errors import CancelledError
     from ..personalize.finetune import FinetuneOptions, finetune
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..outputs import check_output_file
 
 LANDMARK_COLOR = (80, 230, 120)
 """RGB of the drawn landmarks."""
@@ -28,8 +29,13 @@ SHOWN_CHANNELS = 3
 MOTION_NAME = "motion.npz"
 PANEL_PX = 320
 """Side of each preview panel, px."""
+PREVIEW_LABELS = ("input + tracked landmarks", "persona")
+"""The columns of ``facepersona preview``, left to right."""
 BACKGROUND = 0.33
 """Gray of the reconstruction panel's background."""
+PREVIEW_BYTES_PER_PANEL = 20_000
+"""Upper estimate of one encoded panel of one preview frame (mp4v; about 8.5 KB measured on the
+test footage, doubled for busier frames), for the free-space check."""
 
 
 def _motion_for(workdir: Path, persona: Any, motion_path: Path | None) -> Any:
@@ -151,6 +157,8 @@ def write_tracking_preview(
     if step < 1:
         raise InputError(f"--step must be at least 1, got {step}")
     analysis = load_analysis(workdir)
+    shown = -(-len(analysis.frame_indices) // step)
+    check_output_file(out, preview_bytes(shown, len(PREVIEW_LABELS)), create_folder=True)
     persona_path = workdir / PERSONA_NAME
     persona = load_persona(persona_path) if persona_path.exists() else personalize(workdir)
     motion = _motion_for(workdir, persona, motion_path)
@@ -170,7 +178,12 @@ def write_tracking_preview(
     flags = motion_flags(analysis, motion)
     inputs = [flagged(p, flags.get(int(motion.frames[r]), ())) for p, r in zip(inputs, rows, strict=True)]
     out.parent.mkdir(parents=True, exist_ok=True)
-    return write_preview(out, [inputs, renders], ["input + tracked landmarks", "persona"], motion.fps / step)
+    return write_preview(out, [inputs, renders], list(PREVIEW_LABELS), motion.fps / step)
+
+
+def preview_bytes(frames: int, columns: int) -> int:
+    """Upper estimate of a preview mp4 of ``frames`` frames of ``columns`` panels side by side."""
+    return frames * columns * PREVIEW_BYTES_PER_PANEL
 
 
 def render_reconstruction(persona: Any, motion: Any, indices: np.ndarray, size: int) -> list[np.ndarray]:
@@ -214,7 +227,10 @@ def write_preview(path: Path, columns: list[list[np.ndarray]], labels: list[str]
     tmp = path.with_name(path.stem + ".tmp.mp4")
     writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, PANEL_PX))
     if not writer.isOpened():
-        raise InputError("OpenCV cannot write mp4v video here; the preview frames could not be encoded")
+        check_output_file(path)  # a folder that cannot be written is named as such, not as the codec
+        raise InputError(
+            f"OpenCV cannot encode mp4v video into {tmp}; the preview frames could not be encoded"
+        )
     for t in range(count):
         row = np.hstack([column[t] for column in columns])
         bgr = cv2.cvtColor(row, cv2.COLOR_RGB2BGR)

@@ -17,11 +17,39 @@ from typing import Any
 
 import numpy as np
 
+from ..outputs import FILE_OVERHEAD_BYTES, check_output_dir, file_bytes, persona_estimate
 from ..progress import check_cancel
 
 PERSONA_FILE = "persona.persona"
 MODELS_SUBDIR = "models"
 REPORT_FILE = "finetune_report.json"
+NETS_FALLBACK_BYTES = 22_000_000
+"""Size of the exported ModelNet + TrackNet ONNX when the nets started from cannot be measured
+(the shipped nets are about 21.5 MB)."""
+
+
+def nets_bytes(models_dir: str | Path) -> int:
+    """Size of the ModelNet and TrackNet ONNX files in ``models_dir`` (the fine-tuned ones have
+    the same layers), or :data:`NETS_FALLBACK_BYTES` where they cannot be read."""
+    from ..runtime.nets import DECODER_KEY, ENCODER_KEY, METADATA_FILE, TRACKNET_KEY
+
+    folder = Path(models_dir)
+    try:
+        files = json.loads((folder / METADATA_FILE).read_text())["files"]
+        names = [files[key]["file"] for key in (ENCODER_KEY, DECODER_KEY, TRACKNET_KEY)]
+    except (OSError, ValueError, KeyError, TypeError):
+        return NETS_FALLBACK_BYTES
+    measured = file_bytes(*(folder / str(name) for name in names))
+    return measured or NETS_FALLBACK_BYTES
+
+
+def check_outputs(out_dir: str | Path, models_dir: str | Path) -> Path:
+    """``out_dir`` checked writable (it may not exist yet) with room for the fine-tuned nets (as
+    large as those in ``models_dir``), the persona and the report; raises InputError."""
+    from ..texture.persona_texture import DEFAULT_TEXTURE_SIZE
+
+    estimate = nets_bytes(models_dir) + persona_estimate(DEFAULT_TEXTURE_SIZE) + FILE_OVERHEAD_BYTES
+    return check_output_dir(out_dir, estimate)
 
 
 @dataclass

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ..progress import JsonLinesProgress, TerminalBar
 from ..runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
@@ -67,10 +68,45 @@ def _parse_select(text: str) -> int | list[int]:
         ) from None
 
 
+def analysis_frames(workdir: str | Path) -> int | None:
+    """Frames analyzed in ``workdir`` (from its manifest), or None without a readable analysis."""
+    from .cache import read_manifest
+
+    manifest = read_manifest(Path(workdir))
+    try:
+        return int(manifest["frames"]["analyzed"]) if manifest else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def check_workdir(input_path: str, workdir: str, frames: str, force: bool) -> None:
+    """``workdir`` checked writable, with room for an analysis of the frames ``frames`` selects.
+
+    A work folder that already holds an analysis is only checked writable unless ``force``: a
+    rerun with the same input reuses it, and ``analyze`` checks the room itself when it must
+    analyze again.  An input that cannot be opened is left for ``analyze`` to report.
+    """
+    from ..errors import InputError
+    from ..outputs import check_output_dir
+    from .frames import parse_frame_spec
+    from .pipeline import estimate_bytes
+    from .sources import open_source
+
+    estimate = 0
+    if force or analysis_frames(workdir) is None:
+        try:
+            count = len(parse_frame_spec(frames).indices(open_source(input_path).frame_count))
+        except InputError:
+            count = 0
+        estimate = estimate_bytes(count)
+    check_output_dir(workdir, estimate)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``analyze``; prints a summary and the warnings; returns the exit code."""
     from .pipeline import analyze
 
+    check_workdir(args.input, args.out, args.frames, args.force)
     progress = JsonLinesProgress() if args.progress_json else TerminalBar("analyze")
     analysis = analyze(
         args.input,
