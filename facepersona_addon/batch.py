@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     blend.add_argument("--out", required=True, type=Path, help="the .blend to write")
     blend.add_argument("--name", default="Persona", help="object name (default: Persona)")
     blend.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    _add_timeline_argument(blend)
 
     retarget = verbs.add_parser("retarget", help="retarget a motion onto a rig's shape keys, as a new action")
     retarget.add_argument(
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     retarget.add_argument("--action", default="FacePersonaRetarget", help="name of the new action")
     retarget.add_argument("--out", required=True, type=Path, help="the .blend to write (never the rig file)")
     retarget.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    _add_timeline_argument(retarget)
     keys = verbs.add_parser(
         "generate-keys", help="give a head mesh the persona's ARKit shape keys (deformation transfer)"
     )
@@ -98,6 +100,16 @@ def _keyframes(motion: object | None) -> int:
     return motion.num_frames * len(motion.names) if motion is not None else 0
 
 
+def _add_timeline_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--timeline",
+        choices=("MATCH_SCENE", "RESAMPLE"),
+        help="fit the take to the timeline: set the scene to the clip's rate and length (MATCH_SCENE), "
+        "or resample the take to the scene's rate (RESAMPLE); default: the file's own setting "
+        "(MATCH_SCENE in a new scene)",
+    )
+
+
 def run_blend(args: argparse.Namespace) -> list[str]:
     from ml_backend.formats import persona as persona_format
     from ml_backend.outputs import blend_bytes
@@ -113,12 +125,12 @@ def run_blend(args: argparse.Namespace) -> list[str]:
     lines = [f"persona {obj.name}: {persona.num_vertices} vertices, {persona.num_blendshapes} shape keys"]
     if motion is not None:
         lines += warnings
-        scene = bpy.context.scene
-        scene.render.fps = round(motion.fps)
-        scene.frame_start = 1
-        scene.frame_end = motion.num_frames
-        applied = motion_io.apply_motion(bpy.context, obj, motion, f"{obj.name}Motion")
+        bpy.context.scene.frame_start = 1
+        applied = motion_io.apply_motion(
+            bpy.context, obj, motion, f"{obj.name}Motion", timeline_fit=args.timeline
+        )
         lines += [f"action {applied.shape_action}: {motion.num_frames} frames", applied.report]
+        lines += [applied.timeline] if applied.timeline else []
     _save(args.out)
     lines.append(f"wrote {args.out}")
     return lines
@@ -163,9 +175,17 @@ def run_retarget(args: argparse.Namespace) -> list[str]:
         preset=str(args.preset) if args.preset else None,
         head_bone=args.head_bone,
         head=not args.no_head,
+        timeline_fit=args.timeline,
     )
     _save(args.out)
-    return [*warnings, applied.report, f"action {applied.shape_action} on {rig.name}", f"wrote {args.out}"]
+    timeline = [applied.timeline] if applied.timeline else []
+    return [
+        *warnings,
+        applied.report,
+        *timeline,
+        f"action {applied.shape_action} on {rig.name}",
+        f"wrote {args.out}",
+    ]
 
 
 def _pick_mesh(name: str | None) -> bpy.types.Object:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -72,6 +73,32 @@ def test_blend_writes_persona_with_material_and_animation(tmp_path) -> None:
     assert lines[1] == "PersonaMotion 1"
     col = ARKIT_52.index("jawOpen")
     assert float(lines[2]) == pytest.approx(take().weights[11, col], abs=1e-4)
+
+
+@pytest.mark.parametrize(("fit", "scene", "last_key"), [(None, "25 1 24", 24), ("RESAMPLE", "24 1 250", 23)])
+def test_blend_fits_a_25_fps_take_to_the_timeline(tmp_path, fit, scene, last_key) -> None:
+    """24 frames at 25 fps in a new 24 fps scene (frames 1-250): by default the scene takes the
+    clip's rate and length; resampled, 0.92 s at 24 fps ends on frame 1 + 22.08 -> 23."""
+    persona_format.save(small_persona(), tmp_path / "p.fpersona")
+    motion_format.save(dataclasses.replace(take(24), fps=25.0), tmp_path / "m.npz")
+    out = tmp_path / "out.blend"
+    arguments = [
+        "--persona",
+        str(tmp_path / "p.fpersona"),
+        "--motion",
+        str(tmp_path / "m.npz"),
+        "--out",
+        str(out),
+    ]
+    assert run_in_blender("blend", arguments + (["--timeline", fit] if fit else [])) == 0
+    printed = inspect(
+        str(out),
+        "s = bpy.context.scene; k = bpy.data.objects['Persona'].data.shape_keys; a = k.animation_data.action\n"
+        "f = a.layers[0].strips[0].channelbag(k.animation_data.action_slot).fcurves[0]\n"
+        "xs = [p.co[0] for p in f.keyframe_points]\n"
+        "print(s.render.fps, s.frame_start, s.frame_end, all(x == int(x) for x in xs), int(xs[-1]))",
+    )
+    assert printed.strip().splitlines()[-1] == f"{scene} True {last_key}"
 
 
 def test_blend_refuses_to_overwrite_and_reports_bad_persona(tmp_path) -> None:
