@@ -28,7 +28,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ml_backend.cli.clean import usage_line  # noqa: E402
 from ml_backend.outputs import format_bytes  # noqa: E402
 from ml_backend.video import load_analysis  # noqa: E402
 from ml_backend.video.clean import folder_usage  # noqa: E402
@@ -141,11 +140,11 @@ def main() -> None:
         shutil.rmtree(folder, ignore_errors=True)
     rows = []
     seconds, peak, code = timed(["analyze", str(clip), "--out", str(work)])
-    rows.append(("analyze", seconds, peak, code, usage_line(folder_usage(work))))
+    rows.append(("analyze", seconds, peak, code, folder_usage(work).describe()))
     seconds, peak, code = timed(["personalize", str(work)])
-    rows.append(("personalize", seconds, peak, code, usage_line(folder_usage(work))))
+    rows.append(("personalize", seconds, peak, code, folder_usage(work).describe()))
     seconds, peak, code = timed(["track", str(work), "--csv", str(work / "take.csv")])
-    rows.append(("track", seconds, peak, code, usage_line(folder_usage(work))))
+    rows.append(("track", seconds, peak, code, folder_usage(work).describe()))
     blend = ["blend", "--persona", str(work / "persona.persona"), "--motion", str(work / "motion.npz")]
     seconds, peak, code = timed([*blend, "--out", str(args.out / "take.blend")])
     blend_size = (args.out / "take.blend").stat().st_size if (args.out / "take.blend").exists() else 0
@@ -159,7 +158,7 @@ def main() -> None:
             time.perf_counter() - start,
             0,
             0,
-            usage_line(folder_usage(resumed)),
+            folder_usage(resumed).describe(),
         )
     )
     print(f"\n{args.minutes:g}-minute take: {frames} frames at {fps:g} fps from {args.input.name}\n")

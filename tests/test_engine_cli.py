@@ -195,3 +195,26 @@ def test_inference_modules_do_not_import_torch() -> None:
         "assert 'onnx' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_export_motion_prints_each_csv_warning_once(tmp_path) -> None:
+    """In a process of its own, so the log's handler on stderr is the command's, not pytest's."""
+    import subprocess
+    import sys
+
+    names = ("jawOpen", *(f"Custom{i}" for i in range(30)))
+    motion = motion_format.Motion(
+        names=names,
+        weights=np.zeros((3, len(names))),
+        rotation=np.zeros((3, 3)),
+        translation=np.zeros((3, 3)),
+        sh=np.zeros((3, 27)),
+        fps=30.0,
+    )
+    path = motion_format.save(motion, tmp_path / "m.npz")
+    command = [sys.executable, "-m", "ml_backend.cli", "export-motion", "--motion", str(path)]
+    result = subprocess.run([*command, "--csv", str(tmp_path / "m.csv")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    printed = result.stdout + result.stderr
+    assert printed.count("not ARKit blendshapes") == 1, printed
+    assert "Custom29" not in printed and "30 channel(s)" in printed

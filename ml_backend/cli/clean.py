@@ -23,17 +23,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def usage_line(usage: object) -> str:
-    """One line: the folder's total and its parts."""
-    from ..outputs import format_bytes
-
-    parts = ("analysis", "crops", "interrupted", "leftovers", "other")
-    shown = ", ".join(
-        f"{name} {format_bytes(getattr(usage, name))}" for name in parts if getattr(usage, name)
-    )
-    return f"{format_bytes(usage.total)} ({shown or 'empty'})"
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``clean``; prints the sizes before and after."""
     from ..errors import InputError
@@ -42,10 +31,10 @@ def run(args: argparse.Namespace) -> int:
     if args.dry_run:
         if not args.workdir.is_dir():
             raise InputError(f"{args.workdir}: no such work folder")
-        print(f"{args.workdir}: {usage_line(folder_usage(args.workdir))}")
+        print(f"{args.workdir}: {folder_usage(args.workdir).describe()}")
         return 0
     report = clean_workdir(args.workdir, crops=args.crops)
     for path in report.removed:
         print(f"removed {path}")
-    print(f"{args.workdir}: {usage_line(report.before)} -> {usage_line(report.after)}")
+    print(f"{args.workdir}: {report.before.describe()} -> {report.after.describe()}")
     return 0

@@ -172,7 +172,8 @@ def _track(
     log.times["track_ms_per_frame"] = round(1000 * log.times["track_s"] / motion.num_frames, 1)
     motion_path = motion_format.save(motion, out / "motion.npz")
     csv_path = out / "motion_livelink.csv"
-    livelink.write_csv(motion, csv_path)
+    for warning in livelink.write_csv(motion, csv_path):
+        log.say(f"warning: {csv_path.name}: {warning}")
     log.files.update(motion=str(motion_path), livelink_csv=str(csv_path))
     log.nme = float(report.nme_source.mean())
     log.say(

@@ -290,6 +290,8 @@ def run_track(args: argparse.Namespace) -> int:
     )
     for note in report.notes:
         text += f"\n  note: {note}"
+    for warning in payload.get("warnings", []):
+        text += f"\n  warning: {warning}"
     emit_result(args, payload, text)
     return 0
 

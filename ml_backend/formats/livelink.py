@@ -284,7 +284,8 @@ def read_csv(
 
 
 def write_csv(motion: Motion, path: str | os.PathLike[str], start_frame: int = 0) -> list[str]:
-    """Write ``motion`` as a Live Link Face CSV (atomically); returns the warnings.
+    """Write ``motion`` as a Live Link Face CSV (atomically); returns the warnings (the caller
+    shows them; they are not logged here, so each is printed once).
 
     Channels are matched to ARKit names ignoring case (``EyeBlinkLeft`` = ``eyeBlinkLeft``);
     others are dropped (listed in the warnings), absent ARKit channels are written as 0.
@@ -349,6 +350,4 @@ def write_csv(motion: Motion, path: str | os.PathLike[str], start_frame: int = 0
         handle.write(payload)
 
     atomic_write(path, write)
-    for message in warnings:
-        logger.warning("%s: %s", path, message)
     return warnings

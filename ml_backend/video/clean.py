@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+from ..outputs import format_bytes
 from . import cache
 from .building import LEGACY_FILES, remove_unreferenced
 from .crop_store import CROPS_NAME
@@ -41,6 +42,12 @@ class FolderUsage:
     @property
     def total(self) -> int:
         return self.analysis + self.crops + self.interrupted + self.leftovers + self.other
+
+    def describe(self) -> str:
+        """One line: the total and its non-empty parts, e.g. ``1.9 MB (analysis 0.9 MB, crops 1.0 MB)``."""
+        parts = ("analysis", "crops", "interrupted", "leftovers", "other")
+        shown = ", ".join(f"{n} {format_bytes(getattr(self, n))}" for n in parts if getattr(self, n))
+        return f"{format_bytes(self.total)} ({shown or 'empty'})"
 
 
 @dataclass

@@ -104,6 +104,7 @@ def check_workdir(input_path: str, workdir: str, frames: str, force: bool) -> No
 
 def run(args: argparse.Namespace) -> int:
     """Run ``analyze``; prints a summary and the warnings; returns the exit code."""
+    from .clean import folder_usage
     from .pipeline import analyze
 
     check_workdir(args.input, args.out, args.frames, args.force)
@@ -127,6 +128,10 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"analyzed {frames['analyzed']} frames ({frames['with_face']} with a face) -> {args.out}; "
         f"selected {len(analysis.selected)} frames: {analysis.selected.tolist()}",
+        file=stream,
+    )
+    print(
+        f"work folder: {folder_usage(args.out).describe()} (facepersona clean shows and trims it)",
         file=stream,
     )
     return 0
