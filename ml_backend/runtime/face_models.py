@@ -3,6 +3,10 @@
 ``tools/convert_face_models.py`` writes the ONNX files and ``manifest.json``; this module
 validates the manifest (format, version, file hashes, input/output names) before it creates a
 session, so a stale or corrupt model fails with a message rather than wrong landmarks.
+``tools/convert_segmentation_models.py`` writes the segmenters (``face_segmenter.py``) and their
+entries in ``segmentation_manifest.json``, same format, checked the same way; it is kept apart
+so that the analysis cache key (``models_fingerprint``, the front end's models) does not change
+with models the analysis does not run.
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ from ..errors import FormatError, MissingDependencyError
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 MANIFEST_NAME = "manifest.json"
+SEGMENTATION_MANIFEST_NAME = "segmentation_manifest.json"
+"""The segmenters' manifest (``hair_segmentation``, ``selfie_segmentation``)."""
 MANIFEST_FORMAT = "facepersona.face_models"
 MANIFEST_VERSION = 1
 DEFAULT_THREADS = 1
@@ -27,6 +33,11 @@ MESH_MODELS = {"attention": "face_landmark_with_attention", "base": "face_landma
 """Landmark models by kind: MediaPipe's attention mesh (default) and the base FaceMesh."""
 DEFAULT_MESH_MODEL = "attention"
 REBUILD_HINT = "rebuild the models with `python tools/convert_face_models.py`"
+SEGMENTATION_REBUILD_HINT = "rebuild the segmenters with `python tools/convert_segmentation_models.py`"
+
+
+def _rebuild_hint(manifest_name: str) -> str:
+    return SEGMENTATION_REBUILD_HINT if manifest_name == SEGMENTATION_MANIFEST_NAME else REBUILD_HINT
 
 
 @dataclass(frozen=True)
@@ -43,17 +54,18 @@ class ModelSpec:
 
 
 @cache
-def model_specs(models_dir: Path = MODELS_DIR) -> dict[str, ModelSpec]:
-    """Read and validate ``manifest.json``; returns ``{name: ModelSpec}``."""
-    manifest_path = models_dir / MANIFEST_NAME
+def model_specs(models_dir: Path = MODELS_DIR, manifest_name: str = MANIFEST_NAME) -> dict[str, ModelSpec]:
+    """Read and validate ``manifest.json`` (or ``manifest_name``); returns ``{name: ModelSpec}``."""
+    manifest_path = models_dir / manifest_name
+    hint = _rebuild_hint(manifest_name)
     try:
         data = json.loads(manifest_path.read_text())
     except (OSError, json.JSONDecodeError) as error:
         raise FormatError(
-            f"{manifest_path}: cannot read the face-model manifest ({error}); {REBUILD_HINT}"
+            f"{manifest_path}: cannot read the face-model manifest ({error}); {hint}"
         ) from error
     if data.get("format") != MANIFEST_FORMAT or data.get("version") != MANIFEST_VERSION:
-        raise FormatError(f"{manifest_path}: expected {MANIFEST_FORMAT} v{MANIFEST_VERSION}; {REBUILD_HINT}")
+        raise FormatError(f"{manifest_path}: expected {MANIFEST_FORMAT} v{MANIFEST_VERSION}; {hint}")
     specs: dict[str, ModelSpec] = {}
     for name, entry in data["models"].items():
         (inp,) = entry["inputs"]
@@ -78,23 +90,30 @@ def models_fingerprint(models_dir: Path = MODELS_DIR) -> str:
 class OnnxModel:
     """A validated onnxruntime session for one manifest entry; ``run(x)`` returns the outputs."""
 
-    def __init__(self, name: str, threads: int = DEFAULT_THREADS, models_dir: Path = MODELS_DIR) -> None:
+    def __init__(
+        self,
+        name: str,
+        threads: int = DEFAULT_THREADS,
+        models_dir: Path = MODELS_DIR,
+        manifest_name: str = MANIFEST_NAME,
+    ) -> None:
         try:
             import onnxruntime as ort
         except ImportError as error:
             raise MissingDependencyError(
                 "onnxruntime is missing; install it with `pip install onnxruntime`"
             ) from error
-        specs = model_specs(models_dir)
+        specs = model_specs(models_dir, manifest_name)
+        hint = _rebuild_hint(manifest_name)
         if name not in specs:
-            raise FormatError(f"{models_dir / MANIFEST_NAME}: no model named {name!r}; {REBUILD_HINT}")
+            raise FormatError(f"{models_dir / manifest_name}: no model named {name!r}; {hint}")
         spec = specs[name]
         try:
             payload = spec.path.read_bytes()
         except OSError as error:
-            raise FormatError(f"{spec.path}: missing face model ({error}); {REBUILD_HINT}") from error
+            raise FormatError(f"{spec.path}: missing face model ({error}); {hint}") from error
         if hashlib.sha256(payload).hexdigest() != spec.sha256:
-            raise FormatError(f"{spec.path}: sha256 differs from {MANIFEST_NAME}; {REBUILD_HINT}")
+            raise FormatError(f"{spec.path}: sha256 differs from {manifest_name}; {hint}")
         options = ort.SessionOptions()
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         options.intra_op_num_threads = threads
@@ -105,7 +124,7 @@ class OnnxModel:
         inputs = self.session.get_inputs()
         outputs = [o.name for o in self.session.get_outputs()]
         if len(inputs) != 1 or inputs[0].name != spec.input_name or tuple(outputs) != spec.output_names:
-            raise FormatError(f"{spec.path}: tensor names differ from {MANIFEST_NAME}; {REBUILD_HINT}")
+            raise FormatError(f"{spec.path}: tensor names differ from {manifest_name}; {hint}")
 
     def run(self, batch_nchw: np.ndarray) -> list[np.ndarray]:
         """Run on one float32 NCHW batch shaped like the manifest's input; outputs as listed."""
