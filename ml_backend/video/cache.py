@@ -72,6 +72,7 @@ ARRAY_SHAPES: dict[str, tuple[str, ...]] = {
     "blur": ("T",),
     "quality": ("T",),
     "face_extent": ("T",),
+    "view_angles": ("T", "2"),
     "selected": ("K",),
 }
 """Arrays of analysis.npz and their shapes (T frames analyzed, K selected)."""
@@ -90,6 +91,8 @@ class Analysis:
       ``parsing (T, 224, 224)`` uint8 Region ids (memory-mapped, zeros where no face).
     * ``presence``, ``detector_score`` (NaN on tracked frames), ``blur`` (Laplacian variance),
       ``quality`` in [0, 1], ``face_extent`` px (crops.face_frame; NaN where no face), all (T,).
+    * ``view_angles (T, 2)`` float32 [yaw, pitch] degrees of the face in the crop camera
+      (head_pose.view_angles; NaN where no face).
     * ``selected (K,)`` source frame numbers chosen for personalization.
     * ``fps`` (0 for image folders), ``source_size`` (width, height), ``mirrored``.
     """
@@ -109,6 +112,7 @@ class Analysis:
     blur: np.ndarray
     quality: np.ndarray
     face_extent: np.ndarray
+    view_angles: np.ndarray
     selected: np.ndarray
     crop_ends: np.ndarray
     crops: JpegCrops | RemovedCrops

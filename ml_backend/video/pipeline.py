@@ -26,10 +26,12 @@ from ..runtime.face_models import DEFAULT_THREADS, models_fingerprint
 from . import cache
 from .background import BackgroundConsumer
 from .building import ROWS, Building, Counters, remove_unreferenced
+from .collector import Collector
 from .crop_store import CROPS_NAME
-from .crops import apply_crop, compose, crop_transform, face_frame, mirror_matrix, transform_points
+from .crops import face_frame
 from .frames import FrameSpec, frame_ranges, parse_frame_spec
-from .quality import TINY_FACE_PX, laplacian_variance, quality_score
+from .head_pose import coverage, coverage_warning, view_angles
+from .quality import TINY_FACE_PX, quality_score
 from .selection import DEFAULT_SELECT, select_frames
 from .sources import FrameSource, open_source, prefetch
 from .tracking import FaceTracker, Observation
@@ -39,85 +41,6 @@ log = logging.getLogger(__name__)
 
 PROGRESS_EVERY = 8
 """Report progress every this many frames."""
-
-
-class _Collector:
-    """Per-frame results streamed into the analysis being built (building.Building)."""
-
-    def __init__(self, building: Building, iris: IrisModel | None = None) -> None:
-        self.building = building
-        self.iris = iris
-        self.missing_items = {name: np.zeros(shape, dtype) for name, (shape, dtype) in cache.STREAMED.items()}
-        for name in ("landmarks", "landmarks_z", "crop_landmarks", "iris"):
-            self.missing_items[name][:] = np.nan
-
-    def add(
-        self, index: int, observation: Observation, frame: np.ndarray | None, extent: float, mirrored: bool
-    ) -> None:
-        """Store one frame: with a face (of ``extent`` px) when ``frame`` is given, else marked missing."""
-        if frame is None:
-            self.add_missing(index, observation)
-        else:
-            self.add_found(index, observation, frame, extent, mirrored)
-
-    def add_missing(self, index: int, observation: Observation) -> None:
-        self._add(index, False, observation, np.full((2, 3), np.nan), 0.0, np.nan)
-        streams = self.building.streams
-        for name in ("landmarks", "landmarks_z", "crop_landmarks", "iris"):
-            streams[name].append(self.missing_items[name])
-        streams["crop_ends"].append(np.int64(self.building.crops.end))
-
-    def add_found(
-        self, index: int, observation: Observation, frame: np.ndarray, extent: float, mirrored: bool
-    ) -> None:
-        """Crop and store one frame with a face."""
-        points = observation.landmarks
-        matrix = crop_transform(points[:, :2])
-        crop = apply_crop(frame, matrix)
-        crop_points = transform_points(points[:, :2], matrix)
-        if self.iris is not None:
-            iris = self.iris.run(frame, points)
-        elif observation.iris is not None:
-            iris = observation.iris
-        else:
-            iris = self.missing_items["iris"]
-        if mirrored:
-            # The frame was flipped for the models; report source-file pixels.
-            flip = mirror_matrix(frame.shape[1])
-            matrix = compose(matrix, flip)
-            points = np.hstack([transform_points(points[:, :2], flip), points[:, 2:3]])
-            iris = transform_points(iris, flip)
-        self._add(index, True, observation, matrix, laplacian_variance(crop), extent)
-        streams = self.building.streams
-        streams["landmarks"].append(points[:, :2])
-        streams["landmarks_z"].append(points[:, 2])
-        streams["crop_landmarks"].append(crop_points)
-        streams["iris"].append(iris)
-        streams["crop_ends"].append(np.int64(self.building.crops.append(crop)))
-
-    def _add(
-        self,
-        index: int,
-        found: bool,
-        observation: Observation,
-        matrix: np.ndarray,
-        blur: float,
-        extent: float,
-    ) -> None:
-        streams = self.building.streams
-        streams["frame_indices"].append(np.int64(index))
-        streams["found"].append(np.bool_(found))
-        streams["crop_matrices"].append(matrix)
-        streams["presence"].append(np.float32(observation.presence))
-        streams["detector_score"].append(np.float32(observation.detector_score))
-        streams["blur"].append(np.float32(blur))
-        streams["faces_detected"].append(np.int32(observation.faces_detected))
-        streams["face_extent"].append(np.float32(extent))
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The analysis.npz arrays but quality and selected (T, ...)."""
-        rows = self.building.rows()
-        return {name: rows[name] for name in cache.ARRAY_SHAPES if name not in ("selected", "quality")}
 
 
 def _face_extent(observation: Observation) -> float | None:
@@ -149,7 +72,9 @@ def _choose(
     """Selected source frame numbers and any warnings (explicit list or automatic)."""
     indices, found = arrays["frame_indices"], arrays["found"]
     if isinstance(select, int | np.integer):
-        positions = select_frames(crop_landmarks, arrays["quality"], found, int(select))
+        positions = select_frames(
+            crop_landmarks, arrays["quality"], found, int(select), arrays["view_angles"]
+        )
         return indices[positions], []
     wanted = sorted({int(f) for f in select})
     usable = set(indices[found].tolist())
@@ -220,7 +145,7 @@ def analyze(
         check_output_dir(workdir, estimate_bytes(len(spec.indices(source.frame_count))))
         building = Building.open(workdir, key)
         try:
-            collector = _Collector(building, IrisModel(threads) if iris else None)
+            collector = Collector(building, IrisModel(threads) if iris else None)
             result = _analyze_into(
                 collector, source, spec, select, mirrored, progress, cancel, threads, mesh_model
             )
@@ -255,7 +180,7 @@ def estimate_bytes(frames: int) -> int:
 
 
 def _analyze_into(
-    collector: _Collector,
+    collector: Collector,
     source: FrameSource,
     spec: FrameSpec,
     select: int | Sequence[int],
@@ -277,6 +202,10 @@ def _analyze_into(
     stats, warnings = _frame_report(rows, building.counters, source.path, spec)
     arrays = collector.arrays()
     arrays["quality"] = quality_score(arrays["presence"], arrays["blur"]).astype(np.float32)
+    arrays["view_angles"] = view_angles(building.crop_landmarks(), arrays["found"])
+    stats["view_coverage_deg"] = coverage(arrays["view_angles"])
+    narrow = coverage_warning(stats["view_coverage_deg"])
+    warnings += [f"{source.path}: {narrow}"] if narrow else []
     arrays["selected"], notes = _choose(arrays, building.crop_landmarks(), select, source.path)
     return arrays, _unique(building.counters.source_warnings + warnings + notes), notes, stats
 
@@ -318,7 +247,7 @@ def _run(
     source: FrameSource,
     spec: FrameSpec,
     tracker: FaceTracker,
-    collector: _Collector,
+    collector: Collector,
     mirrored: bool,
     progress: ProgressCallback,
     cancel: threading.Event | None,
