@@ -90,6 +90,32 @@ def test_a_turned_head_samples_only_the_cheek_it_shows(prior) -> None:
     assert seen[60.0][far].mean() < 0.05 and seen[60.0][near].mean() > 0.5
 
 
+def test_pixels_the_segmentation_excludes_colour_nothing(prior) -> None:
+    """A view's mask (hair or background: 0) zeroes the weight of every texel seen there and
+    scales the others; without a mask the same texels are sampled."""
+    surface = texel_surface(prior.uv, prior.faces, prior.face_part, 128)
+    image = np.full((FRAME_SIZE[1], FRAME_SIZE[0], 3), 0.5, np.float32)
+    weights = np.zeros(prior.num_blendshapes)
+    plain = View(image, weights, np.zeros(3), np.zeros(3), 0)
+    mask = np.full(image.shape[:2], 0.5, np.float32)
+    top = FRAME_SIZE[1] // 2 - 20  # the upper face: where a fringe would fall
+    mask[:top] = 0.0
+    masked = dataclasses.replace(plain, mask=mask)
+    unmasked_weight = view_samples(prior.neutral, prior.faces, plain, surface).weight
+    masked_weight = view_samples(prior.neutral, prior.faces, masked, surface).weight
+    from ml_backend.texture.projection import camera_vertices, project
+
+    corner = np.asarray(prior.faces)[surface.face]
+    point = np.einsum(
+        "nk,nkc->nc", surface.bary, camera_vertices(prior.neutral, np.zeros(3), np.zeros(3))[corner]
+    )
+    row = np.floor(project(point, plain.size)[:, 1])
+    above, below = (row < top) & (unmasked_weight > 0), (row >= top) & (unmasked_weight > 0)
+    assert above.sum() > 100 and below.sum() > 100
+    assert np.all(masked_weight[above] == 0)
+    np.testing.assert_allclose(masked_weight[below], 0.5 * unmasked_weight[below], rtol=1e-6)
+
+
 def test_bake_rejects_an_empty_view_list(prior) -> None:
     from ml_backend.texture.persona_texture import bake_views
 
@@ -151,6 +177,7 @@ def test_a_mark_on_the_persons_cheek_shows_in_their_texture(marked_bake) -> None
         blueness[ring].mean(),
     )
     assert persona.metadata["texture"]["skin_coverage"] > 0.3
+    assert persona.metadata["texture"]["pixel_mask"].startswith("hair and background excluded")
 
 
 @pytest.fixture(scope="module")

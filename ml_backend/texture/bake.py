@@ -5,7 +5,8 @@ triangle and barycentrics, :func:`texel_surface`).  In each :class:`~.projection
 point is posed, projected into the frame and kept when the camera sees it (in the frame, not
 behind nearer surface, facing the camera, away from the silhouette).  Its colour divided by the
 frame's fitted white SH light (:mod:`.lighting`) is one albedo sample, weighted by foreshortening
-(:data:`FACING_POWER`), silhouette distance and the frame's quality.  The samples of all views
+(:data:`FACING_POWER`), silhouette distance, the frame's quality and how surely the pixel is
+the person's face rather than hair or background (the view's segmentation mask, :mod:`.skin_mask`).  The samples of all views
 are blended by a weighted median per channel, so a frame with a blink, a hand or a reflection
 that the others do not share is voted out.  Texels no view sees keep the template's albedo,
 tinted to the person's measured skin tone, with a feathered seam (:data:`FEATHER_FRACTION`).
@@ -165,6 +166,8 @@ def view_samples(vertices: np.ndarray, faces: np.ndarray, view: View, surface: T
     if view.landmarks is not None:
         seen &= openings_agree(view.landmarks, view.size, surface.part, (row, col))
     weight = np.where(seen, np.clip(facing, 0, 1) ** FACING_POWER * ramp * view.quality, 0.0)
+    if view.mask is not None:  # hair and background never colour the persona
+        weight = weight * view.mask[row, col]
     return ViewSamples(sample_image(view.image, texel_px), lighting.sh_basis(normal), weight)
 
 

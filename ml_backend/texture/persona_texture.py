@@ -24,6 +24,7 @@ from ..progress import ProgressCallback, null_progress
 from .bake import BakeResult, TexelSurface, bake_albedo, texel_surface
 from .dynamic import dynamic_maps
 from .projection import View
+from .skin_mask import person_masks
 
 DEFAULT_TEXTURE_SIZE = 512
 """Static albedo side in texels: a 480-720p face spans ~200-400 px, so finer maps add no detail."""
@@ -37,9 +38,11 @@ def decode_frames(analysis: Any, frames: Sequence[int]) -> dict[int, np.ndarray]
     return {index: rgb.astype(np.float32) / 255.0 for index, rgb in analysis.source_frames(frames).items()}
 
 
-def views_for(workdir: Path, persona: Persona, frames: Sequence[int]) -> list[View]:
+def views_for(workdir: Path, persona: Persona, frames: Sequence[int], segment: bool = True) -> list[View]:
     """The persona tracked in source ``frames`` of the analysis at ``workdir``, one :class:`View`
-    per frame with a face (unsmoothed: the frames need not be consecutive)."""
+    per frame with a face (unsmoothed: the frames need not be consecutive).  ``segment``: each
+    view carries its frame's face segmentation (:mod:`.skin_mask`), so hair and background do
+    not colour the skin."""
     from ..track import TrackOptions, track
     from ..video import load_analysis
 
@@ -47,18 +50,21 @@ def views_for(workdir: Path, persona: Persona, frames: Sequence[int]) -> list[Vi
     motion = track(workdir, persona, TrackOptions(smooth=False, gaze=False), frames=frames)
     images = decode_frames(analysis, motion.frames)
     position = {int(f): i for i, f in enumerate(analysis.frame_indices.tolist())}
+    shown = [int(f) for f in motion.frames if int(f) in images]
+    masks = person_masks(analysis, np.array([position[f] for f in shown])) if segment else [None] * len(shown)
+    rows = {int(f): i for i, f in enumerate(motion.frames)}
     return [
         View(
-            images[int(f)],
-            motion.weights[i],
-            motion.rotation[i],
-            motion.translation[i],
-            int(f),
-            float(analysis.quality[position[int(f)]]),
-            np.asarray(analysis.landmarks[position[int(f)]], np.float64),
+            images[f],
+            motion.weights[rows[f]],
+            motion.rotation[rows[f]],
+            motion.translation[rows[f]],
+            f,
+            float(analysis.quality[position[f]]),
+            np.asarray(analysis.landmarks[position[f]], np.float64),
+            mask,
         )
-        for i, f in enumerate(motion.frames)
-        if int(f) in images
+        for f, mask in zip(shown, masks, strict=True)
     ]
 
 
@@ -119,9 +125,11 @@ def with_texture_from_frames(
     frames: Sequence[int] | None = None,
     size: int = DEFAULT_TEXTURE_SIZE,
     progress: ProgressCallback | None = None,
+    segment: bool = True,
 ) -> Persona:
     """``persona`` with its static albedo baked from source ``frames`` of the analysis at ``workdir``
-    (None: the frames it was made from, ``metadata["frames_used"]``)."""
+    (None: the frames it was made from, ``metadata["frames_used"]``); ``segment``: only pixels
+    the face segmentation calls the person's own colour it (:mod:`.skin_mask`)."""
     progress = progress or null_progress
     chosen = frames if frames is not None else persona.metadata.get("frames_used")
     if not chosen:
@@ -129,12 +137,13 @@ def with_texture_from_frames(
             "no frames to bake the texture from; pass the frames the persona should be textured from"
         )
     progress(0.1, f"tracking {len(chosen)} frames for the texture")
-    views = views_for(Path(workdir), persona, chosen)
+    views = views_for(Path(workdir), persona, chosen, segment)
     progress(0.5, f"baking {len(views)} frames into a {size}x{size} texture")
     result = bake_views(persona, views, size)
     progress(0.85, "dynamic albedo from the expression frames")
     dynamic, fitted = bake_dynamic(persona, views, result)
-    texture = {"source": "frames", **result.report, "dynamic_from_frames": fitted}
+    masks = "hair and background excluded (face segmentation)" if segment else "none"
+    texture = {"source": "frames", **result.report, "dynamic_from_frames": fitted, "pixel_mask": masks}
     metadata = {**persona.metadata, "texture": texture}
     progress(1.0, f"texture: {result.report['skin_coverage']:.0%} of the skin seen")
     return dataclasses.replace(persona, albedo=result.albedo, albedo_dynamic=dynamic, metadata=metadata)

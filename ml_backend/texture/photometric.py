@@ -46,10 +46,16 @@ class RenderedView:
 
 
 def render_view(
-    persona: object, view: View, albedo: np.ndarray | None = None, light: np.ndarray | None = None
+    persona: object,
+    view: View,
+    albedo: np.ndarray | None = None,
+    light: np.ndarray | None = None,
+    fit_mask: np.ndarray | None = None,
 ) -> RenderedView:
     """The persona drawn into ``view`` with ``albedo (H, W, 3)`` (None: ``persona.albedo_at`` the
-    view's weights), lit by ``light (27,)`` or (None) the frame's best SH light (module docstring)."""
+    view's weights), lit by ``light (27,)`` or (None) the frame's best SH light (module docstring),
+    fitted over the visible face skin, or only where ``fit_mask (H, W)`` bool is also set (e.g.
+    the pixels a segmentation calls the person's face, so hair does not bend the light)."""
     faces = np.asarray(persona.faces, np.int64)
     cam = camera_vertices(persona.evaluate(view.weights), view.rotation, view.translation)
     pixels = project(cam, view.size)
@@ -75,7 +81,9 @@ def render_view(
         )
     gamma = light
     if gamma is None:
-        gamma = lighting.fit_light(observed[skin], reflectance[skin], basis[skin], np.ones(int(skin.sum())))
+        fit = skin if fit_mask is None else skin & np.asarray(fit_mask, bool).ravel()[flat]
+        fit = fit if fit.sum() >= MIN_SKIN_PIXELS else skin
+        gamma = lighting.fit_light(observed[fit], reflectance[fit], basis[fit], np.ones(int(fit.sum())))
     rendered = np.clip(reflectance * lighting.shading(basis, gamma), 0.0, 1.0)
     out[flat] = rendered
     error = float(np.linalg.norm(rendered[skin] - observed[skin], axis=1).mean())

@@ -43,6 +43,9 @@ class View:
     quality: float = 1.0
     landmarks: np.ndarray | None = None
     """``(468, 2)`` the front end's landmarks in source px (their face oval bounds the samples)."""
+    mask: np.ndarray | None = None
+    """``(H, W)`` float32 in [0, 1]: how surely each pixel shows the person's face (not hair or
+    background, :mod:`.skin_mask`); samples are weighted by it.  None: every pixel may."""
 
     @property
     def size(self) -> tuple[int, int]:
