@@ -1,6 +1,6 @@
 """Benchmark the Blender side: build a persona object, key a 10-minute motion, retarget it.
 
-Targets (issue 8): build a persona (template mesh, 56 shape keys, drivers, textures) <= 2 s;
+Targets: build a persona (template mesh, 56 shape keys, drivers, textures) <= 2 s;
 write a 10-minute 30 fps motion (18,000 frames x 56 channels) <= 2 s; retarget it <= 2 s.
 Prints a table of medians over a few repeats, measured in one run.
 

@@ -24,6 +24,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from ml_backend.formats import nets_info  # noqa: E402
 from ml_backend.nets import export  # noqa: E402
 
 THREADS = 2
@@ -33,7 +34,7 @@ PAPER_MS = 15.4
 REFERENCE_PX = 224
 REFERENCE_WIDTHS = (64, 128, 256, 512)
 REFERENCE_CALM_MS = 17.8
-"""The plain ResNet-18 at 224 px on this 2-core CPU with the machine idle (issue 6)."""
+"""The plain ResNet-18 at 224 px on a 2-core CPU, idle."""
 
 
 def session(path: Path):
@@ -84,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         "--models", type=Path, default=REPO / "ml_backend" / "models", help="folder of the ONNX nets"
     )
     models = parser.parse_args(argv).models
-    meta = export.read_metadata(models)
+    meta = nets_info.read_metadata(models)
     px = meta["image_px"]
     rng = np.random.default_rng(0)
     frame = rng.random((1, 3, px, px), dtype=np.float32)

@@ -38,11 +38,11 @@ def probe(checkpoint: Path, identities: int, frames: int) -> str:
     """The probe's lines for one checkpoint."""
     import torch
 
+    from ml_backend.geometry.alignment import aligned_error_mm
     from ml_backend.template import SKIN, load
     from ml_backend.train.compose import frame_shapes
     from ml_backend.train.corpus import SyntheticCorpus, collate
     from ml_backend.train.loop import load_joint_model
-    from ml_backend.train.table1 import aligned_error_mm
 
     template = load()
     config, joint = load_joint_model(checkpoint, template)

@@ -1,7 +1,7 @@
 """How much identity the landmark lift recovers, on held-out synthetic identities (torch, CPU).
 
 For each identity, the personalized neutral is the template plus the lift
-(``ml_backend.personalize.landmark_lift``) of its first N frames, computed as training computes it
+(``ml_backend.geometry.landmark_lift``) of its first N frames, computed as training computes it
 (``ml_backend.train.lift``): TrackNet's expression weights and pose from CHECKPOINT, a rigid
 refit, two lift rounds.  Printed: the neutral's error against the true neutral (skin vertices,
 after a rigid alignment, mean mm) for several N, next to the template's and an oracle lift
@@ -30,8 +30,9 @@ MM_PER_M = 1000.0
 def probe(checkpoint: Path, identities: int, frame_counts: list[int]) -> str:
     import torch
 
+    from ml_backend.geometry.alignment import aligned_error_mm
+    from ml_backend.geometry.landmark_lift import lift_identity
     from ml_backend.model.uvmap import sample_uv_map
-    from ml_backend.personalize.landmark_lift import lift_identity
     from ml_backend.render.projection import intrinsics_tensor
     from ml_backend.template import SKIN, load
     from ml_backend.train.checkpoint import load_checkpoint, read_metadata
@@ -39,7 +40,6 @@ def probe(checkpoint: Path, identities: int, frame_counts: list[int]) -> str:
     from ml_backend.train.lift import LandmarkLift
     from ml_backend.train.loop import build_nets
     from ml_backend.train.pose_refit import refit_pose
-    from ml_backend.train.table1 import aligned_error_mm
 
     config, state = read_metadata(checkpoint)
     template = load()

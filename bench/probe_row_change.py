@@ -50,7 +50,7 @@ def identity_attributes(identities: int, frames: int, seed: int) -> dict[str, np
 
 
 def main() -> None:
-    from ml_backend.train.table1 import evaluate_checkpoint
+    from ml_backend.bench.table1 import evaluate_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("upper", type=Path, help="checkpoint of the row above")

@@ -43,6 +43,7 @@ def probe(checkpoint: Path, identities: int) -> str:
     """The tables for one checkpoint, as text."""
     import torch
 
+    from ml_backend.geometry.alignment import aligned_error_mm
     from ml_backend.nets.config import ABLATION_ROWS
     from ml_backend.render.pose import pose_to_camera
     from ml_backend.render.projection import project
@@ -52,7 +53,6 @@ def probe(checkpoint: Path, identities: int) -> str:
     from ml_backend.train.corpus import SyntheticCorpus
     from ml_backend.train.loop import load_joint_model
     from ml_backend.train.pose_refit import refit_pose
-    from ml_backend.train.table1 import aligned_error_mm
 
     _, state = read_metadata(checkpoint)
     template = load()

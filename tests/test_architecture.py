@@ -20,16 +20,19 @@ STAGES = (
     ("personalize",),
     ("retarget",),
     ("transfer",),
-    ("cli",),
+    ("cli", "bench"),
 )
 """The engine's stages in import order: the data flow's, except that the tracker comes before the
 persona (the persona's texture is baked from frames the tracker poses); the front end's models
 (``runtime/``) and its pipeline (``video/``) are one stage.  ``formats/``, ``model/``,
-``template/`` and the training folders are shared; ``cli/`` comes last.  Benchmarks
-(``*_bench.py``) run the whole chain and are exempt."""
+``geometry/`` and ``template/`` are shared; the verbs (``cli/``) and the benchmarks
+(``bench/``, which run the whole chain) come last."""
 FOLDERS = [folder for stage in STAGES for folder in stage]
-SHARED = ("formats", "model")
-INFERENCE = ("video", "runtime", "texture", "track", "retarget", "formats", "cli")
+SHARED = ("formats", "model", "geometry")
+TRAINING = ("nets", "render", "train")
+"""The training folders: below every stage but the front end, whose crop convention the corpus
+shares."""
+INFERENCE = ("video", "runtime", "texture", "track", "retarget", "formats", "geometry", "cli", "bench")
 
 
 def imports(path: Path) -> set[str]:
@@ -76,8 +79,6 @@ def test_a_stage_imports_no_later_stage(stage: str) -> None:
     later = [folder for group in STAGES[position + 1 :] for folder in group]
     offenders = {}
     for path in python_files(ENGINE / stage):
-        if path.name.endswith("_bench.py"):
-            continue
         bad = sorted(m for m in imports(path) if m.split(".")[:2] in [["ml_backend", s] for s in later])
         if bad:
             offenders[str(path.relative_to(REPO))] = bad
@@ -89,6 +90,17 @@ def test_shared_folders_import_no_stage(shared: str) -> None:
     offenders = {}
     for path in python_files(ENGINE / shared):
         bad = sorted(m for m in imports(path) if m.split(".")[:2] in [["ml_backend", s] for s in FOLDERS])
+        if bad:
+            offenders[str(path.relative_to(REPO))] = bad
+    assert not offenders, offenders
+
+
+@pytest.mark.parametrize("training", TRAINING)
+def test_training_imports_no_stage_after_the_front_end(training: str) -> None:
+    later = [folder for group in STAGES[1:] for folder in group]
+    offenders = {}
+    for path in python_files(ENGINE / training):
+        bad = sorted(m for m in imports(path) if m.split(".")[:2] in [["ml_backend", s] for s in later])
         if bad:
             offenders[str(path.relative_to(REPO))] = bad
     assert not offenders, offenders

@@ -26,10 +26,10 @@ import ml_backend.cli as cli
 from ml_backend.errors import FormatError
 from ml_backend.formats import livelink, peer_weights
 from ml_backend.formats import motion as motion_format
+from ml_backend.formats import nets_info as nets
 from ml_backend.formats import persona as persona_format
 from ml_backend.model.arkit import ARKIT_52
 from ml_backend.retarget.presets import Preset, PresetTarget, load_preset, save_preset
-from ml_backend.runtime import nets
 from ml_backend.video import analyze, load_analysis
 from ml_backend.video.frames import parse_frame_spec
 from ml_backend.video.sources import open_source

@@ -71,7 +71,7 @@ def test_the_docs_show_commands() -> None:
 @pytest.mark.parametrize(("doc", "command"), COMMANDS, ids=[f"{d}: {c}"[:90] for d, c in COMMANDS])
 def test_a_documented_command_is_accepted(doc: str, command: str) -> None:
     from ml_backend.cli import build_parser
-    from ml_backend.cli.blender_bridge import BLENDER_VERBS
+    from ml_backend.cli.verbs import BLENDER_VERBS
 
     argv = facepersona_argv(command)
     tokens = shlex.split(command.removeprefix("$ "))
@@ -127,7 +127,7 @@ def _verbs() -> list[list[str]]:
 
 @pytest.mark.parametrize("verb", _verbs(), ids=" ".join)
 def test_help_works_on_every_verb(verb: list[str]) -> None:
-    from ml_backend.cli.blender_bridge import BLENDER_VERBS
+    from ml_backend.cli.verbs import BLENDER_VERBS
 
     if verb[0] in BLENDER_VERBS:
         pytest.importorskip("bpy")

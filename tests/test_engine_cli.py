@@ -188,8 +188,8 @@ def test_inference_modules_do_not_import_torch() -> None:
 
     code = (
         "import sys; sys.modules['torch'] = None; sys.modules['bpy'] = None\n"
-        "import ml_backend.personalize.feedforward, ml_backend.track, ml_backend.runtime.nets, ml_backend.cli.engine\n"
-        "import ml_backend.cli.finetune, ml_backend.cli.demo, ml_backend.cli.bench, ml_backend.cli.preview\n"
+        "import ml_backend.personalize.feedforward, ml_backend.track, ml_backend.runtime.nets, ml_backend.cli.track\n"
+        "import ml_backend.cli.finetune, ml_backend.cli.demo, ml_backend.cli.bench, ml_backend.cli.preview, ml_backend.bench.engine\n"
         "import ml_backend.texture.persona_texture, ml_backend.texture.photometric, ml_backend.track.response\n"
         "import ml_backend.cli; ml_backend.cli.build_parser()\n"
         "assert 'onnx' not in sys.modules\n"

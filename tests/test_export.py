@@ -11,6 +11,7 @@ import torch
 from test_train import tiny_config
 
 from ml_backend.errors import FormatError
+from ml_backend.formats import nets_info
 from ml_backend.nets import export
 from ml_backend.template import load
 from ml_backend.train.loop import build_nets
@@ -47,7 +48,7 @@ def test_export_parity_and_metadata(tmp_path: Path) -> None:
     )
     for name in (export.ENCODER_FILE, export.DECODER_FILE, export.TRACKNET_FILE):
         assert (tmp_path / name).stat().st_size > 1000
-    meta = export.read_metadata(tmp_path)
+    meta = nets_info.read_metadata(tmp_path)
     assert meta_path.name == export.METADATA_FILE
     assert meta["template_id"] == template.template_id and meta["num_blendshapes"] == 56
     assert meta["files"]["tracknet"]["outputs"]["sh"] == ["F", 27]
@@ -92,11 +93,11 @@ def test_metadata_is_validated(tmp_path: Path) -> None:
     with (tmp_path / export.TRACKNET_FILE).open("ab") as handle:
         handle.write(b"tampered")
     with pytest.raises(FormatError):
-        export.read_metadata(tmp_path)
+        nets_info.read_metadata(tmp_path)
     meta = json.loads((tmp_path / export.METADATA_FILE).read_text())
     meta["version"] = 99
     (tmp_path / export.METADATA_FILE).write_text(json.dumps(meta))
     with pytest.raises(FormatError):
-        export.read_metadata(tmp_path)
+        nets_info.read_metadata(tmp_path)
     with pytest.raises(FormatError):
-        export.read_metadata(tmp_path / "missing")
+        nets_info.read_metadata(tmp_path / "missing")

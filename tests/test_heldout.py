@@ -11,9 +11,10 @@ import pytest
 import torch
 from test_train import tiny_config
 
+from ml_backend.bench import table1
 from ml_backend.errors import FormatError, InputError
 from ml_backend.template import load
-from ml_backend.train import heldout, loop, table1
+from ml_backend.train import heldout, loop
 from ml_backend.train.corpus import SyntheticCorpus
 
 
@@ -96,7 +97,7 @@ def test_table1_reads_a_rows_own_calibration(
 ) -> None:
     """A FaceMesh set's lift goes through the calibration given for the row: gain 0 switches the
     lift off, gain 1 with no bias keeps it, and the personalized model differs between them."""
-    from ml_backend.personalize.lift_calibration import LiftCalibration, save
+    from ml_backend.geometry.lift_calibration import LiftCalibration, save
 
     config = tiny_config(stage1=1, stage2=0)
     loop.train(config, template, tmp_path, device=torch.device("cpu"))

@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import InputError
-from ml_backend.model.camera import CROP_SIZE, DEFAULT_DISTANCE_M, intrinsics, project
-from ml_backend.personalize.landmark_lift import (
+from ml_backend.geometry.alignment import rigid_align
+from ml_backend.geometry.fitting import refit_rigid
+from ml_backend.geometry.landmark_lift import (
     camera_rotations,
     lift_identity,
     lift_offsets,
     lift_to_uv,
     uv_spread_matrix,
 )
+from ml_backend.model.camera import CROP_SIZE, DEFAULT_DISTANCE_M, intrinsics, project
 from ml_backend.template import load as load_template
-from ml_backend.track.refine import refit_rigid
-from ml_backend.train.table1 import rigid_align
 
 YAWS_RAD = (-0.6, -0.3, 0.0, 0.3, 0.6)
 OFFSET_M = 0.002

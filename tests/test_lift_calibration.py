@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import FormatError
-from ml_backend.personalize.lift_calibration import DEFAULT_PATH, LiftCalibration, load, save
+from ml_backend.geometry.lift_calibration import DEFAULT_PATH, LiftCalibration, load, save
 from ml_backend.template import load as load_template
 
 

@@ -160,9 +160,9 @@ def test_describe_os_error_is_one_line_with_the_path_and_fix() -> None:
 
 def test_estimates_bound_the_files_written(workdir: Path, tmp_path: Path) -> None:
     """The persona and motion estimates are upper bounds of real files, within a factor 2."""
+    from ml_backend.cli.analyze import analysis_frames
     from ml_backend.personalize.feedforward import personalize
     from ml_backend.track import track
-    from ml_backend.video.cli import analysis_frames
 
     persona = personalize(workdir, models_dir=NO_MODELS)
     size = persona_format.save(persona, tmp_path / "p.persona").stat().st_size
@@ -200,7 +200,7 @@ def test_track_refuses_before_computing_and_writes_no_motion(workdir, files, tmp
 
 def test_track_ctrl_c_exits_130_and_keeps_the_last_motion(workdir, tmp_path, monkeypatch, capsys) -> None:
     """SIGINT during tracking: exit 130 like analyze, the motion file untouched."""
-    import ml_backend.cli.engine as engine
+    import ml_backend.cli.track as engine
 
     def interrupting(args: object, label: str):
         def progress(fraction: float, message: str) -> None:

@@ -73,7 +73,7 @@ def test_bench_real_scores_the_peer_on_the_same_frames(tmp_path: Path) -> None:
     frames score r = 1 and every blink caught; a frame the peer missed holds its last weights."""
     from video_synth import jittered_video
 
-    from ml_backend.track import real_clip_bench
+    from ml_backend.bench import real_clips as real_clip_bench
     from ml_backend.video import analyze, load_analysis
 
     video, _ = jittered_video(tmp_path / "clip.mp4", 8, seed=3, blur_every=0)
@@ -94,7 +94,7 @@ def test_bench_real_scores_the_peer_on_the_same_frames(tmp_path: Path) -> None:
 
 
 def test_the_expression_bench_adds_the_peer_row() -> None:
-    from ml_backend.track import expression_bench as bench
+    from ml_backend.bench import expressions as bench
 
     names = np.asarray(
         ["jawOpen", "eyeBlinkLeft"] + [c for c in bench.CHANNELS if c not in ("jawOpen", "eyeBlinkLeft")]

@@ -136,11 +136,11 @@ def test_personalize_rejects_bad_frames(workdir: Path, biased_models: Path, tmp_
 def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) -> float:
     """RMS px of the analysis's FaceMesh landmarks against ``neutral`` with TrackNet's expressions,
     each frame's rigid pose refitted."""
+    from ml_backend.geometry.fitting import refit_rigid
+    from ml_backend.geometry.landmark_lift import camera_rotations
     from ml_backend.model.camera import CROP_SIZE, intrinsics, project
     from ml_backend.personalize.feedforward import usable_positions
-    from ml_backend.personalize.landmark_lift import camera_rotations
     from ml_backend.runtime.nets import FaceNets, prepare_images
-    from ml_backend.track.refine import refit_rigid
     from ml_backend.video import load_analysis
 
     template = load_template()
@@ -159,9 +159,9 @@ def _landmark_rms_after_refit(workdir: Path, models: Path, neutral: np.ndarray) 
 
 
 def test_the_landmark_lift_fits_the_persona_to_the_persons_landmarks(workdir: Path, tmp_path: Path) -> None:
-    from ml_backend.personalize.lift_calibration import LiftCalibration
-    from ml_backend.personalize.lift_calibration import load as load_calibration
-    from ml_backend.runtime.nets import read_info
+    from ml_backend.formats.nets_info import read_info
+    from ml_backend.geometry.lift_calibration import LiftCalibration
+    from ml_backend.geometry.lift_calibration import load as load_calibration
 
     template = load_template()
     models = export_nets(tmp_path / "models", landmark_lift=True)

@@ -23,7 +23,7 @@ F64 = torch.float64
 
 @pytest.fixture(autouse=True)
 def _one_torch_thread():
-    """Small tensors: one intra-op thread avoids OpenMP spin-waiting on the shared 2-core box."""
+    """Small tensors: one intra-op thread avoids OpenMP spin-waiting on a busy 2-core CPU."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

@@ -37,7 +37,7 @@ SHADING_P95_TOL = 0.04
 
 def _fit(seed: int, max_rotation_rad: float, steps: int = STEPS, landmark_weight: float = 0.0) -> None:
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # OpenMP spin-waiting slows small ops on the shared 2-core box
+    torch.set_num_threads(1)  # OpenMP spin-waiting slows small ops on a busy 2-core CPU
     try:
         _fit_and_check(seed, max_rotation_rad, steps, landmark_weight)
     finally:

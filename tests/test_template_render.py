@@ -18,7 +18,7 @@ class Block:
             raise ImportError('blocked ' + name)
 sys.meta_path.insert(0, Block())
 import ml_backend.template as t, ml_backend.model.uvmap, ml_backend.model.uvmap_torch, ml_backend.template.mesh_ops
-import ml_backend.template.cli, ml_backend.template.build
+import ml_backend.cli.template, ml_backend.template.build
 tpl = t.load()
 print(tpl.num_vertices)
 """

@@ -11,6 +11,7 @@ import pytest
 from video_synth import jittered_video
 
 from ml_backend.errors import CancelledError, InputError
+from ml_backend.geometry import fitting as refine
 from ml_backend.model.camera import CROP_SIZE
 from ml_backend.template import load as load_template
 from ml_backend.track import (
@@ -19,7 +20,6 @@ from ml_backend.track import (
     calibration,
     gaze,
     pose,
-    refine,
     smoothing,
     track,
     track_with_report,

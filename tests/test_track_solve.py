@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from ml_backend.errors import FormatError, InputError
+from ml_backend.geometry import fitting
 from ml_backend.template import load
-from ml_backend.track import refine as fitting
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -101,7 +101,7 @@ def test_solve_reads_a_blink_and_an_open_jaw(template_model):
 
 
 def test_real_clip_labels_are_validated(tmp_path):
-    from ml_backend.track import real_clip_bench
+    from ml_backend.bench import real_clips as real_clip_bench
 
     shipped = real_clip_bench.load_labels(REPO / "docs" / "real_clip_labels.json")
     assert len(shipped["clips"]) >= 4
@@ -117,7 +117,7 @@ def test_real_clip_labels_are_validated(tmp_path):
 
 
 def test_expression_set_is_validated(tmp_path):
-    from ml_backend.track import expression_bench
+    from ml_backend.bench import expressions as expression_bench
 
     with pytest.raises(InputError, match="make_expression_set"):
         expression_bench.load_set(tmp_path)
@@ -130,7 +130,7 @@ def test_expression_set_is_validated(tmp_path):
 def test_bench_expressions_on_fresh_cycles_renders(tmp_path):
     """Two unseen identities rendered by Cycles, through the real front end: the solve reads the
     expressions (the full set's figures are in docs/tracking.md)."""
-    from ml_backend.track import expression_bench
+    from ml_backend.bench import expressions as expression_bench
 
     subprocess.run(
         [

@@ -163,8 +163,8 @@ def test_parsing_at_refit_pose_trains_the_shapes_at_the_pose_that_fits_the_landm
 
 
 def test_train_overrides_set_loss_and_corpus_fields_and_name_bad_ones() -> None:
+    from ml_backend.cli.train import field_overrides
     from ml_backend.nets.config import LossWeights
-    from ml_backend.train.cli import field_overrides
 
     loss = field_overrides(
         LossWeights(), ["parsing_to_identity=0", "smoothness_includes_lift=false"], "--loss"

@@ -112,7 +112,7 @@ def test_warm_start_continues_another_rows_steps(template, tmp_path: Path) -> No
 
 
 def test_training_device_names_the_problem() -> None:
-    from ml_backend.train.cli import training_device
+    from ml_backend.cli.train import training_device
 
     assert training_device("cpu") == torch.device("cpu")
     with pytest.raises(InputError, match="not a device name"):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
@@ -11,9 +10,11 @@ import pytest
 import torch
 from test_train import tiny_config
 
+from ml_backend.bench import table1
 from ml_backend.errors import InputError
+from ml_backend.geometry import alignment
 from ml_backend.template import load
-from ml_backend.train import loop, table1
+from ml_backend.train import loop
 
 
 def test_rigid_alignment_and_errors() -> None:
@@ -24,13 +25,13 @@ def test_rigid_alignment_and_errors() -> None:
         [[math.cos(angle), 0, math.sin(angle)], [0, 1, 0], [-math.sin(angle), 0, math.cos(angle)]]
     )
     moved = points @ rotation.T + np.array([0.01, -0.02, 0.5])
-    r, _ = table1.rigid_align(points, moved)
+    r, _ = alignment.rigid_align(points, moved)
     np.testing.assert_allclose(r, rotation, atol=1e-9)
     skin = np.ones(50, bool)
-    assert table1.aligned_error_mm(points, moved, skin) < 1e-6
+    assert alignment.aligned_error_mm(points, moved, skin) < 1e-6
     bumped = moved.copy()
     bumped[:, 2] += 0.001 * (np.arange(50) % 2 * 2 - 1)  # +-1 mm, not removable rigidly
-    assert 0.5 < table1.aligned_error_mm(points, bumped, skin) < 1.01
+    assert 0.5 < alignment.aligned_error_mm(points, bumped, skin) < 1.01
     truth = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 40.0], [0.0, 40.0]])  # bbox sqrt(10 * 40) = 20
     assert table1.landmark_nme(truth + np.array([2.0, 0.0]), truth) == pytest.approx(10.0)
 
@@ -60,8 +61,9 @@ def test_checks() -> None:
 
 
 def test_calibration_option_is_checked(tmp_path: Path) -> None:
-    parser = argparse.ArgumentParser()
-    table1.register(parser.add_subparsers())
+    from ml_backend.cli import build_parser
+
+    parser = build_parser()
 
     def run(*options: str) -> int:
         args = parser.parse_args(["bench", "table1", "--root", str(tmp_path), *options])

@@ -193,7 +193,7 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
 
 
 def test_cli_exit_codes(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(cli, "VERB_MODULES", ("ml_backend.video.cli",))
+    monkeypatch.setattr(cli, "VERBS", tuple(v for v in cli.VERBS if v.name == "analyze"))
     image = tmp_path / "astro.png"
     cv2.imwrite(str(image), cv2.cvtColor(astronaut_rgb(), cv2.COLOR_RGB2BGR))
     assert cli.main(["analyze", str(image), "--out", str(tmp_path / "ok"), "--progress-json"]) == 0
@@ -288,7 +288,7 @@ def test_user_chosen_personalization_frames(jittered, tmp_path, monkeypatch, cap
     assert any("requested frames 100" in w for w in result.warnings)
     with pytest.raises(InputError, match="none of the requested"):
         analyze(jittered[0], tmp_path / "none", frames="0:12:3", select=[1, 2])
-    monkeypatch.setattr(cli, "VERB_MODULES", ("ml_backend.video.cli",))
+    monkeypatch.setattr(cli, "VERBS", tuple(v for v in cli.VERBS if v.name == "analyze"))
     args = [
         "analyze",
         str(jittered[0]),

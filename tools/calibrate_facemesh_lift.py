@@ -1,6 +1,6 @@
 """Calibrate the landmark lift for FaceMesh's landmarks on Blender renders of synthetic identities.
 
-Why: in training the lift (``ml_backend.personalize.landmark_lift``) sees exact landmarks; at run time it
+Why: in training the lift (``ml_backend.geometry.landmark_lift``) sees exact landmarks; at run time it
 sees FaceMesh's, whose error against the true vertices (3-4 % of the eye distance) is larger
 than the identity differences it should recover.  Lifted raw, FaceMesh landmarks made the
 sample's neutral worse (2.2 -> 4.0 mm).  Most of that error is the same for every face (its
@@ -20,7 +20,7 @@ shows that error per frame count and gain; with gain 0 the lift is switched off 
 
 The gains written are those times ``--renderer-shrink`` (default :data:`RENDERER_SHRINK`, 1).
 
-Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.personalize.lift_calibration``).
+Writes ``ml_backend/assets/facemesh_lift.npz`` (read by ``ml_backend.geometry.lift_calibration``).
 
 Usage: ``python tools/calibrate_facemesh_lift.py [--identities 12] [--frames 24] [--out PATH]
 [--models DIR] [--engine cycles] [--check CALIBRATION] [--renders DIR]``
@@ -130,10 +130,10 @@ def neutral_error_mm(
 ) -> float:
     """Neutral error (mm) of the template + ModelNet's own Delta_0^S ``own (V, 3)`` + the spread
     lift ``offsets (468, 3)``."""
+    from ml_backend.geometry.alignment import aligned_error_mm
+    from ml_backend.geometry.landmark_lift import lift_to_uv
     from ml_backend.model.uvmap import sample_uv_map
-    from ml_backend.personalize.landmark_lift import lift_to_uv
     from ml_backend.template import SKIN
-    from ml_backend.train.table1 import aligned_error_mm
 
     dense = sample_uv_map(lift_to_uv(offsets, spread).transpose(1, 2, 0), template.uv)
     return aligned_error_mm(template.neutral + own + dense, truth_neutral, template.vertex_part == SKIN)
@@ -227,10 +227,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.identities < (1 if args.check else 3):
         raise SystemExit("--identities must be at least 3 (the gain is chosen leave-one-out)")
-    from ml_backend.personalize.landmark_lift import uv_spread_matrix
-    from ml_backend.personalize.lift_calibration import LiftCalibration, save
-    from ml_backend.personalize.lift_calibration import load as load_calibration
-    from ml_backend.runtime.nets import MODELS_DIR, FaceNets, read_info
+    from ml_backend.formats.nets_info import read_info
+    from ml_backend.geometry.landmark_lift import uv_spread_matrix
+    from ml_backend.geometry.lift_calibration import LiftCalibration, save
+    from ml_backend.geometry.lift_calibration import load as load_calibration
+    from ml_backend.runtime.nets import MODELS_DIR, FaceNets
     from ml_backend.template import load
 
     models = args.models or MODELS_DIR

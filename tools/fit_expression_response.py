@@ -24,8 +24,8 @@ import numpy as np
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
+from ml_backend.bench.expressions import CHANNELS, load_set, pearson  # noqa: E402
 from ml_backend.track import response  # noqa: E402
-from ml_backend.track.expression_bench import CHANNELS, load_set, pearson  # noqa: E402
 
 FOLDS = 5
 

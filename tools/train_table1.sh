@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Train every row of the paper's Table 1 on this machine, then print the table.
+# Train every row of the paper's Table 1, then print the table.
 #
 # Rows share one TrackNet warm-up (row A's configuration: the template prior, TrackNet and the
 # mean albedo only), then each row -- A included -- continues from it for the same number of

@@ -1,15 +1,15 @@
 """The ``facepersona`` command line: one verb per arrow of the data flow.
 
-Each verb lives in its own module exposing ``register(subparsers)``, which adds
-a sub-parser whose ``func(args) -> int`` runs it.  Verb modules are imported
-only to build the parser; heavy libraries (onnxruntime, torch, bpy) are
-imported inside the verbs themselves, so ``--help`` stays fast.
+``verbs.VERBS`` is the one table of verbs: each verb's name, its module (``configure(parser)``
+adds its options, ``command(args) -> int`` runs it) and its help; ``bench`` is a verb group
+whose sub-verbs (``verbs.BENCHES``) are registered the same way.  Verb modules are imported
+only to build the parser; heavy libraries (onnxruntime, torch, bpy) are imported inside the
+verbs themselves, so ``--help`` stays fast.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import sys
 from collections.abc import Sequence
@@ -17,21 +17,7 @@ from collections.abc import Sequence
 from .. import __version__
 from ..errors import CancelledError, FacePersonaError
 from ..outputs import describe_os_error
-
-VERB_MODULES: tuple[str, ...] = (
-    "ml_backend.template.cli",
-    "ml_backend.video.cli",
-    "ml_backend.cli.blender_bridge",
-    "ml_backend.train.cli",
-    "ml_backend.train.table1",
-    "ml_backend.cli.engine",
-    "ml_backend.cli.finetune",
-    "ml_backend.cli.demo",
-    "ml_backend.cli.preview",
-    "ml_backend.cli.bench",
-    "ml_backend.cli.clean",
-)
-"""Modules that register verbs, in the order ``--help`` lists them."""
+from .verbs import BLENDER_VERBS, VERBS, add_verbs
 
 EXIT_OK = 0
 EXIT_USER_ERROR = 2
@@ -47,15 +33,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"facepersona {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     subparsers = parser.add_subparsers(dest="verb", metavar="VERB")
-    for module_name in VERB_MODULES:
-        importlib.import_module(module_name).register(subparsers)
+    add_verbs(subparsers, VERBS)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``facepersona`` console script; returns the exit code."""
-    from .blender_bridge import BLENDER_VERBS
-
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     verb_at = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)

@@ -1,4 +1,4 @@
-"""CLI verbs that need Blender (``blend``, ``retarget``, ``generate-keys``), run in a child process.
+"""CLI verbs that need Blender (``blend``, ``retarget``, ``generate-keys``: ``verbs.BLENDER_VERBS``), run in a child process.
 
 The engine never imports bpy: these verbs start ``python -m
 facepersona_addon.batch <verb> ...`` in the same interpreter (which must have the
@@ -19,11 +19,6 @@ from pathlib import Path
 from ..errors import FacePersonaError, MissingDependencyError
 from ..outputs import blend_bytes, check_output_file, file_bytes
 
-BLENDER_VERBS = {
-    "blend": "write a .blend: persona object, shape keys, dynamic-albedo material, animation",
-    "retarget": "retarget a motion onto a rig .blend's shape keys as a new action",
-    "generate-keys": "give a head mesh in a .blend the persona's ARKit shape keys (deformation transfer)",
-}
 ADDON_PACKAGE = "facepersona_addon"
 HELP_OPTIONS = ("-h", "--help")
 LIVE_LINK_SUFFIX = ".csv"
@@ -94,8 +89,10 @@ def run_in_blender(verb: str, arguments: list[str]) -> int:
     return subprocess.run(command, env=env, check=False).returncode
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    for verb, help_text in BLENDER_VERBS.items():
-        parser = subparsers.add_parser(verb, help=help_text, add_help=False, description=help_text)
-        parser.add_argument("arguments", nargs=argparse.REMAINDER, help="see `facepersona %(prog)s --help`")
-        parser.set_defaults(func=lambda args, verb=verb: run_in_blender(verb, args.arguments))
+def configure(parser: argparse.ArgumentParser) -> None:
+    """A Blender verb's arguments: everything after the verb, passed on to the batch verb."""
+    parser.add_argument("arguments", nargs=argparse.REMAINDER, help="see `facepersona %(prog)s --help`")
+
+
+def command(args: argparse.Namespace) -> int:
+    return run_in_blender(args.verb, args.arguments)

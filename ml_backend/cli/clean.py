@@ -5,25 +5,23 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+DESCRIPTION = (
+    "Remove an interrupted analysis, superseded analyses and temporary files from WORKDIR "
+    "(with --crops also the face crops, the largest part; personalize and track then need the "
+    "analysis again).  --dry-run only prints the sizes."
+)
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``clean`` verb."""
-    parser = subparsers.add_parser(
-        "clean",
-        help="show a work folder's size by part and remove what a finished take no longer needs",
-        description="Remove an interrupted analysis, superseded analyses and temporary files from WORKDIR "
-        "(with --crops also the face crops, the largest part; personalize and track then need the "
-        "analysis again).  --dry-run only prints the sizes.",
-    )
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The ``clean`` verb's options."""
     parser.add_argument("workdir", type=Path, help="work folder (facepersona analyze --out)")
     parser.add_argument("--crops", action="store_true", help="also remove the analysis's face crops")
     parser.add_argument(
         "--dry-run", action="store_true", help="print the folder's size by part, remove nothing"
     )
-    parser.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     """Run ``clean``; prints the sizes before and after."""
     from ..errors import InputError
     from ..video.clean import clean_workdir, folder_usage

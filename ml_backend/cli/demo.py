@@ -38,7 +38,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SAMPLE_RIG = REPO_ROOT / "sample_rigs" / "stylized_head.blend"
 RIG_RENDER_TOOL = REPO_ROOT / "tools" / "render_rig_frames.py"
 SELECT_FRAMES = 16
-"""Frames chosen for personalization (the issue's fine-tuning target: 16 frames)."""
+"""Frames chosen for personalization (the fine-tuning target: 16 frames)."""
 DEFAULT_FINETUNE_S = 150.0
 """Fine-tuning budget inside the demo's 10 minutes."""
 PERSONAS_WRITTEN = 4
@@ -248,8 +248,9 @@ def run_demo(
 ) -> dict[str, Any]:
     """Run the whole demo into ``out``; returns the report (also written to ``out/demo_report.json``)."""
     from ..formats import persona as persona_format
+    from ..formats.nets_info import has_nets, read_info
     from ..personalize.feedforward import personalize
-    from ..runtime.nets import MODELS_DIR, has_nets, read_info
+    from ..runtime.nets import MODELS_DIR
     from ..video import analyze
 
     progress = progress or TerminalBar("demo")
@@ -365,27 +366,26 @@ def _astronaut(out: Path, models_dir: Path, motion_path: Path) -> dict[str, str]
     return {"astronaut_persona": str(path), "astronaut_blend": str(blend)}
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``demo``."""
-    p = subparsers.add_parser(
-        "demo",
-        help="the main job end to end on the embedded sample (make demo)",
-        description="Analyze the embedded sample video, personalize and fine-tune, track, write the persona "
-        ".blend with animation, retarget onto sample_rigs/stylized_head.blend and render a side-by-side "
-        "preview (input | reconstruction | retargeted rig) into --out.",
-    )
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
-    p.add_argument(
+DESCRIPTION = (
+    "Analyze the embedded sample video, personalize and fine-tune, track, write the persona "
+    ".blend with animation, retarget onto sample_rigs/stylized_head.blend and render a side-by-side "
+    "preview (input | reconstruction | retargeted rig) into --out."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The ``demo`` verb's options."""
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
+    parser.add_argument(
         "--finetune-seconds", type=float, default=DEFAULT_FINETUNE_S, help="fine-tuning budget (0: skip)"
     )
-    p.add_argument(
+    parser.add_argument(
         "--preview-step", type=int, default=2, help="render every n-th frame in the preview (default 2)"
     )
-    p.add_argument("--models", type=Path, help="ONNX nets folder (default: ml_backend/models)")
-    p.set_defaults(func=lambda args: _run(args))
+    parser.add_argument("--models", type=Path, help="ONNX nets folder (default: ml_backend/models)")
 
 
-def _run(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     run_demo(
         args.out,
         finetune_seconds=args.finetune_seconds,

@@ -11,39 +11,42 @@ import argparse
 import json
 from pathlib import Path
 
-from .engine import cancel_on_signals, parse_frames, progress_for
+from .common import cancel_on_signals, parse_frames, progress_for
 
 EXIT_CANCELLED = 130
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``train-personalization``."""
+DESCRIPTION = (
+    "Self-supervised fine-tuning of the shipped ModelNet and TrackNet on the selected frames "
+    "of an analysis (same losses as training, FaceMesh landmarks and parsing maps as targets). Writes "
+    "OUT/persona.persona, OUT/models/ (fine-tuned ONNX, for `track --models`) and "
+    "OUT/finetune_report.json with held-out landmark and photometric errors before / after."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The ``train-personalization`` verb's options."""
     from ..runtime.nets import MODELS_DIR
 
-    p = subparsers.add_parser(
-        "train-personalization",
-        help="fine-tune ModelNet + TrackNet on one person's frames (self-supervised, bounded in time)",
-        description="Self-supervised fine-tuning of the shipped ModelNet and TrackNet on the selected frames "
-        "of an analysis (same losses as training, FaceMesh landmarks and parsing maps as targets). Writes "
-        "OUT/persona.persona, OUT/models/ (fine-tuned ONNX, for `track --models`) and "
-        "OUT/finetune_report.json with held-out landmark and photometric errors before / after.",
+    parser.add_argument("workdir", type=Path, help="analysis work directory")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--frames", help="source frames to train on, e.g. 3,10,25 (default: the selection)")
+    parser.add_argument("--max-seconds", type=float, default=180.0, help="wall-time budget (default 180)")
+    parser.add_argument("--max-steps", type=int, default=400, help="step limit (default 400)")
+    parser.add_argument("--frames-per-step", type=int, default=2, help="frames rendered per step (default 2)")
+    parser.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
+    parser.add_argument(
+        "--patience", type=int, default=40, help="early-stopping patience in steps (default 40)"
     )
-    p.add_argument("workdir", type=Path, help="analysis work directory")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--frames", help="source frames to train on, e.g. 3,10,25 (default: the selection)")
-    p.add_argument("--max-seconds", type=float, default=180.0, help="wall-time budget (default 180)")
-    p.add_argument("--max-steps", type=int, default=400, help="step limit (default 400)")
-    p.add_argument("--frames-per-step", type=int, default=2, help="frames rendered per step (default 2)")
-    p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
-    p.add_argument("--patience", type=int, default=40, help="early-stopping patience in steps (default 40)")
-    p.add_argument("--models", type=Path, default=MODELS_DIR, help="the shipped ONNX nets to start from")
-    p.add_argument("--checkpoint", type=Path, help="start from a training checkpoint instead of the ONNX")
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
-    p.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
-    p.set_defaults(func=run)
+    parser.add_argument("--models", type=Path, default=MODELS_DIR, help="the shipped ONNX nets to start from")
+    parser.add_argument(
+        "--checkpoint", type=Path, help="start from a training checkpoint instead of the ONNX"
+    )
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    parser.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
 
 
-def run(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     from ..personalize.finetune_output import check_outputs
 
     check_outputs(args.out, args.models)  # before torch is imported and the nets are built

@@ -251,29 +251,30 @@ def write_preview(path: Path, columns: list[list[np.ndarray]], labels: list[str]
     return path
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``preview``."""
-    p = subparsers.add_parser(
-        "preview",
-        help="input beside the persona at the tracked pose and expression (mp4)",
-        description="Write a side-by-side video of an analyzed WORKDIR: each input frame with the tracked "
-        "persona's landmarks drawn on it, beside the persona rendered at the tracked pose, expression and "
-        "light.  Uses WORKDIR/persona.persona and WORKDIR/motion.npz when present.",
-    )
-    p.add_argument("workdir", type=Path, help="an analysis work directory (facepersona analyze)")
-    p.add_argument("--out", type=Path, required=True, help="the .mp4 to write")
-    p.add_argument(
+DESCRIPTION = (
+    "Write a side-by-side video of an analyzed WORKDIR: each input frame with the tracked "
+    "persona's landmarks drawn on it, beside the persona rendered at the tracked pose, expression and "
+    "light.  Uses WORKDIR/persona.persona and WORKDIR/motion.npz when present."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The ``preview`` verb's options."""
+    parser.add_argument("workdir", type=Path, help="an analysis work directory (facepersona analyze)")
+    parser.add_argument("--out", type=Path, required=True, help="the .mp4 to write")
+    parser.add_argument(
         "--motion",
         type=Path,
         default=None,
         help="a motion .npz or Live Link .csv take (default: WORKDIR/motion.npz or track now)",
     )
-    p.add_argument("--step", type=int, default=1, help="every n-th frame (default 1)")
-    p.add_argument("--progress-json", action="store_true", help="end with a JSON line naming the preview")
-    p.set_defaults(func=_run)
+    parser.add_argument("--step", type=int, default=1, help="every n-th frame (default 1)")
+    parser.add_argument(
+        "--progress-json", action="store_true", help="end with a JSON line naming the preview"
+    )
 
 
-def _run(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     import json
 
     path = write_tracking_preview(args.workdir, args.out, args.motion, args.step)

@@ -45,7 +45,7 @@ class NetDims:
     """9 SH coefficients per color channel (paper section 3.3)."""
     model_channels: tuple[int, ...] = (16, 32, 64, 96, 128)
     """E^model widths after each stride-2 stage: 128 px -> 64, 32, 16, 8, 4.  Small so the
-    decoder's 128 x 128 layers stay cheap on a CPU (the issue asks for CPU-sized ModelNet)."""
+    decoder's 128 x 128 layers stay cheap on a CPU (ModelNet is sized for a CPU)."""
     decoder_channels: tuple[int, ...] = (96, 64, 48, 32, 24)
     """Widths of D_S and D_R after each x2 upsampling: 4 px -> 8, 16, 32, 64, 128."""
     shape_scale_m: float = 0.01
@@ -71,9 +71,9 @@ class NetDims:
     """SH band-0 coefficient at zero output (the renderer's neutral light, AMBIENT_INIT)."""
     landmark_lift: bool = True
     """Not in the paper: Delta_0^S is D_S's output plus the landmark lift
-    (``ml_backend.personalize.landmark_lift``), the identity offset triangulated from the N frames' landmark
+    (``ml_backend.geometry.landmark_lift``), the identity offset triangulated from the N frames' landmark
     residuals after a rigid pose refit, and D_S learns the rest as a residual (FaceMesh's landmarks
-    go through ``ml_backend.personalize.lift_calibration`` first).  False: the paper's D_S alone.  Why True:
+    go through ``ml_backend.geometry.lift_calibration`` first).  False: the paper's D_S alone.  Why True:
     from zero-started heads D_S learns no per-identity shape on a CPU budget, while the lift alone
     takes the held-out neutral error from 2.3 to 0.9 mm (8 frames, exact landmarks).  Measured:
     docs/experiments.md, 2026-12-14 (the landmark pose refit; the landmark lift)."""

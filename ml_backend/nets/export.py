@@ -15,12 +15,11 @@ Files (``ml_backend/models/``):
   'XYZ'), ``translation_m (F, 3)`` (OpenCV camera frame), ``sh (F, 27)``.
 * ``facepersona_nets.json``: format/version, template id, shapes and names of every input and
   output, blendshape names, the training configuration and the training record, sha256 of
-  each ONNX file.
+  each ONNX file (the format, its constants and its one reader: ``ml_backend.formats.nets_info``).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import tempfile
@@ -32,25 +31,27 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import FormatError
+from ..formats.nets_info import (
+    DECODER_FILE,
+    DECODER_OUTPUTS,
+    ENCODER_FILE,
+    METADATA_FILE,
+    NETS_FORMAT,
+    NETS_VERSION,
+    TRACK_OUTPUTS,
+    TRACKNET_FILE,
+    sha256,
+)
 from .config import CONFIG_VERSION, TrainingConfig
 from .modelnet import ModelNet
 from .tracknet import TrackNet
 
-MODELS_FORMAT = "facepersona.nets"
-MODELS_VERSION = 1
-ENCODER_FILE = "modelnet_encoder.onnx"
-DECODER_FILE = "modelnet_decoder.onnx"
-TRACKNET_FILE = "tracknet.onnx"
-METADATA_FILE = "facepersona_nets.json"
 OPSET = 17
 """ONNX opset: supported by onnxruntime >= 1.14 (the extension bundles 1.32)."""
-TRACK_OUTPUTS = ("weights", "euler_rad", "translation_m", "sh")
-DECODER_OUTPUTS = ("shape_identity_uv", "shape_blendshapes_uv", "albedo_uv", "albedo_dynamic_uv")
 FILE_MODE = 0o644
 """Exported files are world-readable (mkstemp creates them private)."""
 PARITY_ATOL = 1e-4
-"""Largest tolerated |onnxruntime - torch| on any output (the issue's parity bound)."""
+"""Largest tolerated |onnxruntime - torch| on any output (the parity bound)."""
 
 
 def feature_names(levels: int) -> tuple[str, ...]:
@@ -185,7 +186,7 @@ def export_models(
     _export(track, (images,), out_dir / TRACKNET_FILE, ("images",), TRACK_OUTPUTS, "frames")
     metadata = {
         **_interface(dims, names, template_id, blendshape_names),
-        "sha256": {name: _sha256(out_dir / name) for name in (ENCODER_FILE, DECODER_FILE, TRACKNET_FILE)},
+        "sha256": {name: sha256(out_dir / name) for name in (ENCODER_FILE, DECODER_FILE, TRACKNET_FILE)},
         "config": config.to_dict(),
         "training": record,
     }
@@ -206,8 +207,8 @@ def _interface(
         for i, (name, c) in enumerate(zip(names, dims.model_channels, strict=True))
     }
     return {
-        "format": MODELS_FORMAT,
-        "version": MODELS_VERSION,
+        "format": NETS_FORMAT,
+        "version": NETS_VERSION,
         "config_version": CONFIG_VERSION,
         "template_id": template_id,
         "image_px": p,
@@ -253,33 +254,6 @@ def _interface(
             "weights": "[0, 1]",
         },
     }
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def read_metadata(models_dir: Path) -> dict[str, Any]:
-    """The validated ``facepersona_nets.json`` of a models folder (hashes checked)."""
-    path = Path(models_dir) / METADATA_FILE
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError as error:
-        raise FormatError(
-            f"{path} is missing; export the nets with `facepersona export` or `make train`"
-        ) from error
-    except json.JSONDecodeError as error:
-        raise FormatError(f"{path} is not valid JSON ({error}); re-export the nets") from error
-    if data.get("format") != MODELS_FORMAT or data.get("version") != MODELS_VERSION:
-        raise FormatError(
-            f"{path}: format {data.get('format')!r} version {data.get('version')!r}, expected "
-            f"{MODELS_FORMAT!r} {MODELS_VERSION}; re-export the nets with this FacePersona"
-        )
-    for name, digest in data.get("sha256", {}).items():
-        file = path.parent / name
-        if not file.exists() or _sha256(file) != digest:
-            raise FormatError(f"{file} is missing or does not match {METADATA_FILE}; re-export the nets")
-    return data
 
 
 def parity(

@@ -1,1 +1,1 @@
-"""Analysis -> Persona: ModelNet feed-forward (``feedforward``), the landmark lift and its calibration, fine-tuning (``finetune``)."""
+"""Analysis -> Persona: ModelNet feed-forward (``feedforward``) with the landmark lift (``ml_backend.geometry``), fine-tuning (``finetune``)."""

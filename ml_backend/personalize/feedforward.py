@@ -22,20 +22,21 @@ import numpy as np
 
 from .. import __version__
 from ..errors import FormatError, InputError, NoFaceError
+from ..formats.nets_info import has_nets
 from ..formats.persona import Persona, from_template
+from ..geometry.fitting import refit_rigid
+from ..geometry.landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
+from ..geometry.lift_calibration import RECALIBRATE_HINT, LiftCalibration
+from ..geometry.lift_calibration import load as load_calibration
 from ..model.camera import CROP_SIZE, intrinsics
 from ..model.facemodel_np import personalized_blendshapes
 from ..model.uvmap import sample_uv_map
 from ..progress import ProgressCallback, null_progress, sub_progress
-from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, has_nets, prepare_images
+from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, prepare_images
 from ..template import SKIN, Template
 from ..template import load as load_template
 from ..template.labels import MOUTH_INTERIOR
-from ..track.refine import refit_rigid
 from .doubts import frame_warnings, texture_warnings
-from .landmark_lift import lift_identity, lift_to_uv, uv_spread_matrix
-from .lift_calibration import RECALIBRATE_HINT, LiftCalibration
-from .lift_calibration import load as load_calibration
 
 LOG = logging.getLogger(__name__)
 
@@ -185,7 +186,7 @@ def persona_from_output(template: Template, output: ModelOutput | None, metadata
 def raw_lift_offsets(
     template: Template, nets: FaceNets, images: np.ndarray, crop_landmarks: np.ndarray
 ) -> np.ndarray:
-    """The uncalibrated landmark lift (``ml_backend.personalize.landmark_lift``) of N frames, (468, 3) meters.
+    """The uncalibrated landmark lift (``ml_backend.geometry.landmark_lift``) of N frames, (468, 3) meters.
 
     TrackNet gives each frame's expression and starting pose; the template with that expression
     is refitted and lifted against the frames' FaceMesh landmarks, as in training
@@ -216,7 +217,7 @@ def identity_lift_uv(
     crop_landmarks: np.ndarray,
     calibration: LiftCalibration,
 ) -> np.ndarray:
-    """:func:`raw_lift_offsets` corrected for FaceMesh (``ml_backend.personalize.lift_calibration``), as a
+    """:func:`raw_lift_offsets` corrected for FaceMesh (``ml_backend.geometry.lift_calibration``), as a
     (U, U, 3) UV map in meters."""
     if calibration.template_id != template.template_id:
         raise FormatError(

@@ -36,9 +36,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, NoFaceError
+from ..formats.nets_info import has_nets
 from ..nets.config import EQ5_AT_TRACKNET_POSE
 from ..progress import ProgressCallback, check_cancel, null_progress
-from ..runtime.nets import MODELS_DIR, has_nets
+from ..runtime.nets import MODELS_DIR
 from .finetune_body import FrozenBody, evaluate, frame_targets, person_lift
 from .finetune_output import (
     MODELS_SUBDIR,
@@ -74,11 +75,11 @@ class FinetuneOptions:
     """Budget and optimiser settings of one fine-tuning run."""
 
     max_seconds: float = 180.0
-    """Wall-time budget, export included (the issue's target: 16 frames in 3 minutes on 2 cores)."""
+    """Wall-time budget, export included (the target: 16 frames in 3 minutes on a 2-core CPU)."""
     max_steps: int = 400
     frames_per_step: int = 2
     """Frames rendered per step: 2 halves the step time of the paper's N = 4 (a step costs
-    1.5-5 s on 2 shared cores), and ModelNet's persona uses every selected frame anyway."""
+    1.5-5 s on a 2-core CPU), and ModelNet's persona uses every selected frame anyway."""
     learning_rate: float = 5e-4
     """Adam rate for the last layers only: 5x the paper's 1e-4, since a run has tens of steps,
     not thousands (the early-stopping state guards against overshoot)."""
@@ -142,7 +143,7 @@ def _build(options: FinetuneOptions, template: Any) -> tuple[Any, Any, Any, str]
 def _base_steps(options: FinetuneOptions) -> int:
     """Training steps of the starting nets (0 for fresh nets or a record without steps)."""
     if options.checkpoint is None and has_nets(options.models_dir):
-        from ..runtime.nets import read_info
+        from ..formats.nets_info import read_info
 
         steps = read_info(options.models_dir).training.get("steps", 0)
         return int(steps) if isinstance(steps, int | float) else 0

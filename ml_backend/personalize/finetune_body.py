@@ -30,8 +30,8 @@ def person_lift(joint: Any, body: FrozenBody, train: dict[str, Any]) -> Any:
     reported NME stays comparable."""
     import torch
 
+    from ..geometry.lift_calibration import load as load_calibration
     from ..train.lift import debias_landmarks
-    from .lift_calibration import load as load_calibration
 
     body.tracknet_bank.index = torch.arange(len(train["images"]))
     with torch.no_grad():

@@ -31,13 +31,13 @@ NETS_FALLBACK_BYTES = 22_000_000
 def nets_bytes(models_dir: str | Path) -> int:
     """Size of the ModelNet and TrackNet ONNX files in ``models_dir`` (the fine-tuned ones have
     the same layers), or :data:`NETS_FALLBACK_BYTES` where they cannot be read."""
-    from ..runtime.nets import DECODER_KEY, ENCODER_KEY, METADATA_FILE, TRACKNET_KEY
+    from ..errors import FormatError
+    from ..formats.nets_info import read_info
 
     folder = Path(models_dir)
     try:
-        files = json.loads((folder / METADATA_FILE).read_text())["files"]
-        names = [files[key]["file"] for key in (ENCODER_KEY, DECODER_KEY, TRACKNET_KEY)]
-    except (OSError, ValueError, KeyError, TypeError):
+        names = list(read_info(folder).files.values())
+    except (FormatError, OSError):
         return NETS_FALLBACK_BYTES
     measured = file_bytes(*(folder / str(name) for name in names))
     return measured or NETS_FALLBACK_BYTES

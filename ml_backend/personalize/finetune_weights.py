@@ -20,9 +20,10 @@ import torch
 from torch import nn
 
 from ..errors import FormatError
+from ..formats.nets_info import TRACK_OUTPUTS
 from ..nets.modelnet import ModelNet
 from ..nets.tracknet import TrackNet
-from ..runtime.nets import TRACK_OUTPUTS, FaceNets
+from ..runtime.nets import FaceNets
 
 PARITY_ATOL = 1e-3
 """Largest tolerated |torch - onnxruntime| after loading (float32 reassociation is ~1e-5)."""

@@ -4,14 +4,12 @@ The ONNX files and their ``facepersona_nets.json`` come from ``ml_backend.nets.e
 (contract in that module's docstring): images ``(F, 3, P, P)`` float32 in [0, 1]; encoder ->
 ``feature0 .. featureL``; decoder (on frame-averaged features) -> UV maps; TrackNet ->
 ``weights (F, K)``, ``euler_rad (F, 3)`` (Blender 'XYZ'), ``translation_m (F, 3)`` (OpenCV
-camera frame), ``sh (F, 27)``.  The JSON is read without importing torch; file hashes are
-checked before a session is created.
+camera frame), ``sh (F, 27)``.  The JSON is read (``ml_backend.formats.nets_info``) and the
+file hashes checked before a session is created.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,112 +17,21 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..errors import FormatError, InputError, MissingDependencyError
-from ..nets.config import upgrade_config
+from ..errors import InputError, MissingDependencyError
+from ..formats.nets_info import (
+    DECODER_KEY,
+    DECODER_OUTPUTS,
+    ENCODER_KEY,
+    MODELS_DIR,
+    TRACK_OUTPUTS,
+    TRACKNET_KEY,
+    read_info,
+)
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
-"""The shipped models folder."""
-METADATA_FILE = "facepersona_nets.json"
-NETS_FORMAT = "facepersona.nets"
-NETS_VERSION = 1
-ENCODER_KEY = "modelnet_encoder"
-DECODER_KEY = "modelnet_decoder"
-TRACKNET_KEY = "tracknet"
-TRACK_OUTPUTS = ("weights", "euler_rad", "translation_m", "sh")
-DECODER_OUTPUTS = ("shape_identity_uv", "shape_blendshapes_uv", "albedo_uv", "albedo_dynamic_uv")
 DEFAULT_THREADS = 1
-"""intra-op threads per session (2 shared cores: one thread each leaves room for the rest)."""
+"""intra-op threads per session (one each leaves a 2-core CPU room for the rest of the pipeline)."""
 DEFAULT_BATCH = 16
 """Frames per TrackNet / encoder call: bounds memory on long videos."""
-EXPORT_HINT = "export the nets with `facepersona train` (or `facepersona export CHECKPOINT`)"
-
-
-@dataclass(frozen=True)
-class NetsInfo:
-    """The validated ``facepersona_nets.json`` of a models folder.
-
-    ``trained`` is False when the training record says the nets were never trained (or has
-    no steps), so callers can say plainly that results are the template prior.
-    """
-
-    models_dir: Path
-    image_px: int
-    uv_size: int
-    blendshape_names: tuple[str, ...]
-    template_id: str
-    feature_names: tuple[str, ...]
-    training: dict[str, Any]
-    landmark_lift: bool = False
-    """``NetDims.landmark_lift``: Delta_0^S is the decoder's output plus the landmark lift of the
-    frames (``ml_backend.personalize.landmark_lift``), which the caller adds (see ``personalize``)."""
-
-    @property
-    def trained(self) -> bool:
-        steps = self.training.get("steps")
-        return isinstance(steps, int | float) and steps > 0
-
-    def describe(self) -> str:
-        """One line for logs and reports."""
-        if "finetuned_steps" in self.training:
-            base = int(self.training.get("base_steps", 0))
-            return (
-                f"fine-tuned nets from {self.models_dir} ({base} training + "
-                f"{int(self.training['finetuned_steps'])} fine-tuning steps)"
-            )
-        if self.trained:
-            return f"trained nets from {self.models_dir} ({int(self.training['steps'])} training steps)"
-        return f"UNTRAINED nets from {self.models_dir} (no training record: they return the template prior)"
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
-def has_nets(models_dir: Path | str = MODELS_DIR) -> bool:
-    """Whether ``models_dir`` holds a ``facepersona_nets.json`` (ModelNet / TrackNet exported)."""
-    return (Path(models_dir) / METADATA_FILE).is_file()
-
-
-def read_info(models_dir: Path | str = MODELS_DIR) -> NetsInfo:
-    """Read and validate the models folder's JSON (format, version, hashes); raises ``FormatError``."""
-    models_dir = Path(models_dir)
-    path = models_dir / METADATA_FILE
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError as error:
-        raise FormatError(
-            f"{path} is missing: no ModelNet / TrackNet in {models_dir}; {EXPORT_HINT}"
-        ) from error
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
-        raise FormatError(f"{path} cannot be read ({error}); {EXPORT_HINT}") from error
-    if not isinstance(data, dict) or data.get("format") != NETS_FORMAT or data.get("version") != NETS_VERSION:
-        raise FormatError(f"{path}: expected {NETS_FORMAT} version {NETS_VERSION}; {EXPORT_HINT}")
-    try:
-        files = data["files"]
-        for key in (ENCODER_KEY, DECODER_KEY, TRACKNET_KEY):
-            name = files[key]["file"]
-            file = models_dir / name
-            expected = data["sha256"][name]
-            if not file.is_file() or _sha256(file) != expected:
-                raise FormatError(f"{file} is missing or does not match {METADATA_FILE}; {EXPORT_HINT}")
-        features = tuple(files[ENCODER_KEY]["outputs"])
-        config = upgrade_config(data["config"], int(data["config_version"]))
-        return NetsInfo(
-            models_dir=models_dir,
-            image_px=int(data["image_px"]),
-            uv_size=int(data["uv_size"]),
-            blendshape_names=tuple(str(n) for n in data["blendshape_names"]),
-            template_id=str(data["template_id"]),
-            feature_names=features,
-            training=dict(data.get("training") or {}),
-            landmark_lift=bool(config["dims"]["landmark_lift"]),
-        )
-    except (KeyError, TypeError, ValueError, AttributeError, OverflowError, FormatError) as error:
-        raise FormatError(f"{path}: missing or malformed field ({error}); {EXPORT_HINT}") from error
 
 
 def _session(path: Path, threads: int) -> Any:
@@ -188,8 +95,7 @@ class FaceNets:
 
     def _get(self, key: str) -> Any:
         if key not in self._sessions:
-            meta = json.loads((self.info.models_dir / METADATA_FILE).read_text())
-            self._sessions[key] = _session(self.info.models_dir / meta["files"][key]["file"], self.threads)
+            self._sessions[key] = _session(self.info.models_dir / self.info.files[key], self.threads)
         return self._sessions[key]
 
     def _check(self, images: np.ndarray) -> None:

@@ -1,4 +1,4 @@
-"""The persona's texture from the person's frames (issue: a persona that looks like the person).
+"""The persona's texture from the person's frames (a persona that looks like the person).
 
 :mod:`.projection` (where the surface lands in a frame, what the camera sees),
 :mod:`.lighting` (numpy SH shading), :mod:`.bake` (frames -> UV albedo),

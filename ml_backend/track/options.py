@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..geometry import fitting
 from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR
-from . import refine as fitting
 from . import smoothing
 
 REFINE_MODES = ("auto", "always", "never")

@@ -7,7 +7,7 @@ report lists them):
    Without TrackNet ONNX files every frame starts from the neutral frontal face.
 2. Confidence: the persona posed by TrackNet is projected and compared with FaceMesh's 468
    landmarks; where the NME (per inter-ocular distance) exceeds ``refine_nme`` (or always /
-   never, ``TrackOptions.refine``), :func:`.fitting.fit_frame` refines weights + pose, warm-
+   never, ``TrackOptions.refine``), :func:`..geometry.fitting.fit_frame` refines weights + pose, warm-
    started from whichever of TrackNet's estimate and the previous frame fits better.
 3. Gaze from the iris in the crop (:mod:`.gaze`) -> eyeLook* channels and eye rotations;
    blinks also from the eye's image contrast (FaceMesh's lids often stay open on closed eyes).
@@ -35,10 +35,10 @@ from ..errors import FormatError, InputError, NoFaceError
 from ..formats.motion import Motion
 from ..formats.persona import Persona
 from ..formats.persona import load as load_persona
+from ..geometry import fitting
 from ..progress import ProgressCallback, null_progress, sub_progress
 from ..template import load as load_template
 from . import blinks, calibration, frame_flags, gaze, pose, response, smoothing, solve
-from . import refine as fitting
 from .options import TrackOptions, TrackReport
 from .tracknet_estimate import tracknet_estimate
 

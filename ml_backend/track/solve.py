@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import fitting
 from ..progress import ProgressCallback, check_cancel
-from . import refine as fitting
 
 CHANNEL_PRIOR_SCALE = {
     "eyeBlinkLeft": 0.1,

@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..formats.nets_info import has_nets
 from ..progress import ProgressCallback, check_cancel
-from ..runtime.nets import FaceNets, has_nets, prepare_images
+from ..runtime.nets import FaceNets, prepare_images
 from .options import TrackOptions
 
 NEUTRAL_SH = np.concatenate([[0.8] + [0.0] * 8] * 3).astype(np.float32)

@@ -18,13 +18,13 @@ import torch
 from torch import nn
 
 from ..errors import InputError
+from ..geometry.lift_calibration import LiftCalibration
 from ..model.facemodel import face_albedo, face_shape
 from ..model.gradient_routing import scale_gradient
 from ..model.uvmap import bilinear_stencil
 from ..nets.config import Ablation, LossWeights, NetDims
 from ..nets.modelnet import Corrections, ModelNet
 from ..nets.tracknet import TrackNet, TrackParams
-from ..personalize.lift_calibration import LiftCalibration
 from ..render.pose import pose_to_camera
 from ..render.renderer import FaceRenderer, RenderOutput
 from ..template import Template
@@ -238,7 +238,7 @@ class JointModel(nn.Module):
         """(1, 3, U, U): when set, the landmark lift of every batch (fine-tuning one person, whose
         lift comes from all their frames, not the few of a step)."""
         self.lift_calibration: LiftCalibration | None = None
-        """When set, the lift's offsets are corrected with it (``ml_backend.personalize.lift_calibration``):
+        """When set, the lift's offsets are corrected with it (``ml_backend.geometry.lift_calibration``):
         for FaceMesh landmarks, as at run time; None for exact landmarks (the corpus's)."""
 
     def reconstruct(

@@ -1,4 +1,4 @@
-"""The landmark lift (``ml_backend.personalize.landmark_lift``) for batches of training identities (torch side).
+"""The landmark lift (``ml_backend.geometry.landmark_lift``) for batches of training identities (torch side).
 
 For each identity of a batch: the template with TrackNet's expression weights is rigidly
 refitted to each frame's target landmarks (``ml_backend.train.pose_refit``), the remaining
@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from ..errors import InputError
-from ..personalize.landmark_lift import lift_identity, uv_spread_matrix
-from ..personalize.lift_calibration import LiftCalibration
+from ..geometry.landmark_lift import lift_identity, uv_spread_matrix
+from ..geometry.lift_calibration import LiftCalibration
 from ..template import Template
 from .pose_refit import refit_pose
 
@@ -45,7 +45,7 @@ class LandmarkLift:
     def refit(
         self, points: np.ndarray, euler: np.ndarray, shift: np.ndarray, target: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """:data:`ml_backend.personalize.landmark_lift.PoseRefit` with the training's batched torch LM."""
+        """:data:`ml_backend.geometry.landmark_lift.PoseRefit` with the training's batched torch LM."""
         fit_e, fit_t = refit_pose(
             *(torch.from_numpy(np.asarray(a)) for a in (points, euler, shift, target)), self.k
         )

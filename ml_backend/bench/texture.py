@@ -18,6 +18,7 @@ truth's) and its correlation.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import tempfile
 from dataclasses import dataclass
@@ -27,8 +28,9 @@ import numpy as np
 
 from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
-from .persona_texture import bake_views, views_for
-from .photometric import photometric_error
+from ..texture.persona_texture import bake_views, views_for
+from ..texture.photometric import photometric_error
+from .common import add_set_arguments, machine
 
 BAKE_FRAMES = (0, 1, 2, 3, 4, 5)
 """Frames of each Cycles identity the persona is made and textured from (0 is near-frontal)."""
@@ -83,8 +85,8 @@ def score_persona(
 
 def run_set(root: Path, identities: int | None = None) -> list[PersonaScore]:
     """:class:`PersonaScore` per identity of the Cycles set at ``root``."""
-    from ..track.expression_bench import load_set
     from ..video import analyze
+    from .expressions import load_set
 
     _, folders = load_set(root)
     scores = []
@@ -147,3 +149,32 @@ def format_table(scores: list[PersonaScore], label: str) -> str:
             spread, r = _spread(np.stack(tones), truth)
             lines.append(f"| {name} | {spread:.2f}x | {r:.2f} |")
     return "\n".join(lines)
+
+
+DESCRIPTION = (
+    "On the Cycles expression set (made from frames 0-5, measured at 6-9) and on analyzed real "
+    "clips (ml_backend/bench/texture.py); also the skin tone against the truth on the set."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
+    add_set_arguments(parser)
+    parser.add_argument(
+        "--real-work",
+        type=Path,
+        default=Path("out/real_work"),
+        help="analyzed real clips (bench real's cache)",
+    )
+
+
+def command(args: argparse.Namespace) -> int:
+    print(f"texture from frames; {machine()}")
+    if args.set.exists():
+        print(format_table(run_set(args.set, args.identities), "Cycles identity"))
+    else:
+        print(f"{args.set}: no expression set (python tools/make_expression_set.py {args.set})")
+    if args.real_work.exists():
+        print()
+        print(format_table(run_real(args.real_work), "real clip"))
+    return 0

@@ -26,6 +26,7 @@ With a peer's weights (``--peer``: MediaPipe's Face Landmarker on the same frame
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import tempfile
@@ -36,9 +37,10 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from ..formats.peer_weights import PeerWeights, identity_key
-from ..runtime.face_models import DEFAULT_MESH_MODEL
+from ..runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
 from ..template import load as load_template
-from .pipeline import TrackOptions, track
+from ..track.pipeline import TrackOptions, track
+from .common import add_peer_argument, add_set_arguments, load_peer, machine
 
 SET_FORMAT = "facepersona.expression_set"
 SET_VERSION = 1
@@ -333,3 +335,41 @@ def format_table(results: list[RowResult], sample: dict[str, float] | None = Non
         lines.append("|" + "---|" * len(sample))
         lines.append("| " + " | ".join(f"{v:.2f}" for v in sample.values()) + " |")
     return "\n".join(lines)
+
+
+DESCRIPTION = (
+    "Per channel r and MAE and the 3D expression error of TrackNet alone, the landmark solve "
+    "alone and the final pipeline, each with the front end's and with the true landmarks "
+    "(ml_backend/bench/expressions.py); the set comes from tools/make_expression_set.py."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
+    add_set_arguments(parser)
+    parser.add_argument(
+        "--mesh-model",
+        choices=sorted(MESH_MODELS),
+        default=DEFAULT_MESH_MODEL,
+        help="the front end's landmark model",
+    )
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    parser.add_argument("--no-sample", action="store_true", help="skip the embedded sample's correlations")
+    add_peer_argument(parser)
+
+
+def command(args: argparse.Namespace) -> int:
+    import json
+
+    results, summary = run(args.set, args.mesh_model, args.identities, load_peer(args))
+    sample = None if args.no_sample else sample_correlations()
+    if sample is not None:
+        summary["sample_r"] = sample
+    print(
+        f"{summary['identities']} identities x {summary['frames'] // max(summary['identities'], 1)} frames "
+        f"({summary['engine']}), front end: {args.mesh_model} mesh; {machine()}"
+    )
+    print(format_table(results, sample))
+    if args.json is not None:
+        args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    return 0

@@ -10,23 +10,25 @@ shipped calibration already carries its renderer shrink: ``tools/calibrate_facem
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from .common import add_set_arguments, machine
 
 
 def run(
     set_dir: Path, work_dir: Path, factors: tuple[float, ...] = (1.0,), identities: int | None = None
 ) -> list[dict]:
     """Per identity: its name, the template's and the persona's error (mm) at each gain factor."""
+    from ..geometry.alignment import aligned_error_mm
+    from ..geometry.lift_calibration import load as load_calibration
     from ..personalize.feedforward import personalize
-    from ..personalize.lift_calibration import load as load_calibration
     from ..template import SKIN
     from ..template import load as load_template
-    from ..train.table1 import aligned_error_mm
     from ..video import analyze
 
     template = load_template()
@@ -70,3 +72,30 @@ def format_table(rows: list[dict], factors: tuple[float, ...]) -> str:
         label = "personalize" if factor == 1.0 else f"lift gains x {factor:g}"
         lines.append(f"| {label} | {mean:.3f} | {mean / template:.3f}x ({better}/{len(rows)} better) |")
     return "\n".join(lines)
+
+
+DESCRIPTION = (
+    "Analyze and personalize each identity of the set; the neutral's skin error after "
+    "rigid alignment beside the template's (ml_backend/bench/neutral.py)."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
+    add_set_arguments(parser)
+    parser.add_argument("--work", type=Path, default=Path("out/neutral_work"), help="analysis cache folder")
+    parser.add_argument(
+        "--gain-factors",
+        type=float,
+        nargs="+",
+        default=[1.0],
+        help="also measure the lift with its gains scaled by these (1: as shipped)",
+    )
+
+
+def command(args: argparse.Namespace) -> int:
+    factors = tuple(args.gain_factors)
+    rows = run(args.set, args.work, factors, args.identities)
+    print(f"{len(rows)} Cycles identities of {args.set}; {machine()}")
+    print(format_table(rows, factors))
+    return 0

@@ -246,7 +246,7 @@ def refit_rigid(
 
     :func:`fit_frame` with no free weights, from the starting poses (F, 3) rad / (F, 3) m;
     returns the refitted (euler, translation).  The ``PoseRefit`` of
-    ``ml_backend.personalize.landmark_lift`` at run time.
+    ``ml_backend.geometry.landmark_lift`` at run time.
     """
     no_weights = np.zeros(0)
     eulers, translations = [], []

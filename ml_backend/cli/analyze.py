@@ -8,17 +8,16 @@ from pathlib import Path
 
 from ..progress import JsonLinesProgress, TerminalBar
 from ..runtime.face_models import DEFAULT_MESH_MODEL, MESH_MODELS
-from .selection import DEFAULT_SELECT
+from ..video.selection import DEFAULT_SELECT
+
+DESCRIPTION = (
+    "Analyze a video (mp4, mov, avi, mkv), a folder of images or one image into WORKDIR "
+    "(analysis.json + arrays); a rerun with the same input and options reuses the cache."
+)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``analyze`` verb."""
-    parser = subparsers.add_parser(
-        "analyze",
-        help="detect the face, landmarks, crops and parsing maps in a video, image folder or image",
-        description="Analyze a video (mp4, mov, avi, mkv), a folder of images or one image into WORKDIR "
-        "(analysis.json + arrays); a rerun with the same input and options reuses the cache.",
-    )
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The ``analyze`` verb's options."""
     parser.add_argument("input", help="video file, image folder or image")
     parser.add_argument(
         "--out", required=True, metavar="WORKDIR", help="work directory for the analysis cache"
@@ -52,7 +51,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads per model (default 1)")
     parser.add_argument("--force", action="store_true", help="analyze again even if the cache matches")
     parser.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
-    parser.set_defaults(func=run)
 
 
 def _parse_select(text: str) -> int | list[int]:
@@ -70,7 +68,7 @@ def _parse_select(text: str) -> int | list[int]:
 
 def analysis_frames(workdir: str | Path) -> int | None:
     """Frames analyzed in ``workdir`` (from its manifest), or None without a readable analysis."""
-    from .cache import read_manifest
+    from ..video.cache import read_manifest
 
     manifest = read_manifest(Path(workdir))
     try:
@@ -88,9 +86,9 @@ def check_workdir(input_path: str, workdir: str, frames: str, force: bool) -> No
     """
     from ..errors import InputError
     from ..outputs import check_output_dir
-    from .frames import parse_frame_spec
-    from .pipeline import estimate_bytes
-    from .sources import open_source
+    from ..video.frames import parse_frame_spec
+    from ..video.pipeline import estimate_bytes
+    from ..video.sources import open_source
 
     estimate = 0
     if force or analysis_frames(workdir) is None:
@@ -102,10 +100,10 @@ def check_workdir(input_path: str, workdir: str, frames: str, force: bool) -> No
     check_output_dir(workdir, estimate)
 
 
-def run(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     """Run ``analyze``; prints a summary and the warnings; returns the exit code."""
-    from .clean import folder_usage
-    from .pipeline import analyze
+    from ..video.clean import folder_usage
+    from ..video.pipeline import analyze
 
     check_workdir(args.input, args.out, args.frames, args.force)
     progress = JsonLinesProgress() if args.progress_json else TerminalBar("analyze")

@@ -10,7 +10,7 @@ from different head poses triangulate an offset for each of them.  Spread over t
 lift is added to D_S's Delta_0^S output (``NetDims.landmark_lift``; ``ml_backend.train.lift`` in
 training, ``ml_backend.personalize.feedforward`` at run time), and D_S learns the residual; the losses are
 unchanged and nothing but the 2D landmarks enters (still self-supervised).  FaceMesh's landmarks
-need a calibration first (``ml_backend.personalize.lift_calibration``).
+need a calibration first (``ml_backend.geometry.lift_calibration``).
 
 Model, per frame f and vertex v: camera point ``P = A_f (x_fv + d_v) + t_f`` with
 ``A_f = BLENDER_TO_CAMERA R(e_f)``; pixel ``pi(P)``.  Linearised at d = 0 the residual

@@ -9,14 +9,13 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.regions import Region
-from .labels import PART_NAMES
+from ..template.labels import PART_NAMES
 
 MM_PER_M = 1000.0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``template`` verb with ``info`` and ``export-obj`` sub-commands."""
-    parser = subparsers.add_parser("template", help="inspect / export the template face model")
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The ``template`` verb's options and its ``info`` and ``export-obj`` sub-commands."""
     parser.add_argument("--asset", type=Path, default=None, help="another template .npz (default: shipped)")
     sub = parser.add_subparsers(dest="template_command", metavar="COMMAND", required=True)
     info = sub.add_parser("info", help="counts, blendshape names and sizes")
@@ -29,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace):
-    from . import load
+    from ..template import load
 
     return load(args.asset)
 
@@ -58,7 +57,7 @@ def run_info(args: argparse.Namespace) -> int:
 
 def run_export(args: argparse.Namespace) -> int:
     """Write ``args.path`` as OBJ."""
-    from .obj import write_obj
+    from ..template.obj import write_obj
 
     tpl = _load(args)
     if args.shape == "neutral":

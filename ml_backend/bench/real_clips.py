@@ -17,6 +17,7 @@ the peer's row, scored the same way on the same frames against the same lip open
 
 from __future__ import annotations
 
+import argparse
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,8 +26,9 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from ..formats.peer_weights import PeerWeights, clip_key
-from .pipeline import TrackOptions, track
-from .refine import EYE_CORNERS, INNER_LIPS
+from ..geometry.fitting import EYE_CORNERS, INNER_LIPS
+from ..track.pipeline import TrackOptions, track
+from .common import add_peer_argument, load_peer, machine
 
 LABELS_FORMAT = "facepersona.real_clip_labels"
 LABELS_VERSION = 1
@@ -200,3 +202,26 @@ def format_table(results: list[ClipResult]) -> str:
             f"{_figure(r.jaw_mouth_open)} / {_figure(r.jaw_mouth_closed)} |"
         )
     return "\n".join(lines)
+
+
+DESCRIPTION = (
+    "jawOpen against the inner-lip opening, labelled blinks and open eyes, per clip "
+    "(ml_backend/bench/real_clips.py)."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
+    parser.add_argument("--clips", type=Path, default=Path("out/real_clips"), help="folder with the clips")
+    parser.add_argument(
+        "--labels", type=Path, default=Path("docs/real_clip_labels.json"), help="the labels file"
+    )
+    parser.add_argument("--work", type=Path, default=Path("out/real_work"), help="analysis cache folder")
+    add_peer_argument(parser)
+
+
+def command(args: argparse.Namespace) -> int:
+    results = run(args.clips, args.labels, args.work, peer=load_peer(args))
+    print(f"{len(results)} real clips; {machine()}")
+    print(format_table(results))
+    return 0

@@ -1,4 +1,4 @@
-"""CLI verbs ``facepersona train`` (two-stage training, then ONNX export) and ``facepersona export``.
+"""``facepersona train``: two-stage training on the synthetic corpus, then the ONNX export.
 
 torch is imported inside the verbs, so building the parser stays torch-free.
 """
@@ -14,24 +14,21 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
+from ..formats.nets_info import MODELS_DIR
 from ..nets.config import ABLATION_ROWS, TrainingConfig
 
 if TYPE_CHECKING:
     import torch
 
 DEFAULT_OUT = Path("out/train")
-DEFAULT_MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``train`` and ``export``."""
-    train = subparsers.add_parser(
-        "train", help="train ModelNet + TrackNet on the synthetic corpus, export ONNX"
-    )
+def configure(train: argparse.ArgumentParser) -> None:
+    """The ``train`` verb's options."""
     train.add_argument(
         "--out", type=Path, default=DEFAULT_OUT, help="checkpoint / log folder (resumes if present)"
     )
-    train.add_argument("--models", type=Path, default=DEFAULT_MODELS, help="where the ONNX files go")
+    train.add_argument("--models", type=Path, default=MODELS_DIR, help="where the ONNX files go")
     train.add_argument("--no-export", action="store_true", help="skip the ONNX export at the end")
     train.add_argument("--ablation", choices=sorted(ABLATION_ROWS), default="final", help="Table 1 row")
     train.add_argument("--stage1-steps", type=int, help="override OptimConfig.stage1_steps")
@@ -71,11 +68,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     train.add_argument("--no-bf16", action="store_true", help="disable bf16 autocast")
     train.add_argument("--progress-json", action="store_true", help="progress as JSON lines on stdout")
-    train.set_defaults(func=run_train)
-    export = subparsers.add_parser("export", help="export a training checkpoint to ONNX (+ parity check)")
-    export.add_argument("checkpoint", type=Path)
-    export.add_argument("--models", type=Path, default=DEFAULT_MODELS)
-    export.set_defaults(func=run_export)
 
 
 def config_from_args(args: argparse.Namespace) -> TrainingConfig:
@@ -124,12 +116,12 @@ def field_overrides(value: Any, items: list[str], option: str) -> Any:
     return dataclasses.replace(value, **changes)
 
 
-def run_train(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     import torch
 
     from ..progress import JsonLinesProgress, TerminalBar
     from ..template import load
-    from .loop import CHECKPOINT_NAME, setup_distributed, train
+    from ..train.loop import CHECKPOINT_NAME, setup_distributed, train
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -176,12 +168,3 @@ def training_device(name: str) -> torch.device:
     if device.type not in ("cpu", "cuda"):
         raise InputError(f"train: --device {name}: only cpu and cuda are supported")
     return device
-
-
-def run_export(args: argparse.Namespace) -> int:
-    from ..template import load
-    from .publish import publish
-
-    diffs = publish(args.checkpoint, load(), args.models)
-    print(f"exported to {args.models}; max |onnx - torch| = {max(diffs.values()):.2e}")
-    return 0

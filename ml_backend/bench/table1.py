@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.alignment import aligned_error_mm, rigid_align
 from ..nets.config import ABLATION_ROWS
-from .heldout import HeldoutSet
-from .heldout import load as load_heldout
+from ..train.heldout import HeldoutSet
+from ..train.heldout import load as load_heldout
 
 HELDOUT_SEED = 31337
 """Seed of the held-out set: distinct from TrainingConfig.seed and the parity seed."""
@@ -50,22 +51,6 @@ ROW_LABELS = {
     "D_parsing": "C + parsing loss (D)",
     "final": "D + gradient loss (final)",
 }
-
-
-def rigid_align(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Kabsch: rotation R (3, 3) and translation t (3,) minimising ||R source + t - target||."""
-    mu_s, mu_t = source.mean(0), target.mean(0)
-    h = (source - mu_s).T @ (target - mu_t)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return rotation, mu_t - rotation @ mu_s
-
-
-def aligned_error_mm(pred: np.ndarray, truth: np.ndarray, skin: np.ndarray) -> float:
-    """Mean per-vertex distance (mm) on ``skin`` vertices after rigid alignment of pred (V, 3) m."""
-    rotation, shift = rigid_align(pred[skin], truth[skin])
-    return float(np.linalg.norm(pred[skin] @ rotation.T + shift - truth[skin], axis=1).mean() * MM_PER_M)
 
 
 def landmark_nme(pred: np.ndarray, truth: np.ndarray) -> float:
@@ -119,7 +104,7 @@ class EvalSample:
 
 def corpus_samples(template, config, identities: int, frames: int, seed: int) -> Iterator[EvalSample]:
     """The synthetic held-out identities (``SyntheticCorpus`` at ``seed``, our renderer)."""
-    from .corpus import SyntheticCorpus
+    from ..train.corpus import SyntheticCorpus
 
     if seed == config.seed:
         raise InputError(
@@ -167,10 +152,10 @@ def evaluate_checkpoint(
     (``tools/calibrate_facemesh_lift.py`` run for these nets), else the shipped one."""
     import torch
 
-    from ..personalize.lift_calibration import load as load_calibration
+    from ..geometry.lift_calibration import load as load_calibration
     from ..template import SKIN, load
-    from .compose import corrected_blendshapes, personal_neutral
-    from .loop import load_joint_model
+    from ..train.compose import corrected_blendshapes, personal_neutral
+    from ..train.loop import load_joint_model
 
     template = load()
     config, joint = load_joint_model(checkpoint, template)
@@ -254,7 +239,7 @@ def format_table(results: dict[str, RowResult | None]) -> str:
 
 
 def check_lines(results: dict[str, RowResult | None]) -> list[str]:
-    """The issue's acceptance checks on the 3D frame error."""
+    """The acceptance checks on the 3D frame error."""
     out = []
     prior, final = results.get("A_prior"), results.get("final")
     if prior is not None and final is not None:
@@ -276,11 +261,8 @@ ROW_CALIBRATION_NAME = "facemesh_lift.npz"
 (``tools/calibrate_table1_rows.sh``); read for FaceMesh sets unless ``--calibration`` says another."""
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``bench`` with the ``table1`` benchmark."""
-    bench = subparsers.add_parser("bench", help="benchmarks")
-    which = bench.add_subparsers(dest="bench", metavar="BENCH")
-    table = which.add_parser("table1", help="the paper's Table 1 (ablation) on a held-out synthetic set")
+def configure(table: argparse.ArgumentParser) -> None:
+    """The ``bench table1`` options."""
     table.add_argument(
         "--root", type=Path, default=DEFAULT_ROOT, help="folder with one <row>/checkpoint per row"
     )
@@ -311,7 +293,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "tools/calibrate_facemesh_lift.py (default: facemesh_lift.npz beside the row's checkpoint, "
         "tools/calibrate_table1_rows.sh; else the shipped one, measured for the shipped nets)",
     )
-    table.set_defaults(func=run_table1)
 
 
 def _row_paths(items: list[str], option: str, value: str) -> dict[str, Path]:
@@ -327,9 +308,9 @@ def _row_paths(items: list[str], option: str, value: str) -> dict[str, Path]:
     return paths
 
 
-def run_table1(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     """Evaluate every available row and print the table."""
-    from .loop import CHECKPOINT_NAME
+    from ..train.loop import CHECKPOINT_NAME
 
     if args.identities < 1 or args.frames < 1:
         raise InputError("bench table1: --identities and --frames must be at least 1")
