@@ -22,7 +22,9 @@ def _turned_landmarks(yaw_deg: float, pitch_deg: float) -> np.ndarray:
     # face toward +x (the image's right): rotate about y; a positive pitch tilts it up, toward
     # -y: a rotation about x by -pitch.
     turn = np.array([[math.cos(yaw), 0, -math.sin(yaw)], [0, 1, 0], [math.sin(yaw), 0, math.cos(yaw)]])
-    tilt = np.array([[1, 0, 0], [0, math.cos(pitch), -math.sin(pitch)], [0, math.sin(pitch), math.cos(pitch)]])
+    tilt = np.array(
+        [[1, 0, 0], [0, math.cos(pitch), -math.sin(pitch)], [0, math.sin(pitch), math.cos(pitch)]]
+    )
     camera = points @ (turn @ tilt).T + np.array([0.0, 0.0, DEFAULT_DISTANCE_M])
     return project(camera, intrinsics())
 

@@ -53,7 +53,15 @@ def _stop_after(frame: int, error: BaseException | None = None):
 
 
 def _same_analysis(a, b) -> None:
-    for name in ("frame_indices", "found", "landmarks", "crop_landmarks", "crop_matrices", "quality", "selected"):
+    for name in (
+        "frame_indices",
+        "found",
+        "landmarks",
+        "crop_landmarks",
+        "crop_matrices",
+        "quality",
+        "selected",
+    ):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     np.testing.assert_array_equal(np.asarray(a.crops), np.asarray(b.crops))
 
@@ -99,9 +107,11 @@ def test_another_input_starts_over_instead_of_resuming(two_videos, tmp_path, sma
 
 
 def test_a_second_writer_is_refused_with_the_holder(two_videos, tmp_path):
-    with workdir_lock(tmp_path, "analyze"):
-        with pytest.raises(InputError, match=rf"in use by `facepersona analyze` \(pid {os.getpid()}"):
-            analyze(two_videos[0], tmp_path)
+    with (
+        workdir_lock(tmp_path, "analyze"),
+        pytest.raises(InputError, match=rf"in use by `facepersona analyze` \(pid {os.getpid()}"),
+    ):
+        analyze(two_videos[0], tmp_path)
     assert not (tmp_path / "analysis.json").exists()
 
 

@@ -327,7 +327,8 @@ def _check_found_frames_finite(
         ("crop_landmarks", streamed["crop_landmarks"]),
         ("crop_matrices", arrays["crop_matrices"]),
     ):
-        bad = ~np.isfinite(values[found].reshape(int(found.sum()), -1)).all(axis=1)
+        chosen = values[found]
+        bad = ~np.isfinite(chosen.reshape(len(chosen), -1)).all(axis=1) if len(chosen) else np.zeros(0, bool)
         if bad.any():
             frames = arrays["frame_indices"][found][bad]
             raise FormatError(
