@@ -64,3 +64,15 @@ def test_frame_choice_reaches_the_ends_of_the_views():
     assert yaws[chosen].min() <= -27 and yaws[chosen].max() >= 27
     still = np.zeros((61, 2))
     assert view_seeds(still) == []
+
+
+def test_analyze_reports_the_views_and_a_narrow_range(tmp_path, capsys):
+    from video_synth import jittered_video
+
+    import ml_backend.cli as cli
+
+    video, _ = jittered_video(tmp_path / "still.mp4", 6, seed=1)
+    assert cli.main(["analyze", str(video), "--out", str(tmp_path / "work")]) == 0
+    out = capsys.readouterr().out
+    assert "views: yaw " in out and "pitch " in out
+    assert "turning slowly left and right" in out  # a photo moved in the image plane never turns

@@ -128,6 +128,13 @@ def command(args: argparse.Namespace) -> int:
         f"selected {len(analysis.selected)} frames: {analysis.selected.tolist()}",
         file=stream,
     )
+    views = analysis.manifest.get("stats", {}).get("view_coverage_deg", {})
+    if len(views.get("yaw", [])) == 2 and len(views.get("pitch", [])) == 2:
+        (yaw_low, yaw_high), (pitch_low, pitch_high) = views["yaw"], views["pitch"]
+        print(
+            f"views: yaw {yaw_low:+.0f} to {yaw_high:+.0f}, pitch {pitch_low:+.0f} to {pitch_high:+.0f} degrees",
+            file=stream,
+        )
     print(
         f"work folder: {folder_usage(args.out).describe()} (facepersona clean shows and trims it)",
         file=stream,
