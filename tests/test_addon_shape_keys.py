@@ -119,7 +119,7 @@ def test_the_batch_verb_writes_a_copy_with_keys(tmp_path) -> None:
     )
     printed = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert printed.stdout.split()[-2:] == [str(len(template_module.load().names) + 1), "True"]
-    assert run_in_blender("generate-keys", ["--rig", str(rig), "--out", str(rig)]) == 1
+    assert run_in_blender("generate-keys", ["--rig", str(rig), "--out", str(rig)]) == 2
 
 
 def test_albedo_reaches_a_remeshed_head_without_marked_groups(
