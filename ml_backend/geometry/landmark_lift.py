@@ -36,7 +36,8 @@ from ..model.uvmap import uv_to_pixel
 LIFT_RIDGE = 0.1
 """lambda as a fraction of one frame's mean J^T J diagonal: the offset along a direction seen by
 under ~1/10 of a frame's worth of parallax is shrunk to zero (a frontal-only set of frames
-lifts no depth).  Measured on held-out synthetic identities (``bench/probe_lift.py``)."""
+lifts no depth).  Measured on held-out synthetic identities (``bench/probe_lift.py`` at 7f0c462, in
+git history)."""
 LIFT_MAX_M = 0.02
 """Lifted offsets are clipped to this length (m): a landmark off by a detection failure must
 not become a 2 cm bump.  Synthetic identities differ from the template by ~2 mm RMS."""
