@@ -89,8 +89,10 @@ template: setup
 	$(PY) tools/fetch_mediapipe.py
 	$(PY) tools/build_template.py
 
+# The speed benchmarks (facepersona bench --help lists every bench, the measurements' too).
+SPEED_BENCHES := analyze blender nets render train-step
 bench: setup
-	@for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+	@for name in $(SPEED_BENCHES); do echo "== bench $$name"; $(PY) -m ml_backend.cli bench $$name || exit 1; done
 
 # Tracking against the truth: 24 unseen identities x 10 frames rendered by Cycles (~25 min the
 # first time; kept in out/expressions), then every row of docs/tracking.md's table (~2 min).

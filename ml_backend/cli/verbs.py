@@ -111,6 +111,36 @@ BENCHES: tuple[Verb, ...] = (
         "ml_backend.bench.neutral",
         "the persona's neutral against the truth on the Cycles expression set",
     ),
+    Verb(
+        "analyze",
+        "ml_backend.bench.analyze",
+        "the video front end: model latency, analyze fps, peak memory on long 1080p videos",
+    ),
+    Verb(
+        "nets",
+        "ml_backend.bench.nets",
+        "latency of the shipped ONNX nets against a plain ResNet-18 at 224 px",
+    ),
+    Verb(
+        "render",
+        "ml_backend.bench.render",
+        "the differentiable renderer: raster, forward, forward + backward time and memory",
+    ),
+    Verb(
+        "train-step",
+        "ml_backend.bench.train_step",
+        "training step time per Table 1 row, float32 against bf16",
+    ),
+    Verb(
+        "blender",
+        "ml_backend.bench.blender",
+        "the Blender side: build a persona object, key a 10-minute motion, retarget it",
+    ),
+    Verb(
+        "soak",
+        "ml_backend.bench.soak",
+        "a long take through analyze, personalize, track and blend; an analysis killed and resumed",
+    ),
 )
 """The ``bench`` sub-verbs, in the order ``facepersona bench --help`` lists them."""
 

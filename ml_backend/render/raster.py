@@ -35,7 +35,7 @@ NEAR_Z_M = 1e-3
 
 DEFAULT_RASTER_THREADS = 1
 """Serial by default: on a busy 2-core CPU the 2-thread kernel was ~2x faster when the
-box was idle but slower than serial whenever other jobs held the cores (bench/bench_render.py),
+box was idle but slower than serial whenever other jobs held the cores (facepersona bench render),
 and the z-buffer is a small part of a training step.  Pass ``threads`` to opt in."""
 
 BACKGROUND_ID = -1

@@ -3,7 +3,7 @@
 bf16 autocast speeds the convolutions up where the hardware computes in bf16 (CPUs with
 AVX-512 BF16 or AMX, CUDA GPUs from Ampere on) and slows them down where it must be emulated:
 on a 2-core AVX2 CPU a row-A training step takes 2.23 s with it against 0.40 s without
-(median of 5; ``bench/bench_train_step.py``, docs/experiments.md, 2026-12-17).  So
+(median of 5; ``facepersona bench train-step``, docs/experiments.md, 2026-12-17).  So
 ``OptimConfig.bf16_autocast`` is a request that training honours only where it is native.
 """
 

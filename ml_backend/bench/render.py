@@ -1,4 +1,4 @@
-"""Benchmark of the differentiable renderer (paper section 3.3) on the CPU; prints a table.
+"""``facepersona bench render``: the differentiable renderer (paper section 3.3) on the CPU; prints a table.
 
 For each mesh (the template, ~8.4K vertices, and a 12.4K-vertex UV sphere), image size (128,
 224) and batch (4, 8): rasterize-only time (numba z-buffer, serial and with 2 threads),
@@ -8,7 +8,7 @@ running that configuration (minus its RSS after setup).  The loss is the sum of 
 photometric l2,1 term (eq. 4), the parsing term (eq. 5) and the landmark term, so every
 output's backward path is exercised.  A second table times eq. 1 + eq. 2 (template, K = 56).
 
-Usage: ``.venv/bin/python bench/bench_render.py [--repeats 5] [--threads 2]``
+Usage: ``facepersona bench render [--repeats 5] [--threads 2] [--quick]``
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ MESHES = ("template", "sphere12k")
 SIZES = (128, 224)
 BATCHES = (4, 8)
 WARMUP = 2
+CHILD = "ml_backend.bench.render"
+"""Each configuration runs in a fresh ``python -m`` of this module, so its peak RSS is its own."""
 
 
 def _median_ms(fn, repeats: int) -> tuple[float, float]:
@@ -53,9 +55,9 @@ def _rss_mb() -> float:
 def _mesh(name: str):
     import numpy as np
 
-    from ml_backend import template
-    from ml_backend.render.meshes import uv_sphere
-    from ml_backend.render.renderer import FaceRenderer
+    from .. import template
+    from ..render.meshes import uv_sphere
+    from ..render.renderer import FaceRenderer
 
     if name == "template":
         face = template.load()
@@ -76,11 +78,11 @@ def run_one(mesh_name: str, size: int, batch: int, repeats: int, threads: int) -
     import numpy as np
     import torch
 
-    from ml_backend import template
-    from ml_backend.model.camera import DEFAULT_DISTANCE_M
-    from ml_backend.render.pose import pose_to_camera
-    from ml_backend.render.raster import rasterize
-    from ml_backend.render.shading import neutral_sh
+    from .. import template
+    from ..model.camera import DEFAULT_DISTANCE_M
+    from ..render.pose import pose_to_camera
+    from ..render.raster import rasterize
+    from ..render.shading import neutral_sh
 
     torch.set_num_threads(threads)
     vertices_np, albedo_np, make = _mesh(mesh_name)
@@ -133,8 +135,8 @@ def run_facemodel(batch: int, repeats: int, threads: int) -> dict:
     """Eq. 1 + eq. 2 forward and forward + backward (template, K = 56, 128 x 128 UV maps)."""
     import torch
 
-    from ml_backend import template
-    from ml_backend.model.facemodel import FaceModel
+    from .. import template
+    from ..model.facemodel import FaceModel
 
     torch.set_num_threads(threads)
     model = FaceModel.from_template(template.load())
@@ -162,26 +164,31 @@ def _pair(wall_cpu: list[float]) -> str:
 
 
 def _child(args: list[str]) -> dict:
-    out = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-m", CHILD, *args], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
+DESCRIPTION = "The differentiable renderer on the CPU: raster, forward and forward + backward time and peak memory per mesh, size and batch; eq. 1 + eq. 2 time."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options (and the hidden ones of its child processes)."""
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats per configuration (default 5)")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
     parser.add_argument("--quick", action="store_true", help="only the 224 px, batch 4 rows")
     parser.add_argument("--one", nargs=3, metavar=("MESH", "SIZE", "BATCH"), help=argparse.SUPPRESS)
     parser.add_argument("--facemodel", type=int, metavar="BATCH", help=argparse.SUPPRESS)
-    args = parser.parse_args()
+
+
+def command(args: argparse.Namespace) -> int:
     if args.one:
         print(
             json.dumps(run_one(args.one[0], int(args.one[1]), int(args.one[2]), args.repeats, args.threads))
         )
-        return
+        return 0
     if args.facemodel:
         print(json.dumps(run_facemodel(args.facemodel, args.repeats, args.threads)))
-        return
+        return 0
     common = ["--repeats", str(args.repeats), "--threads", str(args.threads)]
     print(
         f"renderer, torch threads = {args.threads}, median of {args.repeats} (ms; peak RSS over setup, MiB)"
@@ -209,7 +216,10 @@ def main() -> None:
         r = _child(["--facemodel", str(batch), *common])
         print(f"{batch:>2} {_pair(r['forward_ms']):>13} {_pair(r['forward_backward_ms']):>13}")
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    return 0
 
 
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # a child process of command(): one configuration
+    _parser = argparse.ArgumentParser(prog=CHILD)
+    configure(_parser)
+    raise SystemExit(command(_parser.parse_args()))

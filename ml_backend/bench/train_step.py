@@ -1,4 +1,4 @@
-"""Training step time per Table 1 row, in float32 and with bf16 autocast (torch, CPU).
+"""``facepersona bench train-step``: training step time per Table 1 row, in float32 and with bf16 autocast (torch, CPU).
 
 One forward + backward + gradient clip + Adam step of the joint model on the shipped configuration's batch
 (``OptimConfig.identities_per_step`` corpus identities), timed after a warm-up step; the corpus
@@ -6,19 +6,14 @@ sample is drawn outside the timer (its time is printed on its own).  bf16 is tim
 even where training would refuse it (``ml_backend.train.precision``), so the table shows what
 the refusal saves; the CPU's native bf16 support is printed above it.
 
-Usage: ``python bench/bench_train_step.py [--rows A_prior D_parsing] [--steps 5] [--threads 2]``
+Usage: ``facepersona bench train-step [--rows A_prior D_parsing] [--steps 5] [--threads 2]``
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
-
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 BENCH_SEED = 1
 """Corpus seed of the timed batches (any seed: only the time is read)."""
@@ -28,12 +23,12 @@ def time_steps(row: str, bf16: bool, steps: int) -> tuple[float, float]:
     """(median step s, median sample s) of ``steps`` timed steps of ``row``."""
     import torch
 
-    from ml_backend.nets.config import ABLATION_ROWS, TrainingConfig
-    from ml_backend.template import load
-    from ml_backend.train import losses
-    from ml_backend.train.compose import FaceModelTensors, JointModel
-    from ml_backend.train.corpus import SyntheticCorpus, collate
-    from ml_backend.train.loop import build_nets
+    from ..nets.config import ABLATION_ROWS, TrainingConfig
+    from ..template import load
+    from ..train import losses
+    from ..train.compose import FaceModelTensors, JointModel
+    from ..train.corpus import SyntheticCorpus, collate
+    from ..train.loop import build_nets
 
     template, config = load(), TrainingConfig()
     torch.manual_seed(0)
@@ -61,16 +56,21 @@ def time_steps(row: str, bf16: bool, steps: int) -> tuple[float, float]:
     return statistics.median(step_s), statistics.median(sample_s)
 
 
-def main(argv: list[str] | None = None) -> int:
+DESCRIPTION = "Training step time per Table 1 row, in float32 and with bf16 autocast (torch, CPU)."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
+    parser.add_argument("--rows", nargs="+", default=["A_prior", "D_parsing"], help="Table 1 rows to time")
+    parser.add_argument("--steps", type=int, default=5, help="timed steps per row (default 5)")
+    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+
+
+def command(args: argparse.Namespace) -> int:
     import torch
 
-    from ml_backend.train.precision import native_bf16
+    from ..train.precision import native_bf16
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rows", nargs="+", default=["A_prior", "D_parsing"])
-    parser.add_argument("--steps", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(
         f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, "
@@ -83,7 +83,3 @@ def main(argv: list[str] | None = None) -> int:
         bf16, _ = time_steps(row, True, args.steps)
         print(f"{row:<14} {fp32:>10.3f} {bf16:>8.3f} {bf16 / fp32:>12.2f} {sample:>9.3f}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""Latency of the shipped ONNX nets on onnxruntime (CPU, 2 threads), against a plain ResNet-18 at 224.
+"""``facepersona bench nets``: latency of the shipped ONNX nets on onnxruntime (CPU, 2 threads), against a plain ResNet-18 at 224.
 
 Prints one table: per-frame TrackNet and ModelNet-encoder latency (batch 1), the decoder per
 identity, and the reference ResNet-18 (64..512 widths, 224 px, exported here with random
@@ -14,18 +14,15 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from ..formats import nets_info
 
-from ml_backend.formats import nets_info  # noqa: E402
-from ml_backend.nets import export  # noqa: E402
+REPO = Path(__file__).resolve().parents[2]
 
 THREADS = 2
 WARMUP = 5
@@ -63,8 +60,9 @@ def reference_resnet(folder: Path) -> Path:
     """A plain ResNet-18 (torchvision widths) at 224 px, exported with the project's TrackNet code."""
     import torch
 
-    from ml_backend.nets.config import NetDims
-    from ml_backend.nets.tracknet import TrackNet
+    from ..nets import export
+    from ..nets.config import NetDims
+    from ..nets.tracknet import TrackNet
 
     net = TrackNet(NetDims(image_px=REFERENCE_PX, track_widths=REFERENCE_WIDTHS)).eval()
     path = folder / "resnet18_224.onnx"
@@ -79,12 +77,22 @@ def reference_resnet(folder: Path) -> Path:
     return path
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+DESCRIPTION = (
+    "Latency of the shipped ONNX nets on onnxruntime (CPU, 2 threads), against a plain ResNet-18 at 224 px."
+)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
     parser.add_argument(
         "--models", type=Path, default=REPO / "ml_backend" / "models", help="folder of the ONNX nets"
     )
-    models = parser.parse_args(argv).models
+
+
+def command(args: argparse.Namespace) -> int:
+    from ..nets import export
+
+    models = args.models
     meta = nets_info.read_metadata(models)
     px = meta["image_px"]
     rng = np.random.default_rng(0)
@@ -128,7 +136,3 @@ def main(argv: list[str] | None = None) -> int:
         f"{REFERENCE_CALM_MS} ms measured on an idle machine (use this when the load average is high)"
     )
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""Benchmark the video front end; prints tables (medians of one run).
+"""``facepersona bench analyze``: the video front end; prints tables (medians of one run).
 
 1. Per-model latency on one thread: BlazeFace short/full range, the attention mesh (the
    default landmark model) and the base FaceMesh on onnxruntime,
@@ -9,7 +9,9 @@
 3. Peak memory (max RSS of a fresh process) of ``analyze`` on 1080p videos of growing length,
    to show it does not grow with the length.
 
-Usage: ``python bench/bench_analyze.py [--frames 300] [--memory-frames 120 360]``
+Usage: ``facepersona bench analyze [--frames 300] [--memory-frames 120 360]`` (from a source
+checkout: the test video comes from ``tests/video_synth.py``, the original models from
+``tests/data/face_models``).
 """
 
 from __future__ import annotations
@@ -25,15 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO), str(REPO / "tests")]
+from ..errors import MissingDependencyError
+from ..runtime.face_detector import FULL_RANGE, SHORT_RANGE, FaceDetector, detector_input
+from ..runtime.face_iris import EYE_CORNERS, IrisModel, eye_roi, iris_input
+from ..runtime.face_mesh import FaceMesh, mesh_input, roi_from_detection, roi_from_landmarks
+from ..video import analyze
 
-from video_synth import astronaut_rgb, smooth_video  # noqa: E402
-
-from ml_backend.runtime.face_detector import FULL_RANGE, SHORT_RANGE, FaceDetector, detector_input  # noqa: E402
-from ml_backend.runtime.face_iris import EYE_CORNERS, IrisModel, eye_roi, iris_input  # noqa: E402
-from ml_backend.runtime.face_mesh import FaceMesh, mesh_input, roi_from_detection, roi_from_landmarks  # noqa: E402
-from ml_backend.video import analyze  # noqa: E402
+REPO = Path(__file__).resolve().parents[2]
 
 LATENCY_RUNS = 200
 SOURCES = REPO / "tests" / "data" / "face_models"
@@ -92,8 +92,22 @@ def unrewritten_mesh_runner(tmp: Path):
     return lambda batch: session.run(None, {name: batch})
 
 
+def video_synth():
+    """``tests/video_synth.py`` of the source checkout (the astronaut photo and its smooth videos)."""
+    tests = REPO / "tests"
+    if not (tests / "video_synth.py").is_file():
+        raise MissingDependencyError(
+            f"{tests}/video_synth.py not found: run this bench from a source checkout"
+        )
+    if str(tests) not in sys.path:
+        sys.path.insert(0, str(tests))
+    import video_synth
+
+    return video_synth
+
+
 def latency_table(tmp: Path) -> None:
-    photo = astronaut_rgb()
+    photo = video_synth().astronaut_rgb()
     detector = FaceDetector()
     mesh = FaceMesh(model="base")
     attention = FaceMesh()
@@ -135,7 +149,7 @@ def latency_table(tmp: Path) -> None:
 
 
 def analyze_table(tmp: Path, frames: int) -> None:
-    video = smooth_video(tmp / "smooth_640x480.mp4", frames)
+    video = video_synth().smooth_video(tmp / "smooth_640x480.mp4", frames)
     start, start_cpu = time.perf_counter(), time.process_time()
     result = analyze(video, tmp / "work_640", force=True)
     wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
@@ -162,7 +176,7 @@ def memory_table(tmp: Path, lengths: list[int]) -> None:
     print("| frames | seconds @30 fps | peak RSS MB | workdir MB |")
     print("|--------|-----------------|-------------|------------|")
     for count in lengths:
-        video = smooth_video(tmp / f"smooth_1080p_{count}.mp4", count, size=(1920, 1080))
+        video = video_synth().smooth_video(tmp / f"smooth_1080p_{count}.mp4", count, size=(1920, 1080))
         work = tmp / f"work_1080_{count}"
         rss = peak_rss_mb(video, work)
         disk = sum(f.stat().st_size for f in work.iterdir()) / 2**20
@@ -170,11 +184,22 @@ def memory_table(tmp: Path, lengths: list[int]) -> None:
         video.unlink()
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=300)
-    parser.add_argument("--memory-frames", type=int, nargs="*", default=[120, 360])
-    args = parser.parse_args(argv)
+DESCRIPTION = "The video front end: per-model latency, analyze end to end at 640 x 480, peak memory of analyze on 1080p videos of growing length (medians of one run)."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options."""
+    parser.add_argument("--frames", type=int, default=300, help="frames of the 640 x 480 video (default 300)")
+    parser.add_argument(
+        "--memory-frames",
+        type=int,
+        nargs="*",
+        default=[120, 360],
+        help="lengths of the 1080p videos whose peak memory is measured (default 120 360; none: skip)",
+    )
+
+
+def command(args: argparse.Namespace) -> int:
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp_name:
         tmp = Path(tmp_name)
@@ -185,7 +210,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(f"\n(bench process max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB)")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

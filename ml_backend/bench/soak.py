@@ -1,11 +1,11 @@
-"""Soak: a long take (a clip looped) through analyze, track and the extension's import; then the
+"""``facepersona bench soak``: a long take (a clip looped) through analyze, track and the extension's import; then the
 same analysis killed (SIGKILL) at random moments and re-run until it finishes, which must give
 results identical to the uninterrupted run.
 
 Each step runs as its own ``facepersona`` process; the table gives its time, its peak memory
 (max RSS) and the work folder's size.  Usage::
 
-    python bench/soak_long_take.py [--minutes 30] [--input CLIP] [--kills 3] [--out out/soak]
+    facepersona bench soak [--minutes 30] [--input CLIP] [--kills 3] [--out out/soak]
 
 The default input is the embedded sample (96 frames at 24 fps, 720 x 1280 portrait, looped).
 """
@@ -25,13 +25,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from ..outputs import format_bytes
+from ..video import load_analysis
+from ..video.clean import folder_usage
 
-from ml_backend.outputs import format_bytes  # noqa: E402
-from ml_backend.video import load_analysis  # noqa: E402
-from ml_backend.video.clean import folder_usage  # noqa: E402
-
+REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "ml_backend" / "assets" / "sample" / "sample_expressions.mp4"
 COMPARED = ("frame_indices", "found", "landmarks", "crop_landmarks", "crop_matrices", "crop_ends", "selected")
 """Analysis arrays that must be identical after an interrupted and resumed analysis."""
@@ -123,8 +121,11 @@ def identical(first: Path, second: Path) -> bool:
     return same and crops_a == (b.data_dir / "crops.jpgs").read_bytes()
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+DESCRIPTION = "A long take (a clip looped) through analyze, personalize, track and blend, then the same analysis killed at random moments and resumed, which must give identical results."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """The soak's options."""
     parser.add_argument("--minutes", type=float, default=30.0, help="length of the looped take (default 30)")
     parser.add_argument(
         "--input", type=Path, default=SAMPLE, help="clip to loop (default: the embedded sample)"
@@ -132,7 +133,9 @@ def main() -> None:
     parser.add_argument("--kills", type=int, default=3, help="SIGKILLs during the interrupted analysis")
     parser.add_argument("--seed", type=int, default=0, help="seed of the kill points")
     parser.add_argument("--out", type=Path, default=REPO / "out" / "soak", help="scratch folder")
-    args = parser.parse_args()
+
+
+def command(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     clip, frames, fps = looped_clip(args.input, args.minutes, args.out / "take.mp4")
     work, resumed = args.out / "work", args.out / "work_killed"
@@ -168,9 +171,4 @@ def main() -> None:
         memory = format_bytes(rss) if rss else "-"
         print(f"| {name} | {secs:.0f} | {1000 * secs / frames:.1f} | {memory} | {exit_code} | {size} |")
     print(f"\nresumed analysis identical to the uninterrupted one: {'yes' if same else 'NO'}")
-    if not same:
-        raise SystemExit(1)
-
-
-if __name__ == "__main__":
-    main()
+    return 0 if same else 1

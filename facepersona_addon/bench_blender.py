@@ -1,10 +1,12 @@
-"""Benchmark the Blender side: build a persona object, key a 10-minute motion, retarget it.
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The Blender side of ``facepersona bench blender``: build a persona object, key a 10-minute motion, retarget it.
 
 Targets: build a persona (template mesh, 56 shape keys, drivers, textures) <= 2 s;
 write a 10-minute 30 fps motion (18,000 frames x 56 channels) <= 2 s; retarget it <= 2 s.
 Prints a table of medians over a few repeats, measured in one run.
 
-Usage: ``.venv/bin/python bench/bench_blender.py [--repeats 3]``
+Usage: ``facepersona bench blender [--repeats 3]`` (``ml_backend/bench/blender.py``), which runs
+``python -m facepersona_addon.bench_blender`` in a Python with bpy: the engine never imports bpy.
 """
 
 from __future__ import annotations
@@ -13,21 +15,20 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from ml_backend import template as template_module
+from ml_backend.formats import motion as motion_format
+from ml_backend.formats import persona as persona_format
 
-from facepersona_addon.animation import motion_io  # noqa: E402
-from facepersona_addon.persona import build  # noqa: E402
-from ml_backend import template as template_module  # noqa: E402
-from ml_backend.formats import motion as motion_format  # noqa: E402
-from ml_backend.formats import persona as persona_format  # noqa: E402
+from .animation import motion_io
+from .persona import build
+
+REPO = Path(__file__).resolve().parents[1]
 
 FPS = 30
 MINUTES = 10
