@@ -79,12 +79,12 @@ class TrackOptions:
             raise InputError(f"refine_nme must be >= 0, got {self.refine_nme}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TrackReport:
     """Diagnostics of one run: per tracked frame ``nme_tracknet``, ``nme_final`` (crop space,
     after refinement), ``nme_source`` (the smoothed motion, before calibration, projected into the source frames),
     ``refined`` flags; ``skipped`` source frames without a face; ``flags`` source frame ->
-    reasons its tracking is doubtful (:mod:`.frame_flags`); ``notes`` for the user."""
+    reasons its tracking is doubtful (:mod:`.frame_flags`); :attr:`notes` for the user."""
 
     frames: np.ndarray
     nme_tracknet: np.ndarray
@@ -92,7 +92,13 @@ class TrackReport:
     nme_source: np.ndarray
     refined: np.ndarray
     skipped: list[int]
-    notes: list[str]
+    run_notes: list[str] = field(default_factory=list)
+    """Notes about the run itself (the frame rate, TrackNet, the solve, the neutral)."""
     flags: dict[int, tuple[str, ...]] = field(default_factory=dict)
     frame_warnings: list[str] = field(default_factory=list)
-    """The ``notes`` about held and flagged frames (what a user should be warned of)."""
+    """Held and flagged frames, described (what a user should be warned of)."""
+
+    @property
+    def notes(self) -> list[str]:
+        """Every note for the user: the run's, then the frame warnings."""
+        return [*self.run_notes, *self.frame_warnings]

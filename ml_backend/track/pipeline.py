@@ -353,9 +353,18 @@ def track_with_report(
     if skipped and not subset:
         motion = hold_missing_frames(motion, np.asarray(analysis.frame_indices, np.int64))
         warnings.insert(0, frame_flags.describe_held(frames, analysis.frame_indices))
-    notes += warnings
     progress(1.0, f"{t} frames tracked")
-    report = TrackReport(frames, nme[0], nme[1], nme_source, refined, skipped, notes, flags, warnings)
+    report = TrackReport(
+        frames=frames,
+        nme_tracknet=nme[0],
+        nme_final=nme[1],
+        nme_source=nme_source,
+        refined=refined,
+        skipped=skipped,
+        run_notes=notes,
+        flags=flags,
+        frame_warnings=warnings,
+    )
     return motion, report
 
 
