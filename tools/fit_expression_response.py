@@ -33,6 +33,7 @@ FOLDS = 5
 def solved_weights(root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
     """``solved (N, K)``, ``true (N, K)``, ``identity (N,)`` over the set (cached)."""
     from ml_backend.personalize.feedforward import personalize
+    from ml_backend.texture.persona_texture import TextureSource
     from ml_backend.track import TrackOptions, track
     from ml_backend.video import analyze
 
@@ -50,7 +51,7 @@ def solved_weights(root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, tupl
             if not analysis.found.all():
                 print(f"{folder.name}: the front end missed a frame, skipped", flush=True)
                 continue
-            persona = personalize(work, texture="model")
+            persona = personalize(work, texture=TextureSource.MODEL)
             motion = track(work, persona, TrackOptions(smooth=False, response=False, couple_blinks=False))
         names = persona.blendshape_names
         solved.append(motion.weights)

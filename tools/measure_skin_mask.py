@@ -34,7 +34,7 @@ import numpy as np
 from ml_backend.model.parsing_regions import face_oval, region_polygons
 from ml_backend.model.regions import Region
 from ml_backend.personalize.feedforward import personalize
-from ml_backend.texture.persona_texture import bake_views, views_for
+from ml_backend.texture.persona_texture import TextureSource, bake_views, views_for
 from ml_backend.texture.photometric import render_view
 from ml_backend.texture.projection import landmark_mask
 from ml_backend.video import load_analysis
@@ -117,7 +117,7 @@ def measure(workdir: Path) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     made_from = [int(f) for f in analysis.selected]
     others = [int(f) for f in analysis.frame_indices[analysis.found] if int(f) not in made_from]
     held = others[:: max(1, len(others) // HELD)][:HELD]
-    persona = personalize(workdir, frames=made_from, texture="model")
+    persona = personalize(workdir, frames=made_from, texture=TextureSource.MODEL)
     albedos = {
         "all pixels": bake_views(persona, views_for(workdir, persona, made_from, segment=False)).albedo,
         "segmented": bake_views(persona, views_for(workdir, persona, made_from, segment=True)).albedo,

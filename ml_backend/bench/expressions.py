@@ -147,6 +147,7 @@ def with_true_landmarks(workdir: Path, true_px: np.ndarray, out: Path) -> Path:
 def track_identity(folder: Path, work: Path, mesh_model: str) -> dict[str, dict[str, np.ndarray]]:
     """Tracked weights ``(T, K)`` and the persona's deltas per landmark source and row."""
     from ..personalize.feedforward import personalize
+    from ..texture.persona_texture import TextureSource
     from ..video import analyze
 
     truth = np.load(folder / "truth.npz", allow_pickle=False)
@@ -161,7 +162,7 @@ def track_identity(folder: Path, work: Path, mesh_model: str) -> dict[str, dict[
     }
     out: dict[str, dict[str, np.ndarray]] = {}
     for source, workdir in sources.items():
-        persona = personalize(workdir, texture="model")
+        persona = personalize(workdir, texture=TextureSource.MODEL)
         deltas = (persona.blendshapes - persona.neutral[None]).astype(np.float32)
         tracked = {row: track(workdir, persona, options).weights for row, options in ROWS.items()}
         out[source] = {"deltas": deltas, "names": np.asarray(persona.blendshape_names), **tracked}
@@ -235,12 +236,13 @@ def add_peer(tracked: dict[str, dict[str, np.ndarray]], peer: PeerWeights, seed:
 def sample_correlations(options: TrackOptions | None = None) -> dict[str, float]:
     """Pearson r of each scripted channel of the embedded sample, tracked as the demo tracks it."""
     from ..personalize.feedforward import personalize
+    from ..texture.persona_texture import TextureSource
     from ..video import SAMPLE_VIDEO, analyze
 
     truth = json.loads(SAMPLE_VIDEO.with_suffix(".json").read_text())
     with tempfile.TemporaryDirectory(prefix="facepersona-bench-") as tmp:
         analyze(SAMPLE_VIDEO, Path(tmp) / "work")
-        persona = personalize(Path(tmp) / "work", texture="model")
+        persona = personalize(Path(tmp) / "work", texture=TextureSource.MODEL)
         motion = track(Path(tmp) / "work", persona, options or TrackOptions())
     frames = np.asarray(motion.frames)
     return {

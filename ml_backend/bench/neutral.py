@@ -29,6 +29,7 @@ def run(
     from ..personalize.feedforward import personalize
     from ..template import SKIN
     from ..template import load as load_template
+    from ..texture.persona_texture import TextureSource
     from ..video import analyze
 
     template = load_template()
@@ -52,7 +53,7 @@ def run(
         }
         for factor in factors:
             scaled = replace(calibration, gains=calibration.gains * factor)
-            persona = personalize(work, texture="model", lift_calibration=scaled)
+            persona = personalize(work, texture=TextureSource.MODEL, lift_calibration=scaled)
             row[factor] = aligned_error_mm(np.asarray(persona.neutral, np.float64), neutral, skin)
         rows.append(row)
     return rows

@@ -82,10 +82,11 @@ PEER_TRACKER = "MediaPipe"
 def score_clip(name: str, workdir: Path, labels: dict, options: TrackOptions) -> ClipResult:
     """Track the analyzed clip in ``workdir`` and score it against its ``labels`` entry."""
     from ..personalize.feedforward import personalize
+    from ..texture.persona_texture import TextureSource
     from ..video import load_analysis
 
     analysis = load_analysis(workdir)
-    motion = track(workdir, personalize(workdir, texture="model"), options)
+    motion = track(workdir, personalize(workdir, texture=TextureSource.MODEL), options)
     return score_weights(
         name, TRACKER, analysis, np.asarray(motion.frames), list(motion.names), motion.weights, labels
     )

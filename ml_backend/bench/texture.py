@@ -28,7 +28,7 @@ import numpy as np
 
 from ..model.uvmap import sample_uv_map
 from ..template.labels import SKIN
-from ..texture.persona_texture import bake_views, views_for
+from ..texture.persona_texture import TextureSource, bake_views, views_for
 from ..texture.photometric import photometric_error
 from .common import add_set_arguments, machine
 
@@ -67,7 +67,7 @@ def score_persona(
     """Make the persona of ``workdir`` from ``made_from``, bake its texture, measure at ``held``."""
     from ..personalize.feedforward import personalize
 
-    persona = personalize(workdir, frames=made_from, texture="model")
+    persona = personalize(workdir, frames=made_from, texture=TextureSource.MODEL)
     bake = bake_views(persona, views_for(workdir, persona, made_from))
     baked = dataclasses.replace(persona, albedo=bake.albedo)
     held_views = views_for(workdir, persona, held)

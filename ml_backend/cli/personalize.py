@@ -18,7 +18,7 @@ DESCRIPTION = (
 def configure(parser: argparse.ArgumentParser) -> None:
     """The ``personalize`` verb's options."""
     from ..runtime.nets import MODELS_DIR
-    from ..texture.persona_texture import DEFAULT_TEXTURE_SIZE, TEXTURE_SIZES, TEXTURE_SOURCES
+    from ..texture.persona_texture import DEFAULT_TEXTURE_SIZE, TEXTURE_SIZES, TEXTURE_SOURCES, TextureSource
 
     parser.add_argument("workdir", type=Path, help="analysis work directory (facepersona analyze)")
     parser.add_argument("--frames", help="source frame numbers to use, e.g. 3,10,25 (default: the selection)")
@@ -28,7 +28,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--texture",
         choices=TEXTURE_SOURCES,
-        default="frames",
+        default=TextureSource.FRAMES.value,
         help="static albedo: baked from the frames (default) or the net's own",
     )
     parser.add_argument(
@@ -45,6 +45,7 @@ def command(args: argparse.Namespace) -> int:
     from ..formats import persona as persona_format
     from ..formats.persona import PERSONA_NAME
     from ..personalize.feedforward import personalize
+    from ..texture.persona_texture import TextureSource
     from .analyze import analysis_frames
 
     estimate = outputs.persona_estimate(args.texture_size)
@@ -57,7 +58,7 @@ def command(args: argparse.Namespace) -> int:
         progress,
         models_dir=args.models,
         threads=args.threads,
-        texture=args.texture,
+        texture=TextureSource(args.texture),
         texture_size=args.texture_size,
     )
     persona_format.save(result, out)

@@ -36,6 +36,7 @@ from ..runtime.nets import DEFAULT_THREADS, MODELS_DIR, FaceNets, ModelOutput, p
 from ..template import SKIN, Template
 from ..template import load as load_template
 from ..template.labels import MOUTH_INTERIOR
+from ..texture.persona_texture import TEXTURE_SOURCES, TextureSource
 from .doubts import frame_warnings, texture_warnings
 
 LOG = logging.getLogger(__name__)
@@ -237,7 +238,7 @@ def personalize(
     models_dir: str | Path = MODELS_DIR,
     threads: int = DEFAULT_THREADS,
     lift_calibration: LiftCalibration | None = None,
-    texture: str = "frames",
+    texture: TextureSource | str = TextureSource.FRAMES,
     texture_size: int = 512,
 ) -> Persona:
     """ModelNet over the chosen frames of an analysis -> a personalized :class:`Persona`.
@@ -251,21 +252,23 @@ def personalize(
         threads: onnxruntime intra-op threads.
         lift_calibration: the FaceMesh calibration of the landmark lift (None: the shipped
             ``ml_backend/assets/facemesh_lift.npz``), used when the nets have the lift.
-        texture: "frames" (default): the static albedo is baked from the chosen frames
-            (``ml_backend.texture``, ``texture_size`` texels square); "model": the net's albedo.
+        texture: :class:`TextureSource` (or its value): ``FRAMES`` (default), the static albedo
+            baked from the chosen frames (``ml_backend.texture``, ``texture_size`` texels
+            square); ``MODEL``, the net's albedo.
     """
-    from ..texture.persona_texture import TEXTURE_SIZES, TEXTURE_SOURCES
+    from ..texture.persona_texture import TEXTURE_SIZES
 
     if texture not in TEXTURE_SOURCES:
         raise InputError(f"texture must be one of {TEXTURE_SOURCES}, got {texture!r}")
+    texture = TextureSource(texture)
     if texture_size not in TEXTURE_SIZES:
         raise InputError(f"texture size must be one of {TEXTURE_SIZES}, got {texture_size}")
     progress = progress or null_progress
-    model_share = TEXTURE_PROGRESS_START if texture == "frames" else 1.0
+    model_share = TEXTURE_PROGRESS_START if texture is TextureSource.FRAMES else 1.0
     persona = _personalize_model(
         workdir, frames, sub_progress(progress, 0.0, model_share), models_dir, threads, lift_calibration
     )
-    if texture == "frames":
+    if texture is TextureSource.FRAMES:
         from ..texture.persona_texture import with_texture_from_frames
 
         bake_progress = sub_progress(progress, model_share, 1.0)

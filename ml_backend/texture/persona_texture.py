@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -29,8 +30,19 @@ from .skin_mask import person_masks
 DEFAULT_TEXTURE_SIZE = 512
 """Static albedo side in texels: a 480-720p face spans ~200-400 px, so finer maps add no detail."""
 TEXTURE_SIZES = (256, 512, 1024, 2048)
-TEXTURE_SOURCES = ("frames", "model")
-"""``personalize --texture``: baked from the frames (default) or the net's albedo alone."""
+
+
+class TextureSource(StrEnum):
+    """Where a persona's static albedo comes from (``personalize --texture``)."""
+
+    FRAMES = "frames"
+    """Baked from the chosen frames (the default)."""
+    MODEL = "model"
+    """The net's albedo alone."""
+
+
+TEXTURE_SOURCES = tuple(source.value for source in TextureSource)
+"""``personalize --texture``'s choices, as the user types them."""
 
 
 def decode_frames(analysis: Any, frames: Sequence[int]) -> dict[int, np.ndarray]:
@@ -143,7 +155,12 @@ def with_texture_from_frames(
     progress(0.85, "dynamic albedo from the expression frames")
     dynamic, fitted = bake_dynamic(persona, views, result)
     masks = "hair and background excluded (face segmentation)" if segment else "none"
-    texture = {"source": "frames", **result.report, "dynamic_from_frames": fitted, "pixel_mask": masks}
+    texture = {
+        "source": TextureSource.FRAMES.value,
+        **result.report,
+        "dynamic_from_frames": fitted,
+        "pixel_mask": masks,
+    }
     metadata = {**persona.metadata, "texture": texture}
     progress(1.0, f"texture: {result.report['skin_coverage']:.0%} of the skin seen")
     return dataclasses.replace(persona, albedo=result.albedo, albedo_dynamic=dynamic, metadata=metadata)
