@@ -54,9 +54,13 @@ def confirm_with_image(
     ``targets (T, 468, 2)`` the crops' landmarks."""
     if not all(name in names for name in BLINK_CHANNELS):
         return
-    crops = [np.asarray(analysis.crops[p]) for p in positions]
-    sharpness = np.array([gaze.sharpness_outside_eyes(c, targets[j]) for j, c in enumerate(crops)])
-    contrast = np.stack([gaze.eye_contrast(c, targets[j]) for j, c in enumerate(crops)])
+    sharpness = np.empty(len(positions))
+    contrast = []
+    for j, position in enumerate(positions):  # one crop decoded at a time: flat memory on long takes
+        crop = np.asarray(analysis.crops[position])
+        sharpness[j] = gaze.sharpness_outside_eyes(crop, targets[j])
+        contrast.append(gaze.eye_contrast(crop, targets[j]))
+    contrast = np.stack(contrast)
     columns = [names.index(name) for name in BLINK_CHANNELS]
     weights[:, columns] = confirm_blinks(weights[:, columns], gaze.blink_from_contrast(contrast, sharpness))
 
