@@ -92,6 +92,21 @@ def _save(out: Path) -> None:
         ) from None
 
 
+def _open_rig(path: Path) -> None:
+    """Open the rig file ``path``; raises InputError naming it if Blender cannot read it."""
+    from ml_backend.errors import InputError
+
+    if not path.is_file():
+        raise InputError(f"rig file {path} does not exist")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+    except RuntimeError as error:
+        reason = " ".join(str(error).split()).removeprefix("Error: ")
+        raise InputError(
+            f"{path}: Blender cannot open it ({reason}); give a .blend file saved by Blender"
+        ) from None
+
+
 def _file_size(path: Path | None) -> int:
     return path.stat().st_size if path is not None and path.is_file() else 0
 
@@ -165,7 +180,7 @@ def run_retarget(args: argparse.Namespace) -> list[str]:
     motion, warnings = motion_io.load_motion(str(args.motion))
     estimate = blend_bytes(_file_size(args.rig), _keyframes(motion))
     _check_out(args.out, args.overwrite, estimate, protected=args.rig)
-    bpy.ops.wm.open_mainfile(filepath=str(args.rig.resolve()))
+    _open_rig(args.rig)
     rig = _pick_rig(args.object)
     applied = motion_io.apply_motion(
         bpy.context,
@@ -209,7 +224,7 @@ def run_generate_keys(args: argparse.Namespace) -> list[str]:
         raise InputError(f"rig file {args.rig} does not exist")
     _check_out(args.out, args.overwrite, blend_bytes(_file_size(args.rig)), protected=args.rig)
     shapes = shape_keys_ops.read_shapes(str(args.persona) if args.persona else "", "")
-    bpy.ops.wm.open_mainfile(filepath=str(args.rig.resolve()))
+    _open_rig(args.rig)
     target = _pick_mesh(args.object)
     if target.type != "MESH":
         raise InputError(

@@ -196,3 +196,26 @@ def test_batch_child_refuses_an_unwritable_out_in_one_line(tmp_path) -> None:
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("facepersona retarget: error: cannot write " + out)
+
+
+def test_a_rig_that_is_not_a_blend_file_is_one_line_error(tmp_path) -> None:
+    """A text file given as --rig: exit 2 with the verb's error naming it, no traceback."""
+    rig = tmp_path / "notes.blend"
+    rig.write_text("not a blend file\n")
+    motion_format.save(take(), tmp_path / "m.npz")
+    for verb, extra in (("retarget", ["--motion", str(tmp_path / "m.npz")]), ("generate-keys", [])):
+        command = [
+            sys.executable,
+            "-m",
+            "ml_backend.cli",
+            verb,
+            "--rig",
+            str(rig),
+            "--out",
+            str(tmp_path / "o.blend"),
+        ]
+        result = subprocess.run([*command, *extra], capture_output=True, text=True, timeout=300, cwd=REPO)
+        assert result.returncode == 2, result.stderr
+        assert "Traceback" not in result.stderr + result.stdout
+        assert f"facepersona {verb}: error: {rig}: Blender cannot open it" in result.stderr
+        assert not (tmp_path / "o.blend").exists()
