@@ -20,6 +20,11 @@ from . import scene_io
 
 LANDMARKS_SUFFIX = "_FP_Landmarks"
 LANDMARK_COUNT = 468
+UNSEEN_ATTRIBUTE = "fp_unseen_at"
+"""Point attribute of the landmark object: where a landmark no render saw was parked (NaN for
+the seen ones), so reading it back leaves it unseen unless the artist moved it."""
+MOVED_TOLERANCE = 1e-6
+"""How far (object units) a parked landmark must be moved to count as placed by the artist."""
 
 
 def landmarks_name(target: bpy.types.Object) -> str:
@@ -52,16 +57,32 @@ def read_landmark_object(target: bpy.types.Object) -> Any | None:
         )
     local = np.empty(LANDMARK_COUNT * 3, np.float32)
     obj.data.vertices.foreach_get("co", local)
-    world = _to_world(obj, local.reshape(-1, 3).astype(np.float64))
-    points = _to_local(target, world)
-    return HeadLandmarks(points, np.ones(LANDMARK_COUNT), 0.0, (), [f"landmarks read from {obj.name!r}"])
+    local = local.reshape(-1, 3)
+    notes = [f"landmarks read from {obj.name!r}"]
+    parked = obj.data.attributes.get(UNSEEN_ATTRIBUTE)
+    unseen = np.zeros(LANDMARK_COUNT, bool)
+    if parked is not None and parked.domain == "POINT" and parked.data_type == "FLOAT_VECTOR":
+        at = np.empty(LANDMARK_COUNT * 3, np.float32)
+        parked.data.foreach_get("vector", at)
+        at = at.reshape(-1, 3)
+        unseen = np.isfinite(at).all(axis=1) & (np.abs(local - at).max(axis=1) <= MOVED_TOLERANCE)
+        if unseen.any():
+            notes.append(
+                f"{int(unseen.sum())} landmarks unseen on the surface (move them onto it to use them)"
+            )
+    world = _to_world(obj, local.astype(np.float64))
+    points = np.where(unseen[:, None], np.nan, _to_local(target, world))
+    return HeadLandmarks(points, np.where(unseen, 0.0, 1.0), 0.0, (), notes)
 
 
 def write_landmark_object(context: bpy.types.Context, target: bpy.types.Object, landmarks: Any) -> str:
-    """Create or update ``<mesh>_FP_Landmarks`` with the landmarks (unseen ones at the mesh's
-    center); returns its name."""
+    """Create or update ``<mesh>_FP_Landmarks`` with the landmarks; unseen ones are parked at the
+    mesh's bounding-box center and marked (:data:`UNSEEN_ATTRIBUTE`), so they are read back as
+    unseen until the artist moves them.  Returns its name."""
     name = landmarks_name(target)
-    points = np.where(np.isfinite(landmarks.points), landmarks.points, 0.0)
+    seen = np.isfinite(landmarks.points).all(axis=1)
+    center = np.asarray(target.bound_box, np.float64).mean(axis=0)
+    points = np.where(seen[:, None], landmarks.points, center)
     world = _to_world(target, points).astype(np.float32)
     obj = bpy.data.objects.get(name)
     if obj is None:
@@ -72,6 +93,10 @@ def write_landmark_object(context: bpy.types.Context, target: bpy.types.Object, 
         collection.objects.link(obj)
     obj.matrix_world = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
     obj.data.vertices.foreach_set("co", world.ravel())
+    parked = obj.data.attributes.get(UNSEEN_ATTRIBUTE) or obj.data.attributes.new(
+        UNSEEN_ATTRIBUTE, "FLOAT_VECTOR", "POINT"
+    )
+    parked.data.foreach_set("vector", np.where(seen[:, None], np.nan, world).astype(np.float32).ravel())
     obj.data.update()
     obj.show_in_front = True
     obj["facepersona_landmarks_of"] = target.name
