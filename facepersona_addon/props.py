@@ -42,6 +42,12 @@ class FacePersonaScenePropertyGroup(bpy.types.PropertyGroup):
         name="Mirrored (Selfie)", description="The video is mirrored: swap Left/Right", default=False
     )
     workdir: bpy.props.StringProperty(name="Work Folder", subtype="DIR_PATH")  # type: ignore[valid-type]
+    analysis_summary: bpy.props.StringProperty(  # type: ignore[valid-type]
+        name="Analysis", description="What the last Analyze found: frames with a face, the views they cover"
+    )
+    analysis_views_narrow: bpy.props.BoolProperty(  # type: ignore[valid-type]
+        name="Narrow Views", description="The analyzed frames turn too little to show the face's shape"
+    )
     persona_path: bpy.props.StringProperty(  # type: ignore[valid-type]
         name="Persona", description="A persona file (.persona) to build into the scene", subtype="FILE_PATH"
     )

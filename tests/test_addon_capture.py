@@ -34,6 +34,9 @@ def test_analyze_finds_the_astronaut(scene: bpy.types.Scene, tmp_path) -> None:
     analysis = video.load_analysis(tmp_path / "work")
     assert analysis.found.tolist() == [True]
     assert np.isfinite(analysis.landmarks).all() and analysis.landmarks.shape == (1, 468, 2)
+    # One photo shows one view: the panel says so and what to do.
+    assert props.analysis_summary.startswith("1/1 frames with a face; views: yaw ")
+    assert props.analysis_views_narrow
 
 
 def test_analyze_without_a_source_says_what_to_do(scene: bpy.types.Scene) -> None:

@@ -102,10 +102,21 @@ class FACEPERSONA_OT_analyze(BackgroundJobOperator, bpy.types.Operator):
         return ThreadJob("analyze", _io_reported(work))
 
     def finish(self, context: bpy.types.Context, result: Any) -> list[str]:
+        from ml_backend.video.head_pose import coverage, coverage_warning
+
         found = int(result.found.sum())
         self.report(
             {"INFO"}, f"Face found in {found}/{len(result.found)} frames; analysis in {result.workdir}"
         )
+        views = coverage(result.view_angles)
+        props = context.scene.facepersona
+        props.analysis_summary = f"{found}/{len(result.found)} frames with a face" + (
+            f"; views: yaw {views['yaw'][0]:+.0f} to {views['yaw'][1]:+.0f}, "
+            f"pitch {views['pitch'][0]:+.0f} to {views['pitch'][1]:+.0f} degrees"
+            if len(views["yaw"]) == 2
+            else ""
+        )
+        props.analysis_views_narrow = coverage_warning(views) is not None
         return list(getattr(result, "warnings", ()))
 
 

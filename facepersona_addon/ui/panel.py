@@ -55,6 +55,10 @@ class FACEPERSONA_PT_source(_Section, bpy.types.Panel):
         layout.prop(props, "mirrored")
         layout.prop(props, "workdir")
         layout.operator("facepersona.analyze", icon="VIEWZOOM")
+        if props.analysis_summary:
+            layout.label(text=props.analysis_summary, icon="INFO")
+        if props.analysis_views_narrow:
+            layout.label(text="Turn the head slowly left and right for a personal shape", icon="ERROR")
 
 
 class FACEPERSONA_PT_persona(_Section, bpy.types.Panel):
