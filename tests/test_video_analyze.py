@@ -315,3 +315,28 @@ def test_iris_follows_the_eyes(jittered, tmp_path):
         assert np.allclose(back[:, 0], [[203.7, 101.3], [246.6, 103.5]], atol=2.0)
         radii = np.linalg.norm(back[:, 1:] - back[:, :1], axis=2)
         assert ((radii > 2.5) & (radii < 6.0)).all()
+
+
+TEN_MINUTES_AT_30_FPS = 18_000
+ONE_GB = 1_000_000_000
+
+
+def test_a_ten_minute_take_fits_in_a_gigabyte(analysis):
+    """The work folder per frame, times a 10-minute take at 30 fps, stays under 1 GB."""
+    from ml_backend.video.clean import folder_usage
+
+    usage = folder_usage(analysis.workdir)
+    per_frame = (usage.analysis + usage.crops) / len(analysis.frame_indices)
+    assert per_frame * TEN_MINUTES_AT_30_FPS < ONE_GB, per_frame
+
+
+def test_nan_landmarks_on_a_face_frame_are_a_load_error(analysis, tmp_path):
+    shutil.copytree(analysis.workdir, tmp_path, dirs_exist_ok=True)
+    path = tmp_path / analysis.data_dir.name / "landmarks.npy"
+    landmarks = np.load(path)
+    landmarks[3, 10] = np.nan
+    np.save(path, landmarks)
+    with pytest.raises(
+        FormatError, match=r"landmarks are NaN or infinite on 1 frames with a face \(first: frame 3\)"
+    ):
+        load_analysis(tmp_path)
