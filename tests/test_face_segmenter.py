@@ -46,7 +46,7 @@ REFERENCE_PYTHON = ROOT / ".venv-mediapipe" / "bin" / "python"
 PATCH_RADIUS = 6
 """Half side (px) of the square patches the region checks read."""
 MAX_MS_PER_CROP = 400.0
-"""Bound on one crop's segmentation on one thread (about 30 ms measured; this machine is shared)."""
+"""Bound on one crop's segmentation on one thread (about 30 ms measured on a 2-core CPU; room for a busy one)."""
 
 
 @pytest.fixture(scope="module")

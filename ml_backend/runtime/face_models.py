@@ -28,7 +28,7 @@ SEGMENTATION_MANIFEST_NAME = "segmentation_manifest.json"
 MANIFEST_FORMAT = "facepersona.face_models"
 MANIFEST_VERSION = 1
 DEFAULT_THREADS = 1
-"""intra-op threads per session: on 2 shared cores one thread was faster than two (1.8 vs 2.8 ms)."""
+"""intra-op threads per session: on a 2-core CPU one thread was faster than two (1.8 vs 2.8 ms)."""
 MESH_MODELS = {"attention": "face_landmark_with_attention", "base": "face_landmark"}
 """Landmark models by kind: MediaPipe's attention mesh (default) and the base FaceMesh."""
 DEFAULT_MESH_MODEL = "attention"
