@@ -89,9 +89,3 @@ class Collector:
         streams["blur"].append(np.float32(blur))
         streams["faces_detected"].append(np.int32(observation.faces_detected))
         streams["face_extent"].append(np.float32(extent))
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The analysis.npz arrays streamed per frame (T, ...): all but quality, view_angles and
-        selected, which are computed from them."""
-        rows = self.building.rows()
-        return {name: rows[name] for name in cache.ARRAY_SHAPES if name in rows}

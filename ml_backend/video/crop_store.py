@@ -13,6 +13,7 @@ being stored.
 
 from __future__ import annotations
 
+import abc
 import os
 from pathlib import Path
 from typing import BinaryIO
@@ -85,11 +86,43 @@ def _positions(key: object, count: int) -> tuple[np.ndarray, bool]:
     return np.arange(count)[array.astype(np.int64)], False
 
 
-class JpegCrops:
-    """Read-only ``(T, 224, 224, 3)`` uint8 view of ``crops.jpgs`` (frames decoded on access)."""
+class FrameView(abc.ABC):
+    """A read-only uint8 array of ``shape`` (T, ...) whose frames are made on access by
+    :meth:`_frame`: ``len``, integer, slice, boolean and index-array indexing, ``np.asarray``
+    and ``astype`` answer as the stored array would."""
 
     dtype = np.dtype(np.uint8)
-    ndim = 4
+    shape: tuple[int, ...]
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    @abc.abstractmethod
+    def _frame(self, position: int) -> np.ndarray:
+        """Frame ``position`` as a ``shape[1:]`` uint8 array."""
+
+    def __getitem__(self, key: object) -> np.ndarray:
+        positions, single = _positions(key, len(self))
+        out = np.empty((len(positions), *self.shape[1:]), self.dtype)
+        for row, position in enumerate(positions):
+            out[row] = self._frame(int(position))
+        return out[0] if single else out
+
+    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
+        array = self[:]
+        return array if dtype is None else array.astype(dtype)
+
+    def astype(self, dtype: np.dtype | type) -> np.ndarray:
+        """Every frame as an array of ``dtype``."""
+        return self[:].astype(dtype)
+
+
+class JpegCrops(FrameView):
+    """Read-only ``(T, 224, 224, 3)`` uint8 view of ``crops.jpgs`` (frames decoded on access)."""
 
     def __init__(self, path: Path, ends: np.ndarray) -> None:
         self.path = path
@@ -116,10 +149,7 @@ class JpegCrops:
         if fd is not None:
             os.close(fd)
 
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def _decode(self, position: int) -> np.ndarray:
+    def _frame(self, position: int) -> np.ndarray:
         start, end = int(self.starts[position]), int(self.ends[position])
         if end == start:
             return np.zeros(CROP_SHAPE, np.uint8)  # a frame without a face
@@ -129,78 +159,31 @@ class JpegCrops:
             raise FormatError(f"{self.path}: frame {position} cannot be decoded; the analysis is damaged")
         return bgr[..., ::-1]
 
-    def __getitem__(self, key: object) -> np.ndarray:
-        positions, single = _positions(key, len(self))
-        out = np.empty((len(positions), *CROP_SHAPE), np.uint8)
-        for row, position in enumerate(positions):
-            out[row] = self._decode(int(position))
-        return out[0] if single else out
 
-    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
-        array = self[:]
-        return array if dtype is None else array.astype(dtype)
-
-    def astype(self, dtype: np.dtype | type) -> np.ndarray:
-        """Every frame, decoded, as an array of ``dtype``."""
-        return self[:].astype(dtype)
-
-
-class RemovedCrops:
+class RemovedCrops(FrameView):
     """The crops of an analysis whose crops ``facepersona clean --crops`` removed: the shape is
     known, reading any frame raises InputError with the fix."""
-
-    dtype = np.dtype(np.uint8)
-    ndim = 4
 
     def __init__(self, workdir: Path, count: int) -> None:
         self.workdir = workdir
         self.shape = (count, *CROP_SHAPE)
 
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def _refuse(self) -> InputError:
-        return InputError(
+    def _frame(self, position: int) -> np.ndarray:
+        raise InputError(
             f"{self.workdir}: its face crops were removed by `facepersona clean --crops`; run "
             "`facepersona analyze` on the same input into this folder again to personalize or track"
         )
 
     def __getitem__(self, key: object) -> np.ndarray:
-        raise self._refuse()
-
-    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
-        raise self._refuse()
-
-    def astype(self, dtype: np.dtype | type) -> np.ndarray:
-        raise self._refuse()
+        return self._frame(0)  # refuses even a selection of no frames
 
 
-class ParsingMaps:
+class ParsingMaps(FrameView):
     """Read-only ``(T, 224, 224)`` uint8 parsing maps drawn on access from crop landmarks (T, 468, 2)."""
-
-    dtype = np.dtype(np.uint8)
-    ndim = 3
 
     def __init__(self, crop_landmarks: np.ndarray) -> None:
         self.crop_landmarks = crop_landmarks
         self.shape = (len(crop_landmarks), CROP_SIZE, CROP_SIZE)
 
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def __getitem__(self, key: object) -> np.ndarray:
-        positions, single = _positions(key, len(self))
-        out = (
-            np.stack([parsing_map(self.crop_landmarks[p]) for p in positions])
-            if len(positions)
-            else (np.zeros((0, CROP_SIZE, CROP_SIZE), np.uint8))
-        )
-        return out[0] if single else out
-
-    def __array__(self, dtype: np.dtype | None = None, copy: bool | None = None) -> np.ndarray:
-        array = self[:]
-        return array if dtype is None else array.astype(dtype)
-
-    def astype(self, dtype: np.dtype | type) -> np.ndarray:
-        """Every frame, decoded, as an array of ``dtype``."""
-        return self[:].astype(dtype)
+    def _frame(self, position: int) -> np.ndarray:
+        return parsing_map(self.crop_landmarks[position])

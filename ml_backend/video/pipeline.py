@@ -200,13 +200,14 @@ def _analyze_into(
     _run(source, spec, tracker, collector, mirrored, progress, cancel)
     rows = building.rows()
     stats, warnings = _frame_report(rows, building.counters, source.path, spec)
-    arrays = collector.arrays()
+    arrays = {name: rows[name] for name in cache.ARRAY_SHAPES if name in rows}
     arrays["quality"] = quality_score(arrays["presence"], arrays["blur"]).astype(np.float32)
-    arrays["view_angles"] = view_angles(building.crop_landmarks(), arrays["found"])
+    crop_landmarks = building.crop_landmarks()
+    arrays["view_angles"] = view_angles(crop_landmarks, arrays["found"])
     stats["view_coverage_deg"] = coverage(arrays["view_angles"])
     narrow = coverage_warning(stats["view_coverage_deg"])
     warnings += [f"{source.path}: {narrow}"] if narrow else []
-    arrays["selected"], notes = _choose(arrays, building.crop_landmarks(), select, source.path)
+    arrays["selected"], notes = _choose(arrays, crop_landmarks, select, source.path)
     return arrays, _unique(building.counters.source_warnings + warnings + notes), notes, stats
 
 
