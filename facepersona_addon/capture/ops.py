@@ -20,14 +20,6 @@ from . import sources
 
 DEFAULT_TRAIN_SECONDS = 180
 BACKEND_PROBE_S = 120
-ANALYSIS_BYTES_PER_FRAME = 40_000
-"""Upper estimate of what Analyze stores per frame (a JPEG crop, landmarks, irises, flags)."""
-PERSONA_BYTES = 60_000_000
-"""Upper estimate of a persona file (56 blendshapes, the baked albedo and its dynamic maps)."""
-MOTION_BYTES_PER_FRAME = 1_000
-"""Upper estimate of one tracked frame in a motion file (weights, pose, lighting)."""
-PREVIEW_BYTES_PER_FRAME = 200_000
-"""Upper estimate of one frame of the side-by-side tracking preview video."""
 
 
 def _io_reported(work: Work) -> Work:
@@ -81,9 +73,10 @@ class FACEPERSONA_OT_analyze(BackgroundJobOperator, bpy.types.Operator):
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend import video
         from ml_backend.outputs import check_output_dir
+        from ml_backend.video.pipeline import estimate_bytes
 
         settings = sources.capture_settings(context)
-        check_output_dir(settings.workdir, _source_frames(settings.source) * ANALYSIS_BYTES_PER_FRAME)
+        check_output_dir(settings.workdir, estimate_bytes(_source_frames(settings.source)))
         force = self.force
 
         def work(progress: Any, cancel: Any) -> Any:
@@ -131,11 +124,12 @@ class FACEPERSONA_OT_personalize(BackgroundJobOperator, bpy.types.Operator):
 
     def make_job(self, context: bpy.types.Context) -> Job:
         from ml_backend.formats import persona as persona_format
-        from ml_backend.outputs import check_output_file
+        from ml_backend.outputs import check_output_file, persona_estimate
         from ml_backend.personalize.feedforward import personalize
+        from ml_backend.texture.persona_texture import DEFAULT_TEXTURE_SIZE
 
         workdir = sources.existing_workdir(context)
-        check_output_file(workdir / sources.PERSONA_FILE, PERSONA_BYTES)
+        check_output_file(workdir / sources.PERSONA_FILE, persona_estimate(DEFAULT_TEXTURE_SIZE))
 
         def work(progress: Any, cancel: Any) -> Path:
             persona = personalize(workdir, progress=progress)
@@ -191,10 +185,11 @@ class FACEPERSONA_OT_train_personalization(BackgroundJobOperator, bpy.types.Oper
     object_name: bpy.props.StringProperty(name="Name", default="Persona")  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
-        from ml_backend.outputs import check_output_dir
+        from ml_backend.formats.nets_info import MODELS_DIR
+        from ml_backend.personalize.finetune_output import check_outputs
 
         workdir = sources.existing_workdir(context)
-        check_output_dir(workdir / sources.FINETUNE_DIR, PERSONA_BYTES)
+        check_outputs(workdir / sources.FINETUNE_DIR, MODELS_DIR)
         python = backend_python(context)
         prefs = preferences.get(context)
         command = [
@@ -258,12 +253,14 @@ class FACEPERSONA_OT_track(BackgroundJobOperator, bpy.types.Operator):
         from ml_backend.errors import InputError
         from ml_backend.formats import motion as motion_format
         from ml_backend.formats import persona as persona_format
-        from ml_backend.outputs import check_output_file
+        from ml_backend.outputs import check_output_file, motion_bytes
+        from ml_backend.template import load as load_template
         from ml_backend.track import TrackOptions, track_with_report
 
         workdir = sources.existing_workdir(context)
         frame_count = _source_frames(sources.source_path(context))
-        check_output_file(workdir / sources.MOTION_FILE, frame_count * MOTION_BYTES_PER_FRAME)
+        estimate = motion_bytes(frame_count, load_template().num_blendshapes)
+        check_output_file(workdir / sources.MOTION_FILE, estimate)
         target = bpy.data.objects.get(self.target_name) if self.target_name else context.active_object
         if target is None or not motion_io.shape_key_names(target):
             raise InputError("no target with shape keys: select the persona (or a rig) to animate")
@@ -337,11 +334,13 @@ class FACEPERSONA_OT_preview_tracking(BackgroundJobOperator, bpy.types.Operator)
     step: bpy.props.IntProperty(name="Every n-th Frame", default=1, min=1, max=30)  # type: ignore[valid-type]
 
     def make_job(self, context: bpy.types.Context) -> Job:
+        from ml_backend.cli.preview import PREVIEW_LABELS, preview_bytes
         from ml_backend.outputs import check_output_file
 
         workdir = sources.existing_workdir(context)
         out = workdir / PREVIEW_FILE
-        check_output_file(out, _source_frames(sources.source_path(context)) * PREVIEW_BYTES_PER_FRAME)
+        frames = _source_frames(sources.source_path(context))
+        check_output_file(out, preview_bytes(frames, len(PREVIEW_LABELS)))
         python = backend_python(context)
         command = [
             python, "-m", "ml_backend.cli", "preview", str(workdir), "--out", str(out),
